@@ -1,0 +1,121 @@
+"""Word-level tokenizer and vocabulary (lower-case, punctuation split, PAD/UNK/BOS/EOS).
+
+Works on toy and real R2R text alike; built from a train split with a minimum count.
+"""
+from __future__ import annotations
+
+import json
+import re
+from collections import Counter
+from pathlib import Path
+from typing import Iterable, Sequence
+
+from ..errors import DataError
+
+__all__ = ["tokenize", "Vocabulary", "PAD", "UNK", "BOS", "EOS"]
+
+PAD, UNK, BOS, EOS = "<pad>", "<unk>", "<bos>", "<eos>"
+SPECIALS = (PAD, UNK, BOS, EOS)
+
+_TOKEN_RE = re.compile(r"[a-z0-9]+(?:'[a-z]+)?|[^\sa-z0-9]")
+
+
+def tokenize(text: str) -> list[str]:
+    """Lower-case and split into words and single punctuation marks.
+
+    >>> tokenize("Walk out of the bedroom, turn LEFT.")
+    ['walk', 'out', 'of', 'the', 'bedroom', ',', 'turn', 'left', '.']
+    """
+    return _TOKEN_RE.findall(text.lower())
+
+
+def detokenize(words: Sequence[str]) -> str:
+    out = ""
+    for w in words:
+        if out and not re.fullmatch(r"[^\sa-z0-9]", w):
+            out += " "
+        out += w
+    return out
+
+
+class Vocabulary:
+    """Word <-> id map with PAD=0, UNK=1, BOS=2, EOS=3."""
+
+    def __init__(self, words: Iterable[str]) -> None:
+        self.itos: list[str] = list(SPECIALS)
+        seen = set(self.itos)
+        for w in words:
+            if w not in seen:
+                self.itos.append(w)
+                seen.add(w)
+        self.stoi: dict[str, int] = {w: i for i, w in enumerate(self.itos)}
+
+    pad_id, unk_id, bos_id, eos_id = 0, 1, 2, 3
+
+    @classmethod
+    def build(cls, texts: Iterable[str], min_count: int = 1) -> "Vocabulary":
+        """Vocabulary of the words occurring at least `min_count` times, most frequent first."""
+        counts = Counter(w for t in texts for w in tokenize(t))
+        words = sorted((w for w, c in counts.items() if c >= min_count), key=lambda w: (-counts[w], w))
+        return cls(words)
+
+    def __len__(self) -> int:
+        return len(self.itos)
+
+    def __contains__(self, word: str) -> bool:
+        return word in self.stoi
+
+    def encode(self, text: str | Sequence[str], max_len: int | None = None, add_bos: bool = False,
+               add_eos: bool = False) -> list[int]:
+        words = tokenize(text) if isinstance(text, str) else list(text)
+        ids = [self.stoi.get(w, self.unk_id) for w in words]
+        if max_len is not None:
+            ids = ids[: max_len - int(add_bos) - int(add_eos)]
+        return ([self.bos_id] if add_bos else []) + ids + ([self.eos_id] if add_eos else [])
+
+    def decode_words(self, ids: Iterable[int], strip_special: bool = True) -> list[str]:
+        out = []
+        for i in ids:
+            i = int(i)
+            if i == self.eos_id and strip_special:
+                break
+            if strip_special and i in (self.pad_id, self.bos_id):
+                continue
+            out.append(self.itos[i] if 0 <= i < len(self.itos) else UNK)
+        return out
+
+    def decode(self, ids: Iterable[int]) -> str:
+        return detokenize(self.decode_words(ids))
+
+    def to_dict(self) -> dict:
+        return {"format": "lana_explain.vocab/1", "itos": self.itos}
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "vocabulary") -> "Vocabulary":
+        itos = d.get("itos") if isinstance(d, dict) else None
+        if not isinstance(itos, list) or tuple(itos[:4]) != SPECIALS or not all(isinstance(w, str) for w in itos):
+            raise DataError(f"{source}: field 'itos' must be a list of words starting with {list(SPECIALS)}")
+        if len(set(itos)) != len(itos):
+            raise DataError(f"{source}: field 'itos' lists a word twice")
+        return cls(itos[4:])
+
+    def save(self, path: str | Path) -> Path:
+        from .episodes import atomic_write_json
+
+        return atomic_write_json(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Vocabulary":
+        path = Path(path)
+        try:
+            return cls.from_dict(json.loads(path.read_text()), source=str(path))
+        except FileNotFoundError:
+            raise DataError(f"{path}: vocabulary file not found") from None
+        except json.JSONDecodeError as exc:
+            raise DataError(f"{path}: malformed JSON at line {exc.lineno}: {exc.msg}") from None
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Vocabulary) and other.itos == self.itos
+
+    def __repr__(self) -> str:
+        return f"Vocabulary({len(self)} words)"

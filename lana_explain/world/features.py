@@ -1,0 +1,169 @@
+"""View features: a (36, D) float32 array per (scan, viewpoint).
+
+Two backends behind one interface: `InMemoryFeatureStore` and `HDF5FeatureStore`, the latter in the
+layout of the public precomputed feature files (one dataset per viewpoint, key "{scan}_{viewpoint}",
+shape (36, D)), read lazily and checked on read.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterable, Iterator, Mapping
+
+import numpy as np
+
+from ..errors import FeatureError
+from .panorama import N_VIEWS
+
+__all__ = ["FeatureStore", "InMemoryFeatureStore", "HDF5FeatureStore", "write_hdf5_features", "feature_key"]
+
+
+def feature_key(scan: str, viewpoint: str) -> str:
+    return f"{scan}_{viewpoint}"
+
+
+def _check(arr: np.ndarray, dim: int | None, where: str) -> np.ndarray:
+    arr = np.asarray(arr)
+    if arr.ndim != 2 or arr.shape[0] != N_VIEWS or (dim is not None and arr.shape[1] != dim):
+        want = f"({N_VIEWS}, {dim if dim is not None else 'D'})"
+        raise FeatureError(f"{where}: features have shape {tuple(arr.shape)}, expected {want}")
+    if not np.issubdtype(arr.dtype, np.floating):
+        raise FeatureError(f"{where}: features have dtype {arr.dtype}, expected a float type")
+    if not np.isfinite(arr).all():
+        raise FeatureError(f"{where}: features contain NaN or inf")
+    return arr.astype(np.float32, copy=False)
+
+
+class FeatureStore:
+    """Interface: `get(scan, viewpoint) -> (36, D) float32`, `dim`, `in`, `keys()`."""
+
+    dim: int
+    source: str = "features"
+
+    def get(self, scan: str, viewpoint: str) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def keys(self) -> Iterator[tuple[str, str]]:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def __contains__(self, key: tuple[str, str]) -> bool:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def _missing(self, scan: str, viewpoint: str) -> FeatureError:
+        return FeatureError(f"{self.source}: no features for scan {scan} viewpoint {viewpoint} "
+                            f"(key {feature_key(scan, viewpoint)!r})")
+
+
+class InMemoryFeatureStore(FeatureStore):
+    """Features held in a dict {(scan, viewpoint): (36, D) array}."""
+
+    def __init__(self, features: Mapping[tuple[str, str], np.ndarray] | None = None,
+                 dim: int | None = None, source: str = "in-memory features") -> None:
+        self.source = source
+        self._data: dict[tuple[str, str], np.ndarray] = {}
+        self.dim = dim  # type: ignore[assignment]
+        for (scan, vp), arr in (features or {}).items():
+            self.set(scan, vp, arr)
+
+    def set(self, scan: str, viewpoint: str, arr: np.ndarray) -> None:
+        arr = _check(arr, self.dim, f"{self.source}: scan {scan} viewpoint {viewpoint}")
+        if self.dim is None:
+            self.dim = arr.shape[1]
+        self._data[(scan, viewpoint)] = arr
+
+    def get(self, scan: str, viewpoint: str) -> np.ndarray:
+        try:
+            return self._data[(scan, viewpoint)]
+        except KeyError:
+            raise self._missing(scan, viewpoint) from None
+
+    def keys(self) -> Iterator[tuple[str, str]]:
+        return iter(self._data)
+
+    def __contains__(self, key) -> bool:
+        return key in self._data
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+
+class HDF5FeatureStore(FeatureStore):
+    """Lazy reader of an HDF5 feature file with datasets "{scan}_{viewpoint}" of shape (36, D).
+
+    Arrays are read on first access and cached (`cache=True`); each is checked for shape and NaNs.
+    """
+
+    def __init__(self, path: str | os.PathLike, cache: bool = True) -> None:
+        import h5py
+
+        self.path = Path(path)
+        self.source = str(self.path)
+        if not self.path.is_file():
+            raise FeatureError(f"{self.path}: feature file not found")
+        try:
+            self._file = h5py.File(self.path, "r")
+        except OSError as exc:
+            raise FeatureError(f"{self.path}: not a readable HDF5 file ({exc})") from None
+        self._keys = set(self._file.keys())
+        if not self._keys:
+            raise FeatureError(f"{self.path}: the feature file holds no datasets")
+        first = self._file[next(iter(sorted(self._keys)))]
+        if len(first.shape) != 2 or first.shape[0] != N_VIEWS:
+            raise FeatureError(f"{self.path}: dataset {first.name} has shape {first.shape}, "
+                               f"expected ({N_VIEWS}, D)")
+        self.dim = int(first.shape[1])
+        self._cache: dict[str, np.ndarray] | None = {} if cache else None
+
+    def get(self, scan: str, viewpoint: str) -> np.ndarray:
+        key = feature_key(scan, viewpoint)
+        if self._cache is not None and key in self._cache:
+            return self._cache[key]
+        if key not in self._keys:
+            raise self._missing(scan, viewpoint)
+        arr = _check(self._file[key][()], self.dim, f"{self.path}: dataset {key!r}")
+        if self._cache is not None:
+            self._cache[key] = arr
+        return arr
+
+    def keys(self) -> Iterator[tuple[str, str]]:
+        for k in sorted(self._keys):
+            scan, _, vp = k.partition("_")
+            yield scan, vp
+
+    def __contains__(self, key) -> bool:
+        scan, vp = key
+        return feature_key(scan, vp) in self._keys
+
+    def __len__(self) -> int:
+        return len(self._keys)
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def write_hdf5_features(path: str | os.PathLike,
+                        items: Iterable[tuple[str, str, np.ndarray]] | FeatureStore) -> Path:
+    """Write (scan, viewpoint, (36, D) array) items to `path` atomically (temp file, then rename)."""
+    import h5py
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if isinstance(items, FeatureStore):
+        store = items
+        items = ((s, v, store.get(s, v)) for s, v in store.keys())
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    os.close(fd)
+    try:
+        dim = None
+        with h5py.File(tmp, "w") as f:
+            for scan, vp, arr in items:
+                arr = _check(arr, dim, f"{path}: scan {scan} viewpoint {vp}")
+                dim = arr.shape[1]
+                f.create_dataset(feature_key(scan, vp), data=arr)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
