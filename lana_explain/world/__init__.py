@@ -1,1 +1,48 @@
-"""world."""
+"""Where the agent walks: navigation graphs, the 36-view panorama, view features, regions and geometry.
+
+Two sources behind one API: procedural toy houses (`toy_world`, the embedded default) and real
+R2R / Matterport3D files (`r2r_world`). `load_world("toy" | "toy:SEED" | "r2r:DIR")` picks one.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import ConfigError
+from .features import FeatureStore, HDF5FeatureStore, InMemoryFeatureStore, write_hdf5_features
+from .graph import NavGraph
+from .panorama import N_VIEWS, Candidate, Panorama, angle_feature, panorama
+from .r2r import export_world, load_connectivity, r2r_world, write_connectivity
+from .scene import Door, Room, Scene, SceneObject
+from .world import World, WorldStats, world_stats
+
+__all__ = ["load_world", "World", "WorldStats", "world_stats", "NavGraph", "Panorama", "Candidate", "panorama",
+           "angle_feature", "N_VIEWS", "FeatureStore", "InMemoryFeatureStore", "HDF5FeatureStore",
+           "write_hdf5_features", "Scene", "Room", "Door", "SceneObject", "r2r_world", "export_world",
+           "load_connectivity", "write_connectivity", "toy_world"]
+
+_TOY_CACHE: dict[int, World] = {}
+
+
+def toy_world(seed: int = 0, **kwargs) -> World:
+    """The procedural toy-house world (see `world/toy.py`)."""
+    from .toy import toy_world as _toy_world
+
+    return _toy_world(seed, **kwargs)
+
+
+def load_world(spec: str = "toy", features: str | None = None) -> World:
+    """`"toy"`, `"toy:SEED"` or `"r2r:DIR"` (a directory laid out like ../shared/data/r2r)."""
+    kind, _, arg = str(spec).partition(":")
+    if kind == "toy":
+        try:
+            seed = int(arg) if arg else 0
+        except ValueError:
+            raise ConfigError(f"world {spec!r}: the toy seed must be an integer") from None
+        if seed not in _TOY_CACHE:
+            _TOY_CACHE[seed] = toy_world(seed)
+        return _TOY_CACHE[seed]
+    if kind == "r2r":
+        if not arg:
+            raise ConfigError(f"world {spec!r}: give a directory, e.g. r2r:../shared/data/r2r")
+        return r2r_world(Path(arg), features=features)
+    raise ConfigError(f"unknown world {spec!r}: use 'toy', 'toy:SEED' or 'r2r:DIR'")
