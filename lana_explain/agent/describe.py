@@ -1,0 +1,208 @@
+"""Instruction generation: route -> words with LANA's language side (E^r, E^l causal, D^l, F^l).
+
+A route is a list of route states r_1..r_T. From a path (scan, viewpoints, start heading) they are
+computed in one batch, since r_t depends only on a_t, O_t and t: at viewpoint i < T the action is the
+move to viewpoint i+1, at the last one STOP. During following, the rollout's r_1..r_t are reused as
+they are (partial routes). Generation is greedy or beam search with the key/value cache; each word
+comes with its log-probability and its attention over route steps (D^l cross-attention, mean over
+heads and layers).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from ..data.vocab import detokenize
+from ..world.world import World
+from .observation import N_VIEWS, Observation, collate, observe
+
+__all__ = ["Description", "path_observations", "route_states", "describe_states", "beam_search"]
+
+
+@dataclass
+class Description:
+    """A generated instruction for one route."""
+
+    words: list[str]
+    token_ids: list[int]
+    log_probs: np.ndarray             # (L,) log q_l(w_l) of each word (EOS excluded)
+    route_attention: np.ndarray       # (L, T) attention of each word over route steps, rows sum to 1
+    eos_log_prob: float | None = None
+
+    @property
+    def text(self) -> str:
+        return detokenize(self.words)
+
+    @property
+    def mean_log_prob(self) -> float:
+        return float(self.log_probs.mean()) if len(self.log_probs) else 0.0
+
+
+def path_observations(world: World, scan: str, path: Sequence[str], heading: float) -> tuple[list[Observation], list[int]]:
+    """O_t along a path and the token index of each action (the move to the next viewpoint; STOP = -1)."""
+    obs, actions = [], []
+    h = float(heading)
+    for i, vp in enumerate(path):
+        o = observe(world, scan, vp, h)
+        obs.append(o)
+        if i + 1 < len(path):
+            tok = o.token_of(path[i + 1])
+            actions.append(tok)
+            h = o.candidates[tok - N_VIEWS].abs_heading
+        else:
+            actions.append(-1)
+    return obs, actions
+
+
+def route_states(model, observations: Sequence[Observation], actions: Sequence[int]) -> torch.Tensor:
+    """r_1..r_T (T, d) for one route, all steps in one batch; action -1 is STOP (zero feature/angle)."""
+    batch = collate(observations)
+    t = len(observations)
+    step = torch.arange(t)
+    tokens = model.embed_observation(batch.features, batch.angles, step)
+    act = torch.tensor(actions)
+    feat = torch.zeros(t, batch.features.shape[-1])
+    angle = torch.zeros(t, 4)
+    moves = act >= 0
+    rows = torch.nonzero(moves).squeeze(-1)
+    feat[rows] = batch.features[rows, act[rows]]
+    angle[rows] = batch.angles[rows, act[rows]]
+    return model.route_state(feat, angle, step, tokens, batch.obs_mask).state
+
+
+def _pad_routes(states: Sequence[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    b, t = len(states), max(max(s.shape[0] for s in states), 1)
+    d = states[0].shape[-1]
+    out = torch.zeros(b, t, d)
+    mask = torch.zeros(b, t, dtype=torch.bool)
+    for i, s in enumerate(states):
+        out[i, : s.shape[0]] = s
+        mask[i, : s.shape[0]] = True
+    return out, mask
+
+
+def _word_log_probs(logits: torch.Tensor, cfg) -> torch.Tensor:
+    """log q_l over the vocabulary with PAD and BOS excluded (they are never generated)."""
+    logits = logits.float().clone()
+    logits[:, [cfg.pad_id, cfg.bos_id]] = float("-inf")
+    return torch.log_softmax(logits, -1)
+
+
+def _route_attention(attentions: dict, n_layers: int) -> torch.Tensor:
+    """Mean over heads and D^l layers of the cross-attention of the new word: (B, T)."""
+    maps = [attentions[f"language_decoder.{i}.cross"][:, :, -1, :].mean(1) for i in range(n_layers)]
+    return torch.stack(maps).mean(0)
+
+
+@torch.no_grad()
+def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int = 1,
+                    max_len: int | None = None, length_penalty: float = 1.0) -> list[Description]:
+    """Describe B routes given as (T_i, d) route-state tensors (greedy when beam_size == 1)."""
+    if beam_size > 1:
+        return [beam_search(model, vocab, s, beam_size, max_len, length_penalty) for s in states]
+    cfg = model.config
+    max_len = min(max_len or cfg.max_words - 1, cfg.max_words - 1)
+    route, mask = _pad_routes(states)
+    enc = model.encode_route(route, mask)
+    b = route.shape[0]
+    inp = torch.full((b, 1), cfg.bos_id, dtype=torch.long)
+    cache = None
+    finished = torch.zeros(b, dtype=torch.bool)
+    words: list[list[int]] = [[] for _ in range(b)]
+    lps: list[list[float]] = [[] for _ in range(b)]
+    atts: list[list[np.ndarray]] = [[] for _ in range(b)]
+    eos_lp: list[float | None] = [None] * b
+    for _ in range(max_len):
+        out = model.decode_words(inp, enc.hidden, enc.mask, cache=cache, return_attention=True)
+        cache = out.cache
+        logp = _word_log_probs(out.logits[:, -1], cfg)
+        nxt = logp.argmax(-1)
+        att = _route_attention(out.attentions, cfg.n_language_decoder_layers)
+        for i in range(b):
+            if finished[i]:
+                continue
+            tok = int(nxt[i])
+            if tok == cfg.eos_id:
+                finished[i] = True
+                eos_lp[i] = float(logp[i, tok])
+                continue
+            words[i].append(tok)
+            lps[i].append(float(logp[i, tok]))
+            atts[i].append(att[i, : states[i].shape[0]].numpy().copy())
+        if bool(finished.all()):
+            break
+        inp = nxt[:, None]
+    return [_description(vocab, words[i], lps[i], atts[i], states[i].shape[0], eos_lp[i]) for i in range(b)]
+
+
+def _description(vocab, ids, lps, atts, t, eos_lp) -> Description:
+    return Description(words=[vocab.itos[j] for j in ids], token_ids=list(ids), log_probs=np.asarray(lps, np.float32),
+                       route_attention=np.asarray(atts, np.float32).reshape(len(ids), t), eos_log_prob=eos_lp)
+
+
+@torch.no_grad()
+def beam_search(model, vocab, states: torch.Tensor, beam_size: int = 3, max_len: int | None = None,
+                length_penalty: float = 1.0) -> Description:
+    """Beam search for one route (T, d); hypotheses ranked by sum log q / length**length_penalty."""
+    cfg = model.config
+    max_len = min(max_len or cfg.max_words - 1, cfg.max_words - 1)
+    route, mask = _pad_routes([states])
+    enc = model.encode_route(route, mask)
+    k = beam_size
+    hidden, rmask = enc.hidden.expand(k, -1, -1), enc.mask.expand(k, -1)
+    inp = torch.full((k, 1), cfg.bos_id, dtype=torch.long)
+    scores = torch.zeros(k)
+    scores[1:] = float("-inf")          # all beams start identical: keep one
+    seqs: list[list[int]] = [[] for _ in range(k)]
+    lps: list[list[float]] = [[] for _ in range(k)]
+    atts: list[list[np.ndarray]] = [[] for _ in range(k)]
+    finished: list[tuple[float, list[int], list[float], list[np.ndarray], float]] = []
+    cache = None
+    t = states.shape[0]
+    for _ in range(max_len):
+        out = model.decode_words(inp, hidden, rmask, cache=cache, return_attention=True)
+        logp = _word_log_probs(out.logits[:, -1], cfg)
+        att = _route_attention(out.attentions, cfg.n_language_decoder_layers)
+        total = (scores[:, None] + logp).reshape(-1)
+        top = torch.topk(total, 2 * k)
+        new_rows, new_tok, new_scores = [], [], []
+        for val, flat in zip(top.values.tolist(), top.indices.tolist()):
+            if val == float("-inf"):
+                break
+            row, tok = divmod(flat, logp.shape[-1])
+            if tok == cfg.eos_id:
+                n = max(len(seqs[row]), 1)
+                finished.append((val / n ** length_penalty, seqs[row], lps[row], atts[row], float(logp[row, tok])))
+                continue
+            new_rows.append(row)
+            new_tok.append(tok)
+            new_scores.append(val)
+            if len(new_rows) == k:
+                break
+        best_done = max((f[0] for f in finished), default=float("-inf"))
+        if not new_rows or (len(finished) >= k and
+                            max(new_scores) / (len(seqs[0]) + 1) ** length_penalty < best_done):
+            break
+        index = torch.tensor(new_rows)
+        seqs = [seqs[r] + [tk] for r, tk in zip(new_rows, new_tok)]
+        lps = [lps[r] + [float(logp[r, tk])] for r, tk in zip(new_rows, new_tok)]
+        atts = [atts[r] + [att[r, :t].numpy().copy()] for r in new_rows]
+        scores = torch.tensor(new_scores)
+        cache = out.cache.reorder(index)
+        inp = torch.tensor(new_tok)[:, None]
+        if len(new_rows) < k:      # keep the beam width constant by padding with dead hypotheses
+            pad = k - len(new_rows)
+            cache = cache.reorder(torch.cat([torch.arange(len(new_rows)), torch.zeros(pad, dtype=torch.long)]))
+            inp = torch.cat([inp, inp[:1].expand(pad, 1)])
+            scores = torch.cat([scores, torch.full((pad,), float("-inf"))])
+            seqs += [seqs[0]] * pad
+            lps += [lps[0]] * pad
+            atts += [atts[0]] * pad
+    if not finished:   # ran out of length: take the best open hypothesis
+        i = int(scores.argmax())
+        return _description(vocab, seqs[i], lps[i], atts[i], t, None)
+    _, ids, lp, at, eos = max(finished, key=lambda f: f[0])
+    return _description(vocab, ids, lp, at, t, eos)

@@ -1,0 +1,228 @@
+"""Instruction following: a steppable, batched rollout of LANA's route side (E^l, E^r, D^r, F^r).
+
+`FollowRollout` advances B agents one action at a time; between steps its state (positions,
+headings, trajectories, route states r_1..r_t) can be inspected and the route so far described.
+At step t the model scores the candidate tokens of O_t and STOP given x̄ and [r_1..r_{t-1}, O_t];
+after the action a_t, r_t = a_t + cross_att(a_t, O_t) is computed once and kept.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+
+from ..data.episodes import Episode
+from ..world.world import World
+from .observation import N_VIEWS, Observation, ObservationBatch, collate, observe
+
+__all__ = ["StepOutput", "FollowResult", "FollowRollout", "STOP", "teacher_actions", "action_targets"]
+
+STOP = "STOP"
+
+
+@dataclass
+class StepOutput:
+    """One agent's decision at step t (0-based): probabilities over its candidates then STOP."""
+
+    t: int
+    viewpoint: str
+    heading: float
+    elevation: float
+    candidates: list[str]            # candidate viewpoints, in token order (tokens 36..)
+    candidate_views: list[int]       # nearest panorama view of each candidate
+    logits: np.ndarray               # (n_candidates + 1,), STOP last
+    probs: np.ndarray                # (n_candidates + 1,)
+    chosen: int                      # index into candidates, n_candidates = STOP
+    entropy: float                   # of probs, nats
+    attentions: dict[str, np.ndarray] | None = None   # name -> (heads, Lq, Lk) for this agent
+
+    @property
+    def stop_prob(self) -> float:
+        return float(self.probs[-1])
+
+    @property
+    def chosen_viewpoint(self) -> str | None:
+        return None if self.chosen == len(self.candidates) else self.candidates[self.chosen]
+
+
+@dataclass
+class FollowResult:
+    episode: Episode
+    trajectory: list[list]           # [[viewpoint, heading, elevation], ...] (R2R submission format)
+    steps: list[StepOutput] = field(default_factory=list)
+    stopped: bool = True             # False when the action budget ran out
+
+    @property
+    def path(self) -> list[str]:
+        return [p[0] for p in self.trajectory]
+
+    def to_submission(self) -> dict:
+        return {"instr_id": self.episode.instr_id, "trajectory": self.trajectory}
+
+
+class FollowRollout:
+    """B agents following B instructions, one action per `step()`.
+
+    `policy` picks actions from the masked logits (B, K+1): "greedy", "sample", or a callable
+    (logits, rollout) -> token indices (B,) (the index K means STOP). Gradients flow when enabled
+    by the caller (training); `keep_steps` builds per-step records (explanations, evaluation).
+    """
+
+    def __init__(self, model, vocab, world: World, episodes: Sequence[Episode], max_actions: int = 15,
+                 policy: str | Callable = "greedy", generator: torch.Generator | None = None,
+                 return_attention: bool = False, keep_steps: bool = True) -> None:
+        self.model, self.vocab, self.world = model, vocab, world
+        self.episodes = list(episodes)
+        self.max_actions = max_actions
+        self.policy = policy
+        self.generator = generator
+        self.return_attention = return_attention
+        self.keep_steps = keep_steps
+        b = len(self.episodes)
+        self.t = 0
+        self.viewpoints = [e.path[0] for e in self.episodes]
+        self.headings = [float(e.heading) for e in self.episodes]
+        self.elevations = [0.0] * b
+        self.done = [False] * b
+        self.stopped = [False] * b
+        self.trajectories = [[[e.path[0], float(e.heading), 0.0]] for e in self.episodes]
+        self.steps: list[list[StepOutput]] = [[] for _ in range(b)]
+        self.route_states: list[list[torch.Tensor]] = [[] for _ in range(b)]   # r_t per agent, (d,)
+        cfg = model.config
+        max_len = cfg.max_words
+        ids = [vocab.encode(e.instruction, max_len=max_len) or [vocab.unk_id] for e in self.episodes]
+        length = max(len(x) for x in ids)
+        tokens = torch.full((b, length), cfg.pad_id, dtype=torch.long)
+        for i, x in enumerate(ids):
+            tokens[i, : len(x)] = torch.tensor(x)
+        self.instruction_tokens = tokens
+        enc = model.encode_instruction(tokens, return_attention=return_attention)
+        self.instruction = enc.hidden
+        self.instruction_mask = enc.mask
+        self.instruction_attentions = enc.attentions
+        self._history = torch.zeros(b, 0, cfg.d_model)
+        self.last_logits: torch.Tensor | None = None
+        self.last_batch: ObservationBatch | None = None
+
+    # ------------------------------------------------------------------ state
+    @property
+    def finished(self) -> bool:
+        return all(self.done)
+
+    def observe(self) -> list[Observation]:
+        return [observe(self.world, e.scan, vp, h, el)
+                for e, vp, h, el in zip(self.episodes, self.viewpoints, self.headings, self.elevations)]
+
+    def route_so_far(self, i: int) -> torch.Tensor:
+        """r_1..r_t of agent i as a (t, d) tensor."""
+        states = self.route_states[i]
+        return torch.stack(states) if states else torch.zeros(0, self.model.config.d_model)
+
+    # ------------------------------------------------------------------- step
+    def _choose(self, logits: torch.Tensor) -> torch.Tensor:
+        if callable(self.policy):
+            return self.policy(logits, self)
+        if self.policy == "greedy":
+            return logits.argmax(-1)
+        if self.policy == "sample":
+            probs = torch.softmax(logits.detach().float(), -1)
+            return torch.multinomial(probs, 1, generator=self.generator).squeeze(-1)
+        raise ValueError(f"unknown policy {self.policy!r}")
+
+    def step(self) -> torch.Tensor:
+        """Advance every unfinished agent by one action; returns the logits (B, K+1) of this step."""
+        model = self.model
+        b = len(self.episodes)
+        obs = self.observe()
+        batch = collate(obs)
+        t = self.t
+        step = torch.full((b,), t, dtype=torch.long)
+        tokens = model.embed_observation(batch.features, batch.angles, step)
+        hist_mask = torch.ones(b, self._history.shape[1], dtype=torch.bool)
+        out = model.follow_step(self.instruction, self.instruction_mask, self._history, hist_mask, tokens,
+                                batch.obs_mask, batch.candidate_mask, return_attention=self.return_attention)
+        logits = out.logits
+        k = tokens.shape[1]
+        if t >= self.max_actions:      # the action budget is spent: only STOP remains
+            forced = torch.full((b, k + 1), float("-inf"))
+            forced[:, k] = 0.0
+            logits = logits + forced
+        self.current_observations = obs
+        choice = self._choose(logits)
+        # r_t for every agent (finished ones get STOP states that are never used)
+        act_feat = torch.zeros(b, batch.features.shape[-1])
+        act_angle = torch.zeros(b, 4)
+        is_move = choice < k
+        if bool(is_move.any()):
+            rows = torch.nonzero(is_move).squeeze(-1)
+            act_feat[rows] = batch.features[rows, choice[rows]]
+            act_angle[rows] = batch.angles[rows, choice[rows]]
+        rs = model.route_state(act_feat, act_angle, step, tokens, batch.obs_mask).state
+        self._history = torch.cat([self._history, rs[:, None]], dim=1)
+        for i, o in enumerate(obs):
+            if self.done[i]:
+                continue
+            c = int(choice[i])
+            n_cand = len(o.candidates)
+            self.route_states[i].append(rs[i])
+            if self.keep_steps:
+                self.steps[i].append(self._record(i, o, out, logits, c, k))
+            if c >= N_VIEWS + n_cand or c == k:
+                self.done[i] = True
+                self.stopped[i] = t < self.max_actions
+            else:
+                cand = o.candidates[c - N_VIEWS]
+                self.viewpoints[i] = cand.viewpoint
+                self.headings[i] = cand.abs_heading
+                self.elevations[i] = 0.0
+                self.trajectories[i].append([cand.viewpoint, cand.abs_heading, 0.0])
+        self.t += 1
+        self.last_logits, self.last_batch = logits, batch
+        return logits
+
+    def _record(self, i: int, o: Observation, out, logits: torch.Tensor, c: int, k: int) -> StepOutput:
+        n_cand = len(o.candidates)
+        row = logits[i].detach()
+        sel = torch.cat([row[N_VIEWS:N_VIEWS + n_cand], row[k:k + 1]])
+        probs = torch.softmax(sel, -1)
+        p = probs[probs > 0]
+        entropy = float(-(p * p.log()).sum())
+        chosen = n_cand if c == k else c - N_VIEWS
+        att = None
+        if out.attentions is not None:
+            att = {name: a[i].detach().numpy() for name, a in out.attentions.items()}
+        return StepOutput(t=self.t, viewpoint=o.panorama.viewpoint, heading=o.panorama.heading,
+                          elevation=o.panorama.elevation, candidates=[x.viewpoint for x in o.candidates],
+                          candidate_views=[x.view_index for x in o.candidates], logits=sel.numpy().copy(),
+                          probs=probs.numpy().copy(), chosen=chosen, entropy=entropy, attentions=att)
+
+    def run(self) -> list[FollowResult]:
+        while not self.finished:
+            self.step()
+        return self.results()
+
+    def results(self) -> list[FollowResult]:
+        return [FollowResult(e, self.trajectories[i], self.steps[i], self.stopped[i])
+                for i, e in enumerate(self.episodes)]
+
+
+def teacher_actions(world: World, rollout: FollowRollout) -> list[str]:
+    """The expert's next viewpoint for each agent: first step of the shortest path to the goal (STOP at it)."""
+    out = []
+    for e, vp in zip(rollout.episodes, rollout.viewpoints):
+        if vp == e.goal:
+            out.append(STOP)
+        else:
+            out.append(world.graph(e.scan).shortest_path(vp, e.goal)[1])
+    return out
+
+
+def action_targets(obs: Sequence[Observation], targets: Sequence[str], k: int) -> torch.Tensor:
+    """Token indices (B,) of target viewpoints in O_t (STOP -> k)."""
+    idx = []
+    for o, tgt in zip(obs, targets):
+        idx.append(k if tgt == STOP else o.token_of(tgt))
+    return torch.tensor(idx, dtype=torch.long)
+
