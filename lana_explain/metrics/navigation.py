@@ -2,9 +2,11 @@
 
 Definitions come from Anderson et al. 2018 (NE, SR, OSR, SPL, TL), Ilharco et al. 2019 (nDTW, SDTW) and
 Jain et al. 2019 (CLS). Where implementations in the wild disagree, the default here is the choice made by
-the LANA-VLN evaluator (wxh1996/LANA-VLN, ``finetune_src/r2r/env.py`` ``R2RBatch._eval_item`` and
-``r2r/eval_utils.py`` ``cal_dtw`` / ``cal_cls``), which LANA inherits from HAMT / VLN-DUET. LANA runs that
-same evaluator for R2R *and* R4R (``main.py`` builds ``R2RBatch`` for ``--dataset r4r``). The conventions:
+the LANA-VLN evaluator (wxh1996/LANA-VLN, ``finetune_src/r2r/env.py`` ``R2RBatch._eval_item``, which
+imports ``cal_dtw`` / ``cal_cls`` from ``r2r/eval_utils.py``; that file descends from HAMT / VLN-DUET,
+whose ``cal_dtw`` / ``cal_cls`` are Google's reference ``dtw.py`` / ``cls.py`` rewritten over a
+shortest-distance table). LANA runs that same evaluator for R2R *and* R4R: ``main.py`` builds
+``R2RBatch`` for ``--dataset r4r``. The conventions:
 
 1. **Distances are geodesic.** Every distance, including the length of a trajectory or of the reference
    path, is the shortest-path distance along navigable edges (LANA: ``shortest_distances[a][b]`` from
