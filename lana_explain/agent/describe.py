@@ -19,7 +19,7 @@ from ..data.vocab import detokenize
 from ..world.world import World
 from .observation import N_VIEWS, Observation, collate, observe
 
-__all__ = ["Description", "path_observations", "route_states", "describe_states", "beam_search"]
+__all__ = ["Description", "path_observations", "route_states", "routes_states", "describe_states", "beam_search"]
 
 
 @dataclass
@@ -57,20 +57,30 @@ def path_observations(world: World, scan: str, path: Sequence[str], heading: flo
     return obs, actions
 
 
-def route_states(model, observations: Sequence[Observation], actions: Sequence[int]) -> torch.Tensor:
-    """r_1..r_T (T, d) for one route, all steps in one batch; action -1 is STOP (zero feature/angle)."""
-    batch = collate(observations)
-    t = len(observations)
-    step = torch.arange(t)
+def routes_states(model, routes: Sequence[tuple[Sequence[Observation], Sequence[int]]]) -> list[torch.Tensor]:
+    """r_1..r_T for several routes at once: every step of every route in one batch.
+
+    Each route is (observations, actions) from `path_observations`; action -1 is STOP (zero
+    feature and angle). Returns one (T_i, d) tensor per route.
+    """
+    obs = [o for r in routes for o in r[0]]
+    acts = torch.tensor([a for r in routes for a in r[1]], dtype=torch.long)
+    step = torch.cat([torch.arange(len(r[0])) for r in routes])
+    batch = collate(obs)
     tokens = model.embed_observation(batch.features, batch.angles, step)
-    act = torch.tensor(actions)
-    feat = torch.zeros(t, batch.features.shape[-1])
-    angle = torch.zeros(t, 4)
-    moves = act >= 0
-    rows = torch.nonzero(moves).squeeze(-1)
-    feat[rows] = batch.features[rows, act[rows]]
-    angle[rows] = batch.angles[rows, act[rows]]
-    return model.route_state(feat, angle, step, tokens, batch.obs_mask).state
+    n = len(obs)
+    feat = torch.zeros(n, batch.features.shape[-1])
+    angle = torch.zeros(n, 4)
+    rows = torch.nonzero(acts >= 0).squeeze(-1)
+    feat[rows] = batch.features[rows, acts[rows]]
+    angle[rows] = batch.angles[rows, acts[rows]]
+    states = model.route_state(feat, angle, step, tokens, batch.obs_mask).state
+    return list(torch.split(states, [len(r[0]) for r in routes]))
+
+
+def route_states(model, observations: Sequence[Observation], actions: Sequence[int]) -> torch.Tensor:
+    """r_1..r_T (T, d) of one route."""
+    return routes_states(model, [(observations, actions)])[0]
 
 
 def _pad_routes(states: Sequence[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
