@@ -1,0 +1,34 @@
+"""The README's two set-up commands are the ones CI runs and the package provides."""
+from __future__ import annotations
+
+import re
+
+from conftest import REPO
+
+
+def _readme_commands() -> list[str]:
+    text = (REPO / "README.md").read_text()
+    block = re.search(r"## Set-up: two commands\n(.*?)\n## ", text, re.S).group(1)
+    return re.findall(r"```bash\n(.+?)\n```", block)
+
+
+def test_readme_has_exactly_two_setup_commands():
+    cmds = _readme_commands()
+    assert len(cmds) == 2
+    assert cmds[0].endswith(".venv/bin/lana-explain demo")
+    assert cmds[1].endswith(".venv/bin/python -m pytest -q")
+    for c in cmds:
+        assert "pip install -q -r environment.txt -e ." in c and "python3 -m venv .venv" in c
+
+
+def test_ci_runs_the_readme_test_command_verbatim():
+    ci = (REPO / ".ci" / "run").read_text().splitlines()
+    assert _readme_commands()[1] in ci
+
+
+def test_torch_is_pinned_exactly():
+    env = (REPO / "environment.txt").read_text().splitlines()
+    assert "torch==2.13.0" in env
+    pins = [line for line in env if line and not line.startswith("#")]
+    assert all("==" in p for p in pins), [p for p in pins if "==" not in p]
+    assert '"torch==2.13.0"' in (REPO / "pyproject.toml").read_text()
