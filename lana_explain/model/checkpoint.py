@@ -1,0 +1,208 @@
+"""Checkpoint I/O: a directory holding
+
+    model.safetensors   the weights (safetensors: loading never unpickles code)
+    config.json         LanaConfig.to_dict()
+    vocab.json          Vocabulary.to_dict()
+    metadata.json       the caller's free dict (recipe, world, seed, training steps, metrics, ...) plus
+                        "package_version" (if the caller gave none) and "weights_sha256" (always written)
+
+Saving writes into a temporary sibling directory and renames it into place, so a failure leaves
+nothing half-written. Loading checks everything and raises CheckpointError naming the file, the field
+or the tensor that differs.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping, Optional
+
+import torch
+
+from ..errors import CheckpointError, ConfigError, DataError
+from ..data.vocab import Vocabulary
+from .lana import LanaConfig, LanaModel
+
+__all__ = ["save_checkpoint", "load_checkpoint", "checkpoint_digest", "read_config",
+           "WEIGHTS_FILE", "CONFIG_FILE", "VOCAB_FILE", "METADATA_FILE"]
+
+WEIGHTS_FILE, CONFIG_FILE, VOCAB_FILE, METADATA_FILE = "model.safetensors", "config.json", "vocab.json", "metadata.json"
+_FILES = (WEIGHTS_FILE, CONFIG_FILE, VOCAB_FILE, METADATA_FILE)
+
+
+def _package_version() -> str:
+    from .. import __version__
+
+    return __version__
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _write_json(path: Path, obj: Any, what: str) -> None:
+    try:
+        text = json.dumps(obj, indent=2, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{what} is not JSON-serializable: {exc}") from None
+    with open(path, "w") as f:
+        f.write(text + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def save_checkpoint(path: str | os.PathLike, model: LanaModel, vocab: Vocabulary,
+                    metadata: Optional[Mapping[str, Any]] = None, overwrite: bool = False) -> Path:
+    """Write ``model`` (its config and weights), ``vocab`` and ``metadata`` to the directory ``path``.
+
+    Atomic: files go to a temporary sibling directory renamed into place at the end; on any failure
+    that directory is removed and ``path`` is untouched. An existing ``path`` is refused unless
+    ``overwrite=True``. Returns the path.
+    """
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    if not isinstance(model, LanaModel):
+        raise CheckpointError(f"{path}: expected a LanaModel, got {type(model).__name__}")
+    config = model.config
+    if config.vocab_size != len(vocab):
+        raise CheckpointError(f"{path}: config field 'vocab_size' ({config.vocab_size}) differs from the "
+                              f"vocabulary's size ({len(vocab)})")
+    if path.exists() and not overwrite:
+        raise CheckpointError(f"{path}: already exists (pass overwrite=True to replace it)")
+    meta = dict(metadata or {})
+    meta.setdefault("package_version", _package_version())
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    old: Optional[Path] = None
+    try:
+        state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
+        save_file(state, str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
+        meta["weights_sha256"] = _sha256(tmp / WEIGHTS_FILE)
+        _write_json(tmp / CONFIG_FILE, config.to_dict(), "config")
+        _write_json(tmp / VOCAB_FILE, vocab.to_dict(), "vocabulary")
+        _write_json(tmp / METADATA_FILE, meta, "metadata")
+        if path.exists():
+            old = path.with_name(f".{path.name}.{os.getpid()}.old")
+            os.replace(path, old)
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None and old.exists() and not path.exists():
+            os.replace(old, path)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+    return path
+
+
+def _read_json(path: Path) -> Any:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: missing file {path.name}")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{path}: malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    except UnicodeDecodeError as exc:
+        raise CheckpointError(f"{path}: not UTF-8 text ({exc.reason})") from None
+
+
+def read_config(path: str | os.PathLike) -> LanaConfig:
+    """The LanaConfig of the checkpoint directory ``path`` (without loading weights)."""
+    path = Path(path)
+    if not path.is_dir():
+        raise CheckpointError(f"{path}: checkpoint directory not found")
+    file = path / CONFIG_FILE
+    try:
+        return LanaConfig.from_dict(_read_json(file), source=str(file))
+    except ConfigError as exc:
+        raise CheckpointError(str(exc)) from None
+
+
+def checkpoint_digest(path: str | os.PathLike) -> str:
+    """sha256 (hex) of the checkpoint's model.safetensors: identifies the weights."""
+    file = Path(path) / WEIGHTS_FILE
+    if not file.is_file():
+        raise CheckpointError(f"{file}: missing file {WEIGHTS_FILE}")
+    return _sha256(file)
+
+
+def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
+                    verify_digest: bool = True) -> tuple[LanaModel, Vocabulary, dict]:
+    """Load a checkpoint directory: returns (model in eval mode, vocabulary, metadata dict).
+
+    Raises CheckpointError naming what is wrong: a missing file, malformed JSON (file, line / field),
+    a config whose vocab_size differs from the vocabulary, missing or unexpected tensors, a tensor
+    whose shape differs from the configured model's, or weights whose sha256 differs from
+    metadata.json's "weights_sha256" (when ``verify_digest``).
+    """
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    path = Path(path)
+    if not path.is_dir():
+        raise CheckpointError(f"{path}: checkpoint directory not found")
+    for name in _FILES:
+        if not (path / name).is_file():
+            raise CheckpointError(f"{path / name}: missing file {name}")
+
+    config = read_config(path)
+    vocab_file = path / VOCAB_FILE
+    try:
+        vocab = Vocabulary.from_dict(_read_json(vocab_file), source=str(vocab_file))
+    except DataError as exc:
+        raise CheckpointError(str(exc)) from None
+    if config.vocab_size != len(vocab):
+        raise CheckpointError(f"{path / CONFIG_FILE}: field 'vocab_size' ({config.vocab_size}) differs from "
+                              f"{VOCAB_FILE}'s {len(vocab)} words")
+    meta_file = path / METADATA_FILE
+    metadata = _read_json(meta_file)
+    if not isinstance(metadata, dict):
+        raise CheckpointError(f"{meta_file}: expected a JSON object, got {type(metadata).__name__}")
+
+    weights_file = path / WEIGHTS_FILE
+    expected = metadata.get("weights_sha256")
+    if verify_digest and expected is not None:
+        actual = _sha256(weights_file)
+        if actual != expected:
+            raise CheckpointError(f"{weights_file}: sha256 {actual} differs from {METADATA_FILE} field "
+                                  f"'weights_sha256' ({expected})")
+    try:
+        state = load_file(str(weights_file), device="cpu")
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise CheckpointError(f"{weights_file}: unreadable safetensors file: {exc}") from None
+
+    with torch.device("meta"):
+        model = LanaModel(config)
+    reference = model.state_dict()
+    missing = sorted(set(reference) - set(state))
+    unexpected = sorted(set(state) - set(reference))
+    if missing:
+        raise CheckpointError(f"{weights_file}: missing tensor(s) {', '.join(missing[:5])}"
+                              + (f" and {len(missing) - 5} more" if len(missing) > 5 else ""))
+    if unexpected:
+        raise CheckpointError(f"{weights_file}: unexpected tensor(s) {', '.join(unexpected[:5])}"
+                              + (f" and {len(unexpected) - 5} more" if len(unexpected) > 5 else ""))
+    for name, ref in reference.items():
+        tensor = state[name]
+        if tuple(tensor.shape) != tuple(ref.shape):
+            raise CheckpointError(f"{weights_file}: tensor {name!r} has shape {tuple(tensor.shape)}, "
+                                  f"but the model of {CONFIG_FILE} expects {tuple(ref.shape)}")
+        if not tensor.dtype.is_floating_point:
+            raise CheckpointError(f"{weights_file}: tensor {name!r} has dtype {tensor.dtype}, expected {ref.dtype}")
+        if tensor.dtype != ref.dtype:
+            state[name] = tensor.to(ref.dtype)
+
+    # The model was built on the meta device (no wasted initialisation); assign the loaded tensors.
+    model.load_state_dict(state, strict=True, assign=True)
+    model.to(device)
+    model.eval()
+    return model, vocab, metadata

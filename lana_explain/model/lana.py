@@ -1,0 +1,706 @@
+"""The LANA network (Wang et al., "LANA: A Language-Capable Navigator for Instruction Following and
+Generation", CVPR 2023, §3.1) in one readable file.
+
+One model instance does both tasks with shared weights:
+
+- instruction following:  x̄ = E^l(X)  (bidirectional);  [r̄_{1:t-1}, Ō_t] = E^r([r_1..r_{t-1}, O_t, STOP]);
+  D^r(· → x̄);  p_t = softmax(F^r(Ō_t, STOP))
+- instruction generation: r̄ = E^r([r_1..r_T]);  E^l(words, causal);  D^l(· → r̄, causal);
+  q_l = softmax(F^l(·))
+
+Symbols (as in the paper):
+    v_{t,k}   view feature of view k at step t (D_v);    θ_{t,k}  (cos h, sin h, cos e, sin e)
+    F^v, F^θ  view / angle projections;                τ^t step embedding; τ^O, τ^A type embeddings
+    o_{t,k} = F^v(v_{t,k}) + F^θ(θ_{t,k}) + τ^t + τ^O          observation token, O_t = {o_{t,k}}_k
+    a_t     = F^v(v_{t,a_t}) + F^θ(θ_{t,a_t}) + τ^t + τ^A      action token
+    r_t     = a_t + cross_att(a_t, O_t)                         action-attentive route state
+
+Conventions:
+- Every mask is boolean with True = "real token, may be attended to".
+- Layers are pre-LN (LayerNorm before each attention / FFN, one final LayerNorm per stack): it trains
+  stably from scratch on small data without learning-rate warm-up tricks.
+- Attention is computed with an explicit softmax; with ``return_attention=True`` every forward also
+  returns ``attentions: dict[name, Tensor (B, heads, Lq, Lk)]`` (after masking and softmax; masked
+  keys are exactly 0). The computation is the same with the switch on or off, so outputs are
+  bit-identical. Attention is collected into a dict that lives for one call: there are no hooks.
+- Stacks (``language_encoder``, ``route_encoder``, ...) return plain tensors from ``forward`` so that
+  Captum layer methods can attach to them; the model's methods take embeddings as inputs
+  (``word_embeds``, ``view_embeds``) for attribution without surgery.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Mapping, Optional
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from torch import Tensor
+
+from ..errors import ConfigError
+
+__all__ = [
+    "LanaConfig", "LanaModel", "EncoderOutput", "RouteStateOutput", "ActionOutput", "WordOutput",
+    "WordCache", "GenerationOutput", "count_parameters", "word_loss", "action_loss",
+]
+
+CONFIG_FORMAT = "lana_explain.config/1"
+OBSERVATION_TYPE, ACTION_TYPE = 0, 1  # rows of type_embedding: τ^O, τ^A
+
+Attentions = dict[str, Tensor]
+KV = tuple[Tensor, Tensor]
+
+
+# ----------------------------------------------------------------------------------------------------
+# Configuration
+# ----------------------------------------------------------------------------------------------------
+
+@dataclass
+class LanaConfig:
+    """Sizes of a LANA network. ``paper()`` is §3.1's model, ``tiny()`` trains on a laptop CPU."""
+
+    vocab_size: int
+    view_dim: int = 512          # D_v
+    angle_dim: int = 4           # (cos h, sin h, cos e, sin e)
+    d_model: int = 768           # d
+    n_heads: int = 12
+    n_language_encoder_layers: int = 9   # E^l
+    n_route_encoder_layers: int = 1      # E^r (self-attention layers after the route-state cross-attention)
+    n_route_decoder_layers: int = 4      # D^r
+    n_language_decoder_layers: int = 4   # D^l
+    d_ff: int = 3072
+    max_words: int = 80          # positions of the word embedding (instruction length incl. BOS/EOS)
+    max_steps: int = 16          # step embedding τ^t covers t = 0..max_steps-1 (later steps saturate)
+    dropout: float = 0.1         # on embeddings and residual branches
+    attention_dropout: float = 0.0   # on attention weights (off by default: costly on CPU, little gain)
+    pad_id: int = 0
+    bos_id: int = 2
+    eos_id: int = 3
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in ("dropout", "attention_dropout"):
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
+                    raise ConfigError(f"LanaConfig field {f.name!r} must be a number in [0, 1), got {value!r}")
+                continue
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"LanaConfig field {f.name!r} must be an integer, got {value!r}")
+            minimum = 0 if f.name.endswith("_id") else 1
+            if value < minimum:
+                raise ConfigError(f"LanaConfig field {f.name!r} must be >= {minimum}, got {value}")
+        if self.d_model % self.n_heads:
+            raise ConfigError(f"LanaConfig field 'd_model' ({self.d_model}) must be divisible by "
+                              f"'n_heads' ({self.n_heads})")
+        for name in ("pad_id", "bos_id", "eos_id"):
+            if getattr(self, name) >= self.vocab_size:
+                raise ConfigError(f"LanaConfig field {name!r} ({getattr(self, name)}) must be < "
+                                  f"vocab_size ({self.vocab_size})")
+        if len({self.pad_id, self.bos_id, self.eos_id}) != 3:
+            raise ConfigError("LanaConfig fields 'pad_id', 'bos_id', 'eos_id' must be distinct")
+
+    @classmethod
+    def paper(cls, vocab_size: int, view_dim: int = 512, **overrides: Any) -> "LanaConfig":
+        """§3.1: d=768, 12 heads, E^l 9 layers, E^r 1, D^r 4, D^l 4, FFN 3072 (≈ LANA_mt's 143 M)."""
+        return cls(vocab_size=vocab_size, view_dim=view_dim, **overrides)
+
+    @classmethod
+    def tiny(cls, vocab_size: int, view_dim: int = 512, **overrides: Any) -> "LanaConfig":
+        """A CPU-trainable LANA: d=128, 4 heads, E^l 2, E^r 1, D^r 2, D^l 2, FFN 512 (≈ 1.5 M + vocab).
+
+        Same topology as the paper (every attention kind present, so explanations look the same), but
+        ~100x fewer parameters: toy-house instructions use a vocabulary of a few hundred words and
+        ~10k instructions, which a 1-2 M parameter model fits without over-fitting, and one
+        training step of a batch of 32 episodes costs tens of milliseconds on 2 CPU cores.
+        """
+        base = dict(d_model=128, n_heads=4, n_language_encoder_layers=2, n_route_encoder_layers=1,
+                    n_route_decoder_layers=2, n_language_decoder_layers=2, d_ff=512, dropout=0.1)
+        base.update(overrides)
+        return cls(vocab_size=vocab_size, view_dim=view_dim, **base)
+
+    def to_dict(self) -> dict:
+        return {"format": CONFIG_FORMAT, **asdict(self)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], source: str = "config") -> "LanaConfig":
+        """Inverse of ``to_dict``; raises ConfigError naming ``source`` and the offending field."""
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"{source}: expected a JSON object, got {type(d).__name__}")
+        d = dict(d)
+        fmt = d.pop("format", CONFIG_FORMAT)
+        if fmt != CONFIG_FORMAT:
+            raise ConfigError(f"{source}: field 'format' is {fmt!r}, expected {CONFIG_FORMAT!r}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"{source}: unknown field {unknown[0]!r}")
+        if "vocab_size" not in d:
+            raise ConfigError(f"{source}: missing field 'vocab_size'")
+        try:
+            return cls(**d)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+
+
+# ----------------------------------------------------------------------------------------------------
+# Outputs
+# ----------------------------------------------------------------------------------------------------
+
+@dataclass
+class EncoderOutput:
+    """x̄ (from E^l) or r̄ (from E^r): hidden (B, L, d), mask (B, L) bool."""
+
+    hidden: Tensor
+    mask: Tensor
+    attentions: Optional[Attentions] = None
+
+
+@dataclass
+class RouteStateOutput:
+    """r_t = a_t + cross_att(a_t, O_t): state (B, d)."""
+
+    state: Tensor
+    attentions: Optional[Attentions] = None
+
+
+@dataclass
+class ActionOutput:
+    """One following step: logits (B, K+1) over O_t's tokens then STOP (last); non-candidates -inf.
+
+    hidden (B, K+1, d) is D^r's output for Ō_t and STOP (what F^r scored).
+    """
+
+    logits: Tensor
+    hidden: Tensor
+    attentions: Optional[Attentions] = None
+
+    @property
+    def stop_index(self) -> int:
+        return self.logits.shape[-1] - 1
+
+
+@dataclass
+class WordCache:
+    """Key/value cache of one generation: E^l's and D^l's causal self-attention, D^l's cross K/V over r̄.
+
+    Each list has one (key, value) pair per layer, tensors (B, heads, length, d_head); the cross K/V
+    cover r̄ (B, heads, T, d_head) and are computed once.
+    """
+
+    encoder: list[KV]
+    decoder_self: list[KV]
+    decoder_cross: list[KV]
+    route_mask: Tensor
+    length: int
+
+    def reorder(self, index: Tensor) -> "WordCache":
+        """Select/reorder batch rows (beam search)."""
+        sel = lambda kvs: [(k.index_select(0, index), v.index_select(0, index)) for k, v in kvs]  # noqa: E731
+        return WordCache(sel(self.encoder), sel(self.decoder_self), sel(self.decoder_cross),
+                         self.route_mask.index_select(0, index), self.length)
+
+
+@dataclass
+class WordOutput:
+    """logits (B, L, V) for the next word after each input position, and the cache to continue with."""
+
+    logits: Tensor
+    cache: WordCache
+    hidden: Tensor
+    attentions: Optional[Attentions] = None
+
+
+@dataclass
+class GenerationOutput:
+    """Greedy generation: tokens (B, n) without BOS (PAD after EOS), logits (B, n, V) that chose them."""
+
+    tokens: Tensor
+    logits: Tensor
+
+
+# ----------------------------------------------------------------------------------------------------
+# Building blocks
+# ----------------------------------------------------------------------------------------------------
+
+def _key_mask(mask: Tensor) -> Tensor:
+    """(B, Lk) bool -> (B, 1, 1, Lk), broadcastable over heads and queries."""
+    return mask[:, None, None, :]
+
+
+def _causal_mask(n_query: int, offset: int, device: torch.device) -> Tensor:
+    """(1, 1, Lq, offset+Lq): query i (absolute position offset+i) may see keys j <= offset+i."""
+    keys = torch.arange(offset + n_query, device=device)
+    queries = torch.arange(offset, offset + n_query, device=device)
+    return (keys[None, :] <= queries[:, None])[None, None]
+
+
+class MultiHeadAttention(nn.Module):
+    """Scaled dot-product attention with an explicit softmax, so weights can be returned and
+    gradients (Captum) flow through them. Masked keys get probability exactly 0; a query whose keys
+    are all masked gets an all-zero row (and output = the output projection's bias)."""
+
+    def __init__(self, d_model: int, n_heads: int, dropout: float) -> None:
+        super().__init__()
+        self.n_heads, self.d_head = n_heads, d_model // n_heads
+        self.query = nn.Linear(d_model, d_model)
+        self.key = nn.Linear(d_model, d_model)
+        self.value = nn.Linear(d_model, d_model)
+        self.out = nn.Linear(d_model, d_model)
+        self.dropout = nn.Dropout(dropout)
+
+    def _split(self, x: Tensor) -> Tensor:  # (B, L, d) -> (B, h, L, d_head)
+        b, n, _ = x.shape
+        return x.view(b, n, self.n_heads, self.d_head).transpose(1, 2)
+
+    def project_kv(self, memory: Tensor) -> KV:
+        return self._split(self.key(memory)), self._split(self.value(memory))
+
+    def forward(self, x: Tensor, memory: Optional[Tensor] = None, mask: Optional[Tensor] = None,
+                kv: Optional[KV] = None, past: Optional[KV] = None) -> tuple[Tensor, Tensor, KV]:
+        """x (B, Lq, d) attends to memory (default: x itself) or to precomputed ``kv``; ``past`` K/V are
+        prepended (self-attention cache). Returns output (B, Lq, d), weights (B, h, Lq, Lk), (K, V)."""
+        q = self._split(self.query(x))
+        if kv is None:
+            k, v = self.project_kv(x if memory is None else memory)
+            if past is not None:
+                k, v = torch.cat([past[0], k], dim=2), torch.cat([past[1], v], dim=2)
+        else:
+            k, v = kv
+        scores = (q @ k.transpose(-1, -2)) / math.sqrt(self.d_head)
+        if mask is not None:
+            scores = scores.masked_fill(~mask, torch.finfo(scores.dtype).min)
+        weights = scores.softmax(dim=-1)
+        if mask is not None:
+            weights = weights.masked_fill(~mask, 0.0)
+        out = self.dropout(weights) @ v
+        b, _, n, _ = out.shape
+        out = out.transpose(1, 2).reshape(b, n, self.n_heads * self.d_head)
+        return self.out(out), weights, (k, v)
+
+
+class FeedForward(nn.Sequential):
+    """Linear(d, d_ff) - GELU - Linear(d_ff, d); dropout is applied on the residual branch by the layer."""
+
+    def __init__(self, d_model: int, d_ff: int) -> None:
+        super().__init__(nn.Linear(d_model, d_ff), nn.GELU(), nn.Linear(d_ff, d_model))
+
+
+class EncoderLayer(nn.Module):
+    """Pre-LN Transformer layer: x += self_att(LN x); x += FFN(LN x)."""
+
+    def __init__(self, cfg: LanaConfig) -> None:
+        super().__init__()
+        self.self_norm = nn.LayerNorm(cfg.d_model)
+        self.self_attention = MultiHeadAttention(cfg.d_model, cfg.n_heads, cfg.attention_dropout)
+        self.ffn_norm = nn.LayerNorm(cfg.d_model)
+        self.ffn = FeedForward(cfg.d_model, cfg.d_ff)
+        self.dropout = nn.Dropout(cfg.dropout)
+
+    def forward(self, x: Tensor, mask: Tensor, past: Optional[KV] = None) -> tuple[Tensor, Tensor, KV]:
+        h, weights, kv = self.self_attention(self.self_norm(x), mask=mask, past=past)
+        x = x + self.dropout(h)
+        x = x + self.dropout(self.ffn(self.ffn_norm(x)))
+        return x, weights, kv
+
+
+class DecoderLayer(nn.Module):
+    """Pre-LN decoder layer as in §3.1: x += cross_att(LN x → memory); x += self_att(LN x); x += FFN."""
+
+    def __init__(self, cfg: LanaConfig) -> None:
+        super().__init__()
+        self.cross_norm = nn.LayerNorm(cfg.d_model)
+        self.cross_attention = MultiHeadAttention(cfg.d_model, cfg.n_heads, cfg.attention_dropout)
+        self.self_norm = nn.LayerNorm(cfg.d_model)
+        self.self_attention = MultiHeadAttention(cfg.d_model, cfg.n_heads, cfg.attention_dropout)
+        self.ffn_norm = nn.LayerNorm(cfg.d_model)
+        self.ffn = FeedForward(cfg.d_model, cfg.d_ff)
+        self.dropout = nn.Dropout(cfg.dropout)
+
+    def forward(self, x: Tensor, memory: Optional[Tensor], memory_mask: Tensor, self_mask: Tensor,
+                past: Optional[KV] = None, memory_kv: Optional[KV] = None
+                ) -> tuple[Tensor, Tensor, Tensor, KV, KV]:
+        h, cross_w, cross_kv = self.cross_attention(self.cross_norm(x), memory=memory, mask=memory_mask,
+                                                    kv=memory_kv)
+        x = x + self.dropout(h)
+        h, self_w, self_kv = self.self_attention(self.self_norm(x), mask=self_mask, past=past)
+        x = x + self.dropout(h)
+        x = x + self.dropout(self.ffn(self.ffn_norm(x)))
+        return x, cross_w, self_w, cross_kv, self_kv
+
+
+class FeatureProjection(nn.Module):
+    """Linear + LayerNorm: F^v over view features (…, D_v) or F^θ over angle features (…, 4)."""
+
+    def __init__(self, in_dim: int, d_model: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(in_dim, d_model)
+        self.norm = nn.LayerNorm(d_model)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.norm(self.linear(x))
+
+
+class LanguageEncoder(nn.Module):
+    """E^l: Transformer encoder over (word + position) embeddings. Bidirectional when encoding an
+    instruction (key-padding mask), causal when generating (future mask, K/V cache)."""
+
+    def __init__(self, cfg: LanaConfig) -> None:
+        super().__init__()
+        self.layers = nn.ModuleList(EncoderLayer(cfg) for _ in range(cfg.n_language_encoder_layers))
+        self.norm = nn.LayerNorm(cfg.d_model)
+
+    def forward(self, x: Tensor, mask: Tensor, past: Optional[list[KV]] = None,
+                presents: Optional[list[KV]] = None, attentions: Optional[Attentions] = None) -> Tensor:
+        for i, layer in enumerate(self.layers):
+            x, w, kv = layer(x, mask, past=None if past is None else past[i])
+            if presents is not None:
+                presents.append(kv)
+            if attentions is not None:
+                attentions[f"language_encoder.{i}.self"] = w
+        return self.norm(x)
+
+
+class RouteEncoder(nn.Module):
+    """E^r: the action-attentive route state r_t = a_t + cross_att(a_t, O_t) (``state``), and
+    self-attention layers (``forward``) over [r_1..r_{t-1}, O_t, STOP] (following) or [r_1..r_T]
+    (describing)."""
+
+    def __init__(self, cfg: LanaConfig) -> None:
+        super().__init__()
+        self.action_norm = nn.LayerNorm(cfg.d_model)
+        self.observation_norm = nn.LayerNorm(cfg.d_model)
+        self.action_attention = MultiHeadAttention(cfg.d_model, cfg.n_heads, cfg.attention_dropout)
+        self.dropout = nn.Dropout(cfg.dropout)
+        self.layers = nn.ModuleList(EncoderLayer(cfg) for _ in range(cfg.n_route_encoder_layers))
+        self.norm = nn.LayerNorm(cfg.d_model)
+
+    def state(self, action: Tensor, obs: Tensor, obs_mask: Tensor,
+              attentions: Optional[Attentions] = None) -> Tensor:
+        """action a_t (B, d), obs O_t (B, K, d), obs_mask (B, K) -> r_t (B, d)."""
+        a = action[:, None, :]
+        h, w, _ = self.action_attention(self.action_norm(a), memory=self.observation_norm(obs),
+                                        mask=_key_mask(obs_mask))
+        if attentions is not None:
+            attentions["route_state.cross"] = w
+        return (a + self.dropout(h))[:, 0]
+
+    def forward(self, x: Tensor, mask: Tensor, attentions: Optional[Attentions] = None) -> Tensor:
+        for i, layer in enumerate(self.layers):
+            x, w, _ = layer(x, mask)
+            if attentions is not None:
+                attentions[f"route_encoder.{i}.self"] = w
+        return self.norm(x)
+
+
+class RouteDecoder(nn.Module):
+    """D^r: blocks of cross_att([r̄, Ō_t] → x̄), self_att, FFN."""
+
+    def __init__(self, cfg: LanaConfig) -> None:
+        super().__init__()
+        self.layers = nn.ModuleList(DecoderLayer(cfg) for _ in range(cfg.n_route_decoder_layers))
+        self.norm = nn.LayerNorm(cfg.d_model)
+
+    def forward(self, x: Tensor, instr: Tensor, instr_mask: Tensor, mask: Tensor,
+                attentions: Optional[Attentions] = None) -> Tensor:
+        for i, layer in enumerate(self.layers):
+            x, cw, sw, _, _ = layer(x, instr, instr_mask, mask)
+            if attentions is not None:
+                attentions[f"route_decoder.{i}.cross"] = cw
+                attentions[f"route_decoder.{i}.self"] = sw
+        return self.norm(x)
+
+
+class LanguageDecoder(nn.Module):
+    """D^l: blocks of cross_att(x̄ → r̄_{1:T}), causal self_att, FFN."""
+
+    def __init__(self, cfg: LanaConfig) -> None:
+        super().__init__()
+        self.layers = nn.ModuleList(DecoderLayer(cfg) for _ in range(cfg.n_language_decoder_layers))
+        self.norm = nn.LayerNorm(cfg.d_model)
+
+    def forward(self, x: Tensor, route: Optional[Tensor], route_mask: Tensor, mask: Tensor,
+                past: Optional[list[KV]] = None, route_kv: Optional[list[KV]] = None,
+                presents: Optional[list[KV]] = None, route_presents: Optional[list[KV]] = None,
+                attentions: Optional[Attentions] = None) -> Tensor:
+        for i, layer in enumerate(self.layers):
+            x, cw, sw, ckv, skv = layer(x, route, route_mask, mask,
+                                        past=None if past is None else past[i],
+                                        memory_kv=None if route_kv is None else route_kv[i])
+            if presents is not None:
+                presents.append(skv)
+            if route_presents is not None:
+                route_presents.append(ckv)
+            if attentions is not None:
+                attentions[f"language_decoder.{i}.cross"] = cw
+                attentions[f"language_decoder.{i}.self"] = sw
+        return self.norm(x)
+
+
+class WordEmbedding(nn.Module):
+    """Token ids (B, L) -> word embeddings (B, L, d), no positions (Captum attaches here)."""
+
+    def __init__(self, vocab_size: int, d_model: int, pad_id: int) -> None:
+        super().__init__()
+        self.embedding = nn.Embedding(vocab_size, d_model, padding_idx=pad_id)
+
+    def forward(self, tokens: Tensor) -> Tensor:
+        return self.embedding(tokens)
+
+
+class TwoLayerHead(nn.Sequential):
+    """F^r / F^l: Linear(d, d) - GELU - Linear(d, out)."""
+
+    def __init__(self, d_model: int, out_dim: int) -> None:
+        super().__init__(nn.Linear(d_model, d_model), nn.GELU(), nn.Linear(d_model, out_dim))
+
+
+# ----------------------------------------------------------------------------------------------------
+# The model
+# ----------------------------------------------------------------------------------------------------
+
+class LanaModel(nn.Module):
+    """LANA (§3.1): E^r, E^l, D^r, D^l with F^v, F^θ, τ^t, τ^{O,A}, F^r, F^l and a learned STOP token.
+
+    Named submodules (Captum layer methods attach to them): ``word_embedding``, ``position_embedding``,
+    ``view_projection`` (F^v), ``angle_projection`` (F^θ), ``step_embedding`` (τ^t), ``type_embedding``
+    (τ^O row 0, τ^A row 1), ``language_encoder``, ``route_encoder``, ``route_decoder``,
+    ``language_decoder``, ``action_head`` (F^r), ``word_head`` (F^l); parameter ``stop_token``.
+    """
+
+    def __init__(self, config: LanaConfig) -> None:
+        super().__init__()
+        self.config = cfg = config
+        d = cfg.d_model
+        self.word_embedding = WordEmbedding(cfg.vocab_size, d, cfg.pad_id)
+        self.position_embedding = nn.Embedding(cfg.max_words, d)
+        self.view_projection = FeatureProjection(cfg.view_dim, d)
+        self.angle_projection = FeatureProjection(cfg.angle_dim, d)
+        self.step_embedding = nn.Embedding(cfg.max_steps, d)
+        self.type_embedding = nn.Embedding(2, d)
+        self.stop_token = nn.Parameter(torch.zeros(d))
+        self.embedding_dropout = nn.Dropout(cfg.dropout)
+        self.language_encoder = LanguageEncoder(cfg)
+        self.route_encoder = RouteEncoder(cfg)
+        self.route_decoder = RouteDecoder(cfg)
+        self.language_decoder = LanguageDecoder(cfg)
+        self.action_head = TwoLayerHead(d, 1)
+        self.word_head = TwoLayerHead(d, cfg.vocab_size)
+        self.apply(self._init_weights)
+        nn.init.normal_(self.stop_token, std=0.02)
+
+    @staticmethod
+    def _init_weights(module: nn.Module) -> None:
+        if isinstance(module, nn.Linear):
+            nn.init.normal_(module.weight, std=0.02)
+            if module.bias is not None:
+                nn.init.zeros_(module.bias)
+        elif isinstance(module, nn.Embedding):
+            nn.init.normal_(module.weight, std=0.02)
+            if module.padding_idx is not None:
+                with torch.no_grad():
+                    module.weight[module.padding_idx].zero_()
+
+    # -- embeddings ------------------------------------------------------------------------------
+
+    def embed_words(self, tokens: Optional[Tensor] = None, word_embeds: Optional[Tensor] = None,
+                    offset: int = 0) -> Tensor:
+        """word embedding (or given ``word_embeds`` (B, L, d)) + position embedding of offset..offset+L-1."""
+        if (tokens is None) == (word_embeds is None):
+            raise ValueError("pass exactly one of tokens or word_embeds")
+        x = self.word_embedding(tokens) if word_embeds is None else word_embeds
+        n = x.shape[1]
+        if offset + n > self.config.max_words:
+            raise ConfigError(f"word position {offset + n - 1} is beyond LanaConfig field 'max_words' "
+                              f"({self.config.max_words})")
+        x = x + self.position_embedding(torch.arange(offset, offset + n, device=x.device))
+        return self.embedding_dropout(x)
+
+    def _step(self, step: Tensor) -> Tensor:
+        """τ^t; steps at or beyond max_steps share the last embedding (saturating elapsed-step count)."""
+        return self.step_embedding(step.long().clamp(0, self.config.max_steps - 1))
+
+    def embed_observation(self, view_feats: Optional[Tensor] = None, angle_feats: Optional[Tensor] = None,
+                          step: Optional[Tensor] = None, *, view_embeds: Optional[Tensor] = None) -> Tensor:
+        """O_t: o_{t,k} = F^v(v_{t,k}) + F^θ(θ_{t,k}) + τ^t + τ^O.
+
+        view_feats (B, K, D_v) or ``view_embeds`` = F^v(view_feats) (B, K, d) (attribution);
+        angle_feats (B, K, 4); step (B,) long. Returns (B, K, d).
+        """
+        if (view_feats is None) == (view_embeds is None):
+            raise ValueError("pass exactly one of view_feats or view_embeds")
+        if angle_feats is None or step is None:
+            raise ValueError("angle_feats and step are required")
+        v = self.view_projection(view_feats) if view_embeds is None else view_embeds
+        o = v + self.angle_projection(angle_feats) + self._step(step)[:, None, :] \
+            + self.type_embedding.weight[OBSERVATION_TYPE]
+        return self.embedding_dropout(o)
+
+    def embed_action(self, action_feat: Optional[Tensor], action_angle: Tensor, step: Tensor, *,
+                     action_view_embed: Optional[Tensor] = None) -> Tensor:
+        """a_t = F^v(v_{t,a_t}) + F^θ(θ_{t,a_t}) + τ^t + τ^A: (B, D_v), (B, 4), (B,) -> (B, d)."""
+        if (action_feat is None) == (action_view_embed is None):
+            raise ValueError("pass exactly one of action_feat or action_view_embed")
+        v = self.view_projection(action_feat) if action_view_embed is None else action_view_embed
+        a = v + self.angle_projection(action_angle) + self._step(step) + self.type_embedding.weight[ACTION_TYPE]
+        return self.embedding_dropout(a)
+
+    # -- E^l: instruction ------------------------------------------------------------------------
+
+    def encode_instruction(self, tokens: Optional[Tensor] = None, mask: Optional[Tensor] = None, *,
+                           word_embeds: Optional[Tensor] = None, return_attention: bool = False) -> EncoderOutput:
+        """x̄ = E^l(X), bidirectional. tokens (B, L) long or word_embeds (B, L, d); mask (B, L) bool
+        (default: tokens != pad, or all True with word_embeds). Returns hidden (B, L, d)."""
+        x = self.embed_words(tokens, word_embeds)
+        if mask is None:
+            mask = tokens != self.config.pad_id if tokens is not None else \
+                torch.ones(x.shape[:2], dtype=torch.bool, device=x.device)
+        mask = mask.bool()
+        attentions: Optional[Attentions] = {} if return_attention else None
+        hidden = self.language_encoder(x, _key_mask(mask), attentions=attentions)
+        return EncoderOutput(hidden, mask, attentions)
+
+    # -- E^r: route ------------------------------------------------------------------------------
+
+    def route_state(self, action_feat: Optional[Tensor], action_angle: Tensor, step: Tensor,
+                    obs_tokens: Tensor, obs_mask: Tensor, return_attention: bool = False, *,
+                    action_view_embed: Optional[Tensor] = None) -> RouteStateOutput:
+        """r_t = a_t + cross_att(a_t, O_t).
+
+        action_feat (B, D_v) / action_angle (B, 4): view feature and angle of the chosen action (for
+        STOP pass zeros for both); step (B,) long; obs_tokens O_t (B, K, d) from ``embed_observation``;
+        obs_mask (B, K) bool. r_t depends only on (a_t, O_t, t): compute it once and reuse it.
+        """
+        a = self.embed_action(action_feat, action_angle, step, action_view_embed=action_view_embed)
+        attentions: Optional[Attentions] = {} if return_attention else None
+        r = self.route_encoder.state(a, obs_tokens, obs_mask.bool(), attentions=attentions)
+        return RouteStateOutput(r, attentions)
+
+    def encode_route(self, route_states: Tensor, route_mask: Tensor,
+                     return_attention: bool = False) -> EncoderOutput:
+        """r̄ = E^r self-attention over [r_1..r_T]: route_states (B, T, d), route_mask (B, T) bool."""
+        route_mask = route_mask.bool()
+        attentions: Optional[Attentions] = {} if return_attention else None
+        hidden = self.route_encoder(route_states, _key_mask(route_mask), attentions=attentions)
+        return EncoderOutput(hidden, route_mask, attentions)
+
+    # -- following: E^r + D^r + F^r --------------------------------------------------------------
+
+    def follow_step(self, instr: Tensor, instr_mask: Tensor, history: Tensor, history_mask: Tensor,
+                    obs_tokens: Tensor, obs_mask: Tensor, candidate_mask: Tensor,
+                    return_attention: bool = False) -> ActionOutput:
+        """One instruction-following step.
+
+        instr x̄ (B, L, d) and instr_mask (B, L) from ``encode_instruction``; history [r_1..r_{t-1}]
+        (B, H, d) (H may be 0) with history_mask (B, H); obs_tokens O_t (B, K, d), obs_mask (B, K);
+        candidate_mask (B, K) bool: which tokens of O_t are navigable actions. The STOP token is
+        appended after O_t. Returns logits (B, K+1): STOP last (always allowed), tokens that are not
+        (valid) candidates at -inf.
+        """
+        b, h, k = history.shape[0], history.shape[1], obs_tokens.shape[1]
+        stop = self.stop_token.expand(b, 1, -1)
+        seq = torch.cat([history, obs_tokens, stop], dim=1)
+        ones = torch.ones(b, 1, dtype=torch.bool, device=seq.device)
+        mask = torch.cat([history_mask.bool(), obs_mask.bool(), ones], dim=1)
+        attentions: Optional[Attentions] = {} if return_attention else None
+        enc = self.route_encoder(seq, _key_mask(mask), attentions=attentions)
+        dec = self.route_decoder(enc, instr, _key_mask(instr_mask.bool()), _key_mask(mask),
+                                 attentions=attentions)
+        hidden = dec[:, h:]
+        logits = self.action_head(hidden).squeeze(-1)
+        valid = torch.cat([candidate_mask.bool() & obs_mask.bool(), ones], dim=1)
+        logits = logits.masked_fill(~valid, float("-inf"))
+        assert logits.shape == (b, k + 1)
+        return ActionOutput(logits, hidden, attentions)
+
+    # -- generation: E^l (causal) + D^l + F^l ----------------------------------------------------
+
+    def decode_words(self, prev_tokens: Optional[Tensor] = None, route: Optional[Tensor] = None,
+                     route_mask: Optional[Tensor] = None, cache: Optional[WordCache] = None,
+                     return_attention: bool = False, *, word_embeds: Optional[Tensor] = None) -> WordOutput:
+        """Next-word logits q_l given previous words and r̄.
+
+        prev_tokens (B, L) long (starting with BOS; right padding is fine: the causal mask keeps real
+        positions from seeing pads) or word_embeds (B, L, d); route r̄ (B, T, d) from ``encode_route``
+        with route_mask (B, T). With ``cache`` (from a previous call) prev_tokens holds only the new
+        token(s), route/route_mask may be omitted (the cached cross K/V over r̄ are used), and the cost
+        is that of the new tokens only. Returns logits (B, L, V) and the cache covering all words so far.
+        """
+        offset = 0 if cache is None else cache.length
+        x = self.embed_words(prev_tokens, word_embeds, offset=offset)
+        causal = _causal_mask(x.shape[1], offset, x.device)
+        if cache is None:
+            if route is None or route_mask is None:
+                raise ValueError("route and route_mask are required without a cache")
+            route_mask = route_mask.bool()
+            route_kv = None
+        else:
+            route, route_mask, route_kv = None, cache.route_mask, cache.decoder_cross
+        attentions: Optional[Attentions] = {} if return_attention else None
+        enc_presents: list[KV] = []
+        dec_presents: list[KV] = []
+        cross_presents: list[KV] = []
+        h = self.language_encoder(x, causal, past=None if cache is None else cache.encoder,
+                                  presents=enc_presents, attentions=attentions)
+        h = self.language_decoder(h, route, _key_mask(route_mask), causal,
+                                  past=None if cache is None else cache.decoder_self, route_kv=route_kv,
+                                  presents=dec_presents, route_presents=cross_presents, attentions=attentions)
+        logits = self.word_head(h)
+        new_cache = WordCache(enc_presents, dec_presents, cross_presents, route_mask, offset + x.shape[1])
+        return WordOutput(logits, new_cache, h, attentions)
+
+    @torch.no_grad()
+    def greedy_generate(self, route: Tensor, route_mask: Tensor, max_len: Optional[int] = None,
+                        use_cache: bool = True) -> GenerationOutput:
+        """Greedy description of r̄: feed BOS, take argmax until every row has produced EOS or max_len
+        words (default max_words). ``use_cache=False`` recomputes the whole prefix at every step."""
+        cfg = self.config
+        max_len = cfg.max_words if max_len is None else min(max_len, cfg.max_words)
+        b = route.shape[0]
+        inputs = torch.full((b, 1), cfg.bos_id, dtype=torch.long, device=route.device)
+        finished = torch.zeros(b, dtype=torch.bool, device=route.device)
+        tokens, all_logits = [], []
+        cache = None
+        for _ in range(max_len):
+            if use_cache:
+                out = self.decode_words(inputs if cache is None else inputs[:, -1:], route, route_mask, cache=cache)
+                cache = out.cache
+            else:
+                out = self.decode_words(inputs, route, route_mask)
+            logits = out.logits[:, -1]
+            nxt = logits.argmax(-1)
+            nxt = torch.where(finished, torch.full_like(nxt, cfg.pad_id), nxt)
+            tokens.append(nxt)
+            all_logits.append(logits)
+            finished |= nxt == cfg.eos_id
+            if bool(finished.all()):
+                break
+            inputs = torch.cat([inputs, nxt[:, None]], dim=1)
+        return GenerationOutput(torch.stack(tokens, 1), torch.stack(all_logits, 1))
+
+
+# ----------------------------------------------------------------------------------------------------
+# Helpers
+# ----------------------------------------------------------------------------------------------------
+
+def count_parameters(model: nn.Module, trainable_only: bool = False) -> int:
+    """Number of (unique) parameters; works on the meta device."""
+    seen, total = set(), 0
+    for p in model.parameters():
+        if id(p) in seen or (trainable_only and not p.requires_grad):
+            continue
+        seen.add(id(p))
+        total += p.numel()
+    return total
+
+
+def word_loss(logits: Tensor, targets: Tensor, pad_id: int = 0, label_smoothing: float = 0.0) -> Tensor:
+    """Mean token cross-entropy of q_l against targets (B, L), ignoring pad positions."""
+    return F.cross_entropy(logits.reshape(-1, logits.shape[-1]), targets.reshape(-1), ignore_index=pad_id,
+                           label_smoothing=label_smoothing)
+
+
+def action_loss(logits: Tensor, targets: Tensor, ignore_index: int = -100) -> Tensor:
+    """Mean cross-entropy of p_t (B, K+1) against target indices (B,) (K = STOP); -100 = no target.
+    Targets must be candidates or STOP (masked logits are -inf)."""
+    return F.cross_entropy(logits, targets, ignore_index=ignore_index)

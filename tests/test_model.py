@@ -1,0 +1,327 @@
+"""LANA network (lana_explain.model.lana): shapes, STOP, masking, cache, attention capture, sizes."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from lana_explain.errors import ConfigError
+from lana_explain.model import (ActionOutput, LanaConfig, LanaModel, WordOutput, action_loss, count_parameters,
+                                word_loss)
+
+V, DV, B, L, K, T = 50, 24, 3, 9, 7, 4
+
+
+@pytest.fixture(scope="module")
+def model() -> LanaModel:
+    torch.manual_seed(0)
+    cfg = LanaConfig.tiny(V, view_dim=DV, d_model=32, n_heads=4, d_ff=64, max_words=24, max_steps=16)
+    return LanaModel(cfg).eval()
+
+
+def _instruction(seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    tokens = torch.randint(4, V, (B, L), generator=g)
+    tokens[:, 0] = 2
+    lengths = torch.tensor([L, L - 3, 4])
+    for b, n in enumerate(lengths):
+        tokens[b, n:] = 0
+    return tokens, tokens != 0
+
+
+def _observation(model: LanaModel, step: int, seed: int = 0):
+    g = torch.Generator().manual_seed(100 + seed + step)
+    views = torch.randn(B, K, DV, generator=g)
+    heading = torch.rand(B, K, generator=g) * 2 * math.pi
+    elev = torch.rand(B, K, generator=g) - 0.5
+    angles = torch.stack([heading.cos(), heading.sin(), elev.cos(), elev.sin()], -1)
+    obs_mask = torch.ones(B, K, dtype=torch.bool)
+    obs_mask[2, -2:] = False  # a row with padded views
+    cand = torch.zeros(B, K, dtype=torch.bool)
+    cand[0, [1, 3]] = True
+    cand[1, [0]] = True
+    cand[2, [2, 4, K - 1]] = True  # K-1 is padded in row 2: must stay masked
+    tokens = model.embed_observation(views, angles, torch.full((B,), step))
+    return views, angles, tokens, obs_mask, cand
+
+
+def _route(model: LanaModel, n: int = T, seed: int = 0):
+    states = []
+    for t in range(n):
+        views, angles, obs, obs_mask, _ = _observation(model, t, seed)
+        r = model.route_state(views[:, 0], angles[:, 0], torch.full((B,), t), obs, obs_mask).state
+        states.append(r)
+    states = torch.stack(states, 1)
+    mask = torch.ones(B, n, dtype=torch.bool)
+    mask[1, n - 1:] = False  # a shorter route
+    return states, mask
+
+
+# --------------------------------------------------------------------------------------------- config
+
+def test_config_json_round_trip_and_validation():
+    cfg = LanaConfig.tiny(123)
+    assert LanaConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ConfigError, match="n_heads"):
+        LanaConfig.tiny(123, d_model=130)
+    with pytest.raises(ConfigError, match="'dropout'"):
+        LanaConfig.tiny(123, dropout=1.5)
+    with pytest.raises(ConfigError, match="'colour'"):
+        LanaConfig.from_dict({**cfg.to_dict(), "colour": 1}, source="x.json")
+    with pytest.raises(ConfigError, match="x.json.*'d_model'"):
+        LanaConfig.from_dict({**cfg.to_dict(), "d_model": "big"}, source="x.json")
+    with pytest.raises(ConfigError, match="vocab_size"):
+        LanaConfig.from_dict({"d_model": 64})
+
+
+def test_paper_preset_parameter_count_near_143M():
+    # R2R's train vocabulary at min count 1 has a few thousand words; check the whole plausible range.
+    for vocab_size in (3000, 3500, 4000):
+        with torch.device("meta"):
+            m = LanaModel(LanaConfig.paper(vocab_size))
+        n = count_parameters(m)
+        assert abs(n - 143e6) / 143e6 < 0.15, (vocab_size, n)
+    cfg = LanaConfig.paper(3500)
+    assert (cfg.d_model, cfg.n_heads, cfg.n_language_encoder_layers, cfg.n_route_encoder_layers,
+            cfg.n_route_decoder_layers, cfg.n_language_decoder_layers, cfg.d_ff) == (768, 12, 9, 1, 4, 4, 3072)
+
+
+def test_tiny_preset_is_small():
+    m = LanaModel(LanaConfig.tiny(400))
+    assert 1e6 < count_parameters(m) < 5e6
+
+
+def test_named_submodules_exist(model):
+    for name in ("word_embedding", "view_projection", "angle_projection", "step_embedding", "type_embedding",
+                 "language_encoder", "route_encoder", "route_decoder", "language_decoder", "action_head",
+                 "word_head"):
+        assert isinstance(getattr(model, name), torch.nn.Module), name
+    tokens, _ = _instruction()
+    assert model.word_embedding(tokens).shape == (B, L, model.config.d_model)
+    assert model.view_projection(torch.randn(2, 5, DV)).shape == (2, 5, model.config.d_model)
+
+
+# --------------------------------------------------------------------------------------------- following
+
+def test_follow_step_shapes_stop_last_and_masking(model):
+    tokens, mask = _instruction()
+    instr = model.encode_instruction(tokens, mask)
+    assert instr.hidden.shape == (B, L, model.config.d_model)
+    d = model.config.d_model
+    for h in (0, 2):
+        history = torch.randn(B, h, d)
+        history_mask = torch.ones(B, h, dtype=torch.bool)
+        _, _, obs, obs_mask, cand = _observation(model, h)
+        out = model.follow_step(instr.hidden, instr.mask, history, history_mask, obs, obs_mask, cand)
+        assert isinstance(out, ActionOutput)
+        assert out.logits.shape == (B, K + 1) and out.stop_index == K
+        valid = torch.cat([cand & obs_mask, torch.ones(B, 1, dtype=torch.bool)], 1)
+        assert torch.isneginf(out.logits[~valid]).all()
+        assert torch.isfinite(out.logits[valid]).all()
+        assert torch.isfinite(out.logits[:, -1]).all()  # STOP always available
+        probs = out.logits.softmax(-1)
+        assert torch.allclose(probs.sum(-1), torch.ones(B))
+        assert out.hidden.shape == (B, K + 1, d)
+
+
+def test_following_ignores_padding(model):
+    """Padded instruction words, padded views and padded history entries do not change the logits."""
+    tokens, mask = _instruction()
+    d = model.config.d_model
+    _, _, obs, obs_mask, cand = _observation(model, 1)
+    hist = torch.randn(B, 2, d)
+    hist_mask = torch.tensor([[True, True], [True, False], [True, True]])
+    ref = model.follow_step(model.encode_instruction(tokens, mask).hidden, mask, hist, hist_mask, obs, obs_mask,
+                            cand).logits
+    tokens2 = tokens.clone()
+    tokens2[~mask] = 7  # garbage under the mask
+    obs2, hist2 = obs.clone(), hist.clone()
+    obs2[~obs_mask] = 123.0
+    hist2[~hist_mask] = -55.0
+    out = model.follow_step(model.encode_instruction(tokens2, mask).hidden, mask, hist2, hist_mask, obs2, obs_mask,
+                            cand).logits
+    assert torch.allclose(out, ref, atol=1e-5)
+
+
+def test_route_state_and_losses(model):
+    views, angles, obs, obs_mask, cand = _observation(model, 0)
+    r = model.route_state(torch.zeros(B, DV), torch.zeros(B, 4), torch.zeros(B, dtype=torch.long), obs, obs_mask)
+    assert r.state.shape == (B, model.config.d_model)
+    # steps beyond max_steps saturate instead of failing
+    far = model.route_state(views[:, 0], angles[:, 0], torch.full((B,), 99), obs, obs_mask).state
+    last = model.route_state(views[:, 0], angles[:, 0], torch.full((B,), 15), obs, obs_mask).state
+    assert torch.equal(far, last)
+    # the loss over masked logits is finite and differentiable
+    model.train()
+    try:
+        tokens, mask = _instruction()
+        instr = model.encode_instruction(tokens, mask)
+        out = model.follow_step(instr.hidden, instr.mask, r.state[:, None], torch.ones(B, 1, dtype=torch.bool),
+                                obs, obs_mask, cand)
+        loss = action_loss(out.logits, torch.tensor([3, K, 4]))
+        assert torch.isfinite(loss)
+        loss.backward()
+        grads = [p.grad for p in model.parameters() if p.grad is not None]
+        assert grads and all(torch.isfinite(g).all() for g in grads)
+        assert model.view_projection.linear.weight.grad.abs().sum() > 0
+    finally:
+        model.zero_grad(set_to_none=True)
+        model.eval()
+
+
+# --------------------------------------------------------------------------------------------- generation
+
+def test_decode_words_shapes_and_word_embeds(model):
+    tokens, _ = _instruction()
+    route, route_mask = _route(model)
+    rbar = model.encode_route(route, route_mask)
+    assert rbar.hidden.shape == (B, T, model.config.d_model)
+    out = model.decode_words(tokens, rbar.hidden, rbar.mask)
+    assert isinstance(out, WordOutput) and out.logits.shape == (B, L, V)
+    assert out.cache.length == L
+    same = model.decode_words(word_embeds=model.word_embedding(tokens), route=rbar.hidden, route_mask=rbar.mask)
+    assert torch.equal(same.logits, out.logits)
+    assert torch.isfinite(word_loss(out.logits[:, :-1], tokens[:, 1:]))
+    with pytest.raises(ConfigError, match="max_words"):
+        model.decode_words(torch.full((1, model.config.max_words + 1), 5), rbar.hidden[:1], rbar.mask[:1])
+
+
+def test_causal_mask_future_word_does_not_change_earlier_logits(model):
+    tokens, _ = _instruction()
+    route, route_mask = _route(model)
+    rbar = model.encode_route(route, route_mask).hidden
+    ref = model.decode_words(tokens, rbar, route_mask).logits
+    j = 5
+    changed = tokens.clone()
+    changed[:, j] = (changed[:, j] + 11) % (V - 4) + 4
+    out = model.decode_words(changed, rbar, route_mask).logits
+    assert torch.equal(out[:, :j], ref[:, :j])
+    assert not torch.allclose(out[:, j:], ref[:, j:])
+
+
+def test_route_padding_is_ignored_when_describing(model):
+    route, route_mask = _route(model)
+    tokens, _ = _instruction()
+    ref = model.decode_words(tokens, model.encode_route(route, route_mask).hidden, route_mask).logits
+    route2 = route.clone()
+    route2[~route_mask] = 9.0
+    out = model.decode_words(tokens, model.encode_route(route2, route_mask).hidden, route_mask).logits
+    assert torch.allclose(out, ref, atol=1e-5)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kv_cache_greedy_generation_matches_full_recompute(model, seed):
+    route, route_mask = _route(model, n=3 + seed, seed=seed)
+    rbar = model.encode_route(route, route_mask).hidden
+    fast = model.greedy_generate(rbar, route_mask, max_len=16, use_cache=True)
+    slow = model.greedy_generate(rbar, route_mask, max_len=16, use_cache=False)
+    assert torch.equal(fast.tokens, slow.tokens)
+    assert fast.logits.shape == slow.logits.shape == (B, fast.tokens.shape[1], V)
+    assert torch.allclose(fast.logits, slow.logits, atol=1e-5, rtol=0)
+
+
+def test_kv_cache_incremental_logits_and_cost(model):
+    tokens, _ = _instruction()
+    tokens = tokens[:, :6].clone()
+    tokens[tokens == 0] = 5
+    route, route_mask = _route(model)
+    rbar = model.encode_route(route, route_mask).hidden
+    full = model.decode_words(tokens, rbar, route_mask).logits
+    out = model.decode_words(tokens[:, :2], rbar, route_mask)
+    pieces = [out.logits]
+    cache = out.cache
+    for i in range(2, 6):
+        out = model.decode_words(tokens[:, i:i + 1], cache=cache)  # route comes from the cache
+        assert out.logits.shape == (B, 1, V)
+        cache = out.cache
+        pieces.append(out.logits)
+    assert cache.length == 6
+    assert torch.allclose(torch.cat(pieces, 1), full, atol=1e-5, rtol=0)
+    # one token's work: the query length is 1 in every cached attention
+    out = model.decode_words(tokens[:, :1], cache=cache, return_attention=True)
+    for name, w in out.attentions.items():
+        assert w.shape[2] == 1, name
+    # beam-style reordering keeps the cache consistent
+    idx = torch.tensor([2, 0, 1])
+    re = model.decode_words(tokens[idx, :1], cache=cache.reorder(idx)).logits
+    assert torch.allclose(re, out.logits[idx], atol=1e-6)
+
+
+# --------------------------------------------------------------------------------------------- attention
+
+def _check_attentions(att: dict, expected: set[str]):
+    assert set(att) == expected
+    for name, w in att.items():
+        assert w.dim() == 4, name
+        assert (w >= 0).all(), name
+        assert torch.allclose(w.sum(-1), torch.ones(w.shape[:-1]), atol=1e-5), name
+
+
+def test_attention_capture_is_exact_and_complete(model):
+    cfg = model.config
+    tokens, mask = _instruction()
+    a0 = model.encode_instruction(tokens, mask)
+    a1 = model.encode_instruction(tokens, mask, return_attention=True)
+    assert a0.attentions is None and torch.equal(a0.hidden, a1.hidden)
+    _check_attentions(a1.attentions, {f"language_encoder.{i}.self" for i in range(cfg.n_language_encoder_layers)})
+    w = a1.attentions["language_encoder.0.self"]
+    assert w.shape == (B, cfg.n_heads, L, L)
+    assert (w[~mask[:, None, None, :].expand_as(w)] == 0).all()  # padded words get exactly 0
+
+    views, angles, obs, obs_mask, cand = _observation(model, 1)
+    s0 = model.route_state(views[:, 0], angles[:, 0], torch.ones(B, dtype=torch.long), obs, obs_mask)
+    s1 = model.route_state(views[:, 0], angles[:, 0], torch.ones(B, dtype=torch.long), obs, obs_mask,
+                           return_attention=True)
+    assert torch.equal(s0.state, s1.state)
+    _check_attentions(s1.attentions, {"route_state.cross"})
+    w = s1.attentions["route_state.cross"]
+    assert w.shape == (B, cfg.n_heads, 1, K) and (w[2, :, :, -2:] == 0).all()
+
+    history = s1.state[:, None]
+    hmask = torch.ones(B, 1, dtype=torch.bool)
+    f0 = model.follow_step(a0.hidden, mask, history, hmask, obs, obs_mask, cand)
+    f1 = model.follow_step(a0.hidden, mask, history, hmask, obs, obs_mask, cand, return_attention=True)
+    assert torch.equal(f0.logits, f1.logits) and f0.attentions is None
+    expected = {f"route_encoder.{i}.self" for i in range(cfg.n_route_encoder_layers)}
+    expected |= {f"route_decoder.{i}.{k}" for i in range(cfg.n_route_decoder_layers) for k in ("cross", "self")}
+    _check_attentions(f1.attentions, expected)
+    cross = f1.attentions["route_decoder.1.cross"]
+    assert cross.shape == (B, cfg.n_heads, 1 + K + 1, L)
+    assert (cross[~mask[:, None, None, :].expand_as(cross)] == 0).all()
+    selfw = f1.attentions["route_decoder.0.self"]
+    assert (selfw[2, :, :, 1 + K - 2:1 + K] == 0).all()  # padded views of row 2
+
+    route, route_mask = _route(model)
+    r0 = model.encode_route(route, route_mask)
+    r1 = model.encode_route(route, route_mask, return_attention=True)
+    assert torch.equal(r0.hidden, r1.hidden)
+    _check_attentions(r1.attentions, {f"route_encoder.{i}.self" for i in range(cfg.n_route_encoder_layers)})
+    assert (r1.attentions["route_encoder.0.self"][1, :, :, T - 1] == 0).all()
+
+    d0 = model.decode_words(tokens, r0.hidden, route_mask)
+    d1 = model.decode_words(tokens, r0.hidden, route_mask, return_attention=True)
+    assert torch.equal(d0.logits, d1.logits)
+    expected = {f"language_encoder.{i}.self" for i in range(cfg.n_language_encoder_layers)}
+    expected |= {f"language_decoder.{i}.{k}" for i in range(cfg.n_language_decoder_layers) for k in ("cross", "self")}
+    _check_attentions(d1.attentions, expected)
+    causal = d1.attentions["language_decoder.0.self"]
+    assert causal.shape == (B, cfg.n_heads, L, L)
+    assert (causal.triu(1) == 0).all()  # no attention to future words
+    lcross = d1.attentions["language_decoder.1.cross"]
+    assert lcross.shape == (B, cfg.n_heads, L, T) and (lcross[1, :, :, T - 1] == 0).all()
+
+
+def test_gradients_reach_word_and_view_embeddings(model):
+    """Attribution path: gradients flow from an action logit to word embeddings and F^v outputs."""
+    tokens, mask = _instruction()
+    embeds = model.word_embedding(tokens).detach().requires_grad_(True)
+    instr = model.encode_instruction(word_embeds=embeds, mask=mask)
+    views, angles, _, obs_mask, cand = _observation(model, 0)
+    v = model.view_projection(views).detach().requires_grad_(True)
+    obs = model.embed_observation(angle_feats=angles, step=torch.zeros(B, dtype=torch.long), view_embeds=v)
+    out = model.follow_step(instr.hidden, mask, torch.zeros(B, 0, model.config.d_model),
+                            torch.zeros(B, 0, dtype=torch.bool), obs, obs_mask, cand)
+    out.logits[:, -1].sum().backward()
+    assert embeds.grad.abs().sum() > 0 and v.grad.abs().sum() > 0
+    assert (embeds.grad[~mask] == 0).all()  # padded words carry no gradient
