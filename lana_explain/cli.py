@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import LanaExplainError
+from .errors import ConfigError, LanaExplainError
 
 __all__ = ["main", "build_parser"]
 
@@ -88,6 +88,61 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    from .agent.agent import RECIPES, SHIPPED_AGENTS
+    from .agent.train import train_recipes
+
+    recipes = list(SHIPPED_AGENTS) if args.recipe == "all" else [args.recipe]
+    if args.recipe != "all" and args.recipe not in RECIPES:
+        raise ConfigError(f"unknown recipe {args.recipe!r} (one of {', '.join(RECIPES)}, or all)")
+    results = train_recipes(recipes, world=args.world, out_dir=args.out, seed=args.seed, steps=args.steps,
+                            jobs=args.jobs, threads=args.threads, ship=args.ship, restart=args.restart,
+                            progress=not args.no_progress, echo=print)
+    return 0 if all(results.values()) else 1
+
+
+def cmd_evaluate(args) -> int:
+    from .world import load_world
+
+    world = load_world(args.world, features=args.features)
+    if args.trajectories:
+        from .metrics.results import score_results
+
+        out = score_results(args.trajectories, world.episodes(args.split), world.graph,
+                            r4r=args.split.startswith("r4r_"))
+    else:
+        if not args.agent:
+            raise ConfigError("give --agent NAME_OR_PATH or --trajectories FILE")
+        from .agent import load_agent
+        from .agent.evaluate import evaluate_agent
+
+        agent = load_agent(args.agent)
+        out = evaluate_agent(agent, world, args.split, task=args.task, limit=args.limit, beam_size=args.beam,
+                             progress=not args.json)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"  {k:22s} {'n/a' if v is None else (round(v, 4) if isinstance(v, float) else v)}")
+    return 0
+
+
+def cmd_table(args) -> int:
+    from .agent import load_agent
+    from .agent.tables import format_tables, results_tables
+    from .world import load_world
+
+    world = load_world(args.world)
+    t = results_tables(load_agent("mt"), load_agent("st-follower"), load_agent("st-speaker"), world,
+                       progress=args.progress)
+    text = format_tables(t)
+    if args.json:
+        print(json.dumps(t))
+    else:
+        print(text, end="")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lana-explain", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -106,6 +161,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output image (.png, .pdf, .svg)")
     p.add_argument("--dpi", type=int, default=120)
     p.set_defaults(func=cmd_map)
+
+    p = sub.add_parser("train", help="train LANA (mt, st-follower, st-speaker or all) on a world")
+    p.add_argument("--recipe", default="all", help="mt | st-follower | st-speaker | all")
+    p.add_argument("--world", default="toy")
+    p.add_argument("--out", default="out/train", help="directory for checkpoints and logs")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=None, help="total steps (default: the recipe's schedule)")
+    p.add_argument("--jobs", type=int, default=2, help="recipes trained in parallel processes (all)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads per process")
+    p.add_argument("--ship", action="store_true", help="copy the final agents into the package")
+    p.add_argument("--restart", action="store_true", help="ignore checkpoints in --out")
+    p.add_argument("--no-progress", action="store_true", help="JSON log lines instead of a progress bar")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="run an agent on a split and print its metrics, or score a results file")
+    _world_arg(p)
+    p.add_argument("--agent", default=None, help="mt | st-follower | st-speaker | checkpoint directory")
+    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--task", default="both", choices=("follow", "describe", "both"))
+    p.add_argument("--trajectories", default=None, help="an R2R results file to score instead of an agent")
+    p.add_argument("--limit", type=int, default=None, help="first N episodes only")
+    p.add_argument("--beam", type=int, default=1, help="beam size for describing")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("table", help="the README's LANA_st vs LANA_mt results table, measured now")
+    p.add_argument("--world", default="toy")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--progress", action="store_true")
+    p.set_defaults(func=cmd_table)
 
     p = sub.add_parser("demo", help="the main job on the embedded default world")
     p.add_argument("--world", default="toy")

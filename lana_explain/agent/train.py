@@ -32,7 +32,7 @@ from .agent import RECIPES, LanaAgent
 from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, teacher_actions
 
-__all__ = ["Stage", "TrainConfig", "train", "if_loss", "ig_loss", "quick_eval"]
+__all__ = ["Stage", "TrainConfig", "train", "train_recipes", "if_loss", "ig_loss", "quick_eval"]
 
 
 @dataclass
@@ -331,3 +331,67 @@ def _append_log(path: Path, rec: dict, log: Callable[[dict], None] | None) -> No
     if log is not None:
         log(rec)
 
+
+
+def _scaled(cfg: TrainConfig, steps: int | None) -> TrainConfig:
+    if steps:
+        scale = steps / cfg.total_steps
+        cfg.stages = [Stage(s.name, max(1, round(s.steps * scale)), s.ig_if_ratio) for s in cfg.stages]
+    return cfg
+
+
+def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.PathLike = "out/train",
+                  seed: int = 0, steps: int | None = None, jobs: int = 1, threads: int | None = None,
+                  ship: bool = False, restart: bool = False, progress: bool = True,
+                  echo: Callable[[str], None] = print) -> dict[str, bool]:
+    """Train several recipes (in `jobs` parallel processes, one torch thread each) and optionally ship
+    the final agents into the package (`lana_explain/agents/{recipe}`). Returns {recipe: succeeded}."""
+    import subprocess
+    import sys
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if len(recipes) > 1 and jobs > 1:
+        cmd = [sys.executable, "-m", "lana_explain.cli", "train", "--world", world, "--out", str(out),
+               "--seed", str(seed), "--threads", "1", "--jobs", "1", "--no-progress"]
+        cmd += (["--ship"] if ship else []) + (["--restart"] if restart else []) + \
+            (["--steps", str(steps)] if steps else [])
+        pending, running, status = list(recipes), [], {}
+        while pending or running:
+            while pending and len(running) < jobs:
+                r = pending.pop(0)
+                log = open(out / f"{r}.stdout.log", "w")
+                echo(f"training {r} in a subprocess (log: {out / (r + '.stdout.log')})")
+                running.append((r, subprocess.Popen(cmd + ["--recipe", r], stdout=log, stderr=subprocess.STDOUT), log))
+            for item in list(running):
+                r, proc, log = item
+                if proc.poll() is None:
+                    continue
+                running.remove(item)
+                log.close()
+                status[r] = proc.returncode == 0
+                echo(f"{r}: {'done' if status[r] else f'FAILED (exit {proc.returncode}), see the log'}")
+            time.sleep(1.0)
+        return status
+    if threads:
+        torch.set_num_threads(threads)
+    status = {}
+    for r in recipes:
+        cfg = _scaled(TrainConfig(recipe=r, world=world, seed=seed), steps)
+        agent = train(cfg, out / r, resume=not restart, progress=progress,
+                      log=None if progress else (lambda rec: echo(json.dumps(rec))))
+        echo(f"{r}: final agent in {out / r / 'final'}; metrics {json.dumps(agent.metadata.get('metrics'))}")
+        if ship:
+            from .agent import shipped_agent_dir
+
+            dest = shipped_agent_dir(r)
+            tmp = dest.with_name(dest.name + ".tmp")
+            if tmp.exists():
+                shutil.rmtree(tmp)
+            shutil.copytree(out / r / "final", tmp)
+            if dest.exists():
+                shutil.rmtree(dest)
+            os.replace(tmp, dest)
+            echo(f"{r}: shipped to {dest}")
+        status[r] = True
+    return status

@@ -1,0 +1,103 @@
+"""The README's results table, in the layout of the paper's Tables 1-5: LANA_st vs LANA_mt.
+
+LANA_st is the pair of single-task agents: st-follower for navigation, st-speaker for generation.
+Every number is measured by running the agents (greedy decoding) when the table is built.
+"""
+from __future__ import annotations
+
+from ..world.world import World
+from .agent import LanaAgent
+from .evaluate import evaluate_agent
+
+__all__ = ["results_tables", "format_tables", "task_parameters", "paper_preset_parameters"]
+
+
+# parameters a single-task model does not use (the other task's decoder and head)
+_UNUSED = {"follow": ("language_decoder.", "word_head."),
+           "describe": ("route_decoder.", "action_head.", "stop_token")}
+
+
+def task_parameters(model, tasks) -> int:
+    """Parameters a model uses for `tasks`: all of them for both, less the other decoder + head for one."""
+    skip = () if len(tasks) > 1 else _UNUSED[tasks[0]]
+    return sum(p.numel() for n, p in model.named_parameters() if not n.startswith(skip))
+
+
+def _count(agent: LanaAgent) -> int:
+    return task_parameters(agent.model, agent.tasks)
+
+
+def paper_preset_parameters(vocab_size: int = 3000, view_dim: int = 768) -> dict:
+    """LANA_mt vs LANA_st parameter counts of the paper-sized preset (built on the meta device)."""
+    import torch
+
+    from ..model.lana import LanaConfig, LanaModel
+
+    with torch.device("meta"):
+        model = LanaModel(LanaConfig.paper(vocab_size, view_dim=view_dim))
+    follower = task_parameters(model, ("follow",))
+    speaker = task_parameters(model, ("describe",))
+    return {"LANA_mt": task_parameters(model, ("follow", "describe")), "LANA_st": follower + speaker,
+            "st-follower": follower, "st-speaker": speaker, "vocab_size": vocab_size, "view_dim": view_dim}
+
+
+def results_tables(mt: LanaAgent, st_follower: LanaAgent, st_speaker: LanaAgent, world: World,
+                   r4r_split: str = "r4r_val_unseen", progress: bool = False) -> dict:
+    """Run every evaluation of the table; returns plain numbers (fractions, metres, counts)."""
+    rows: dict = {"LANA_st": {}, "LANA_mt": {}}
+    for name, follower, speaker in (("LANA_st", st_follower, st_speaker), ("LANA_mt", mt, mt)):
+        for split in ("val_seen", "val_unseen"):
+            rows[name][split] = evaluate_agent(follower, world, split, task="follow", progress=progress)
+        rows[name]["r4r"] = evaluate_agent(follower, world, r4r_split, task="follow", progress=progress)
+        rows[name]["generation"] = {s: evaluate_agent(speaker, world, s, task="describe", progress=progress)
+                                    for s in ("val_seen", "val_unseen")}
+    params = {"LANA_mt": _count(mt), "LANA_st": _count(st_follower) + _count(st_speaker),
+              "st-follower": _count(st_follower), "st-speaker": _count(st_speaker)}
+    episodes = {s: len(world.episodes(s)) for s in ("val_seen", "val_unseen", r4r_split)}
+    return {"rows": rows, "parameters": params, "paper_parameters": paper_preset_parameters(),
+            "episodes": episodes, "world": world.name}
+
+
+def _pct(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f}"
+
+
+def _m(x) -> str:
+    return "n/a" if x is None else f"{x:.2f}"
+
+
+def format_tables(t: dict) -> str:
+    """Markdown tables of `results_tables` output."""
+    r, eps = t["rows"], t["episodes"]
+    lines = [f"Navigation (R2R-style), toy world `{t['world']}`: val_seen {eps['val_seen']} and val_unseen "
+             f"{eps['val_unseen']} instructions. SR, SPL, OR, nDTW in %, TL and NE in metres.", "",
+             "| agent | val_seen SR | SPL | OR | TL | NE | nDTW | val_unseen SR | SPL | OR | TL | NE | nDTW |",
+             "| --- |" + " ---: |" * 12]
+    for name in ("LANA_st", "LANA_mt"):
+        cells = []
+        for s in ("val_seen", "val_unseen"):
+            x = r[name][s]
+            cells += [_pct(x["success_rate"]), _pct(x["spl"]), _pct(x["oracle_success_rate"]),
+                      _m(x["trajectory_length"]), _m(x["nav_error"]), _pct(x["ndtw"])]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    r4r_n = [k for k in eps if k.startswith("r4r_")][0]
+    lines += ["", f"R4R-style ({r4r_n}, {eps[r4r_n]} instructions): CLS, nDTW, SDTW, SR in %, TL in metres.", "",
+              "| agent | CLS | nDTW | SDTW | SR | TL |", "| --- |" + " ---: |" * 5]
+    for name in ("LANA_st", "LANA_mt"):
+        x = r[name]["r4r"]
+        lines.append(f"| {name} | {_pct(x['cls'])} | {_pct(x['ndtw'])} | {_pct(x['sdtw'])} | "
+                     f"{_pct(x['success_rate'])} | {_m(x['trajectory_length'])} |")
+    lines += ["", "Instruction generation (one description per path, greedy, against its 3 references; "
+              "coco-caption scores in %; SPICE needs Stanford CoreNLP jars, n/a when absent).", "",
+              "| agent | split | BLEU-1 | BLEU-4 | CIDEr | METEOR | ROUGE-L | SPICE |", "| --- | --- |" + " ---: |" * 6]
+    for name in ("LANA_st", "LANA_mt"):
+        for s in ("val_seen", "val_unseen"):
+            x = r[name]["generation"][s]
+            lines.append(f"| {name} | {s} | {_pct(x['bleu_1'])} | {_pct(x['bleu_4'])} | {_pct(x['cider'])} | "
+                         f"{_pct(x['meteor'])} | {_pct(x['rouge_l'])} | {_pct(x['spice'])} |")
+    p, q = t["parameters"], t["paper_parameters"]
+    lines += ["", f"Parameters: LANA_mt {p['LANA_mt']:,} (one model, both tasks) vs LANA_st {p['LANA_st']:,} "
+              f"(st-follower {p['st-follower']:,} + st-speaker {p['st-speaker']:,}), counting what each uses.",
+              f"Paper-sized preset (d = 768, vocabulary {q['vocab_size']:,}): LANA_mt {q['LANA_mt'] / 1e6:.1f} M vs "
+              f"LANA_st {q['LANA_st'] / 1e6:.1f} M (paper: 143 M vs 220 M)."]
+    return "\n".join(lines) + "\n"
