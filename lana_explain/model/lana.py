@@ -107,12 +107,14 @@ class LanaConfig:
 
     @classmethod
     def tiny(cls, vocab_size: int, view_dim: int = 512, **overrides: Any) -> "LanaConfig":
-        """A CPU-trainable LANA: d=128, 4 heads, E^l 2, E^r 1, D^r 2, D^l 2, FFN 512 (≈ 1.5 M + vocab).
+        """A CPU-trainable LANA: d=128, 4 heads, E^l 2, E^r 1, D^r 2, D^l 2, FFN 512 (≈ 1.83 M + 257 per word).
 
         Same topology as the paper (every attention kind present, so explanations look the same), but
-        ~100x fewer parameters: toy-house instructions use a vocabulary of a few hundred words and
-        ~10k instructions, which a 1-2 M parameter model fits without over-fitting, and one
-        training step of a batch of 32 episodes costs tens of milliseconds on 2 CPU cores.
+        ~80x fewer parameters: toy-house instructions use a vocabulary of a few hundred words and
+        ~10k instructions, which a ~2 M parameter model fits without over-fitting. Cost is dominated
+        by D^r over the K=36 observation tokens: one joint IF+IG step (batch 32, 6 actions, 30 words,
+        forward+backward+AdamW) measured 0.55-0.7 s on 2 CPU cores, i.e. ~3-4 min per epoch of 10k
+        instructions for LANA_mt. d=160-192 costs ~1.5x; below d=128 the 4 heads get 32-d or less.
         """
         base = dict(d_model=128, n_heads=4, n_language_encoder_layers=2, n_route_encoder_layers=1,
                     n_route_decoder_layers=2, n_language_decoder_layers=2, d_ff=512, dropout=0.1)
