@@ -209,10 +209,18 @@ class FollowRollout:
 
 
 def teacher_actions(world: World, rollout: FollowRollout) -> list[str]:
-    """The expert's next viewpoint for each agent: first step of the shortest path to the goal (STOP at it)."""
+    """The expert's next viewpoint for each agent (STOP at the goal).
+
+    On the reference path the expert follows it (the occurrence nearest to step t when the path
+    revisits a viewpoint); off it, the first step of the shortest path to the goal.
+    """
     out = []
     for e, vp in zip(rollout.episodes, rollout.viewpoints):
-        if vp == e.goal:
+        on_path = [i for i, p in enumerate(e.path) if p == vp]
+        if on_path:
+            i = min(on_path, key=lambda j: abs(j - rollout.t))
+            out.append(STOP if i == len(e.path) - 1 else e.path[i + 1])
+        elif vp == e.goal:
             out.append(STOP)
         else:
             out.append(world.graph(e.scan).shortest_path(vp, e.goal)[1])
