@@ -312,10 +312,15 @@ def _leg_sentence(rng: random.Random, house: "ToyHouse", plan: dict, j: int, lan
             main = _pick(rng, ((f"{_walk(rng)} through the {name}", 0.6), (f"cross the {name}", 0.2),
                                (f"{_walk(rng)} across the {name}", 0.2))) + past
     else:
-        if first and start_kind != "door":
-            # the whole path stays in one room (or ends in its doorway)
-            main = _pick(rng, ((f"{_walk(rng)} across the {name}", 0.6), (f"{_walk(rng)} through the {name}", 0.2),
-                               (f"cross the {name}", 0.2))) + past
+        entering = start_kind == "door" or (start_kind == "room" and house.info[path[leg.start]].room != leg.room)
+        if first and start_kind != "door" or not first and not entering:
+            # the whole path stays in one room (or ends in its doorway), or goes on after the stairs
+            if rtype == "hallway":
+                main = _pick(rng, ((f"{_walk(rng)} down the {name}", 0.7), (f"{_walk(rng)} along the {name}", 0.3)))
+            else:
+                main = _pick(rng, ((f"{_walk(rng)} across the {name}", 0.6),
+                                   (f"{_walk(rng)} through the {name}", 0.2), (f"cross the {name}", 0.2)))
+            main += past
         else:
             main = _pick(rng, ((f"enter the {name}", 0.4), (f"{_walk(rng)} into the {name}", 0.6))) + past
     if pre and not first and not last and rng.random() < 0.15:

@@ -594,7 +594,7 @@ def _generate_plan(scan: str, rng: np.random.Generator, n_floors: int | None) ->
             size=(STAIRWELL_WIDTH, round(dn, 3), FLOOR_HEIGHT)))
         plan.objects.append(SceneObject(
             id=f"o{len(plan.objects):03d}", type="railing", room=hall1.id,
-            position=(round(sx0 + STAIRWELL_WIDTH / 2, 3), round(wc + 0.05, 3), FLOOR_HEIGHT + 1.0),
+            position=(round(sx0 + STAIRWELL_WIDTH / 2, 3), round(wc - 0.05, 3), FLOOR_HEIGHT + 0.5),
             size=(STAIRWELL_WIDTH, 0.1, 1.0)))
     return plan
 
