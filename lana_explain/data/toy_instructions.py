@@ -312,7 +312,9 @@ def _leg_sentence(rng: random.Random, house: "ToyHouse", plan: dict, j: int, lan
             main = _pick(rng, ((f"{_walk(rng)} through the {name}", 0.6), (f"cross the {name}", 0.2),
                                (f"{_walk(rng)} across the {name}", 0.2))) + past
     else:
-        entering = start_kind == "door" or (start_kind == "room" and house.info[path[leg.start]].room != leg.room)
+        prev = house.info[path[leg.start - 1]] if leg.start > 0 else None
+        entering = start_kind == "door" or house.info[path[leg.start]].room != leg.room or \
+            (prev is not None and prev.kind == "room" and prev.room != leg.room)
         if first and start_kind != "door" or not first and not entering:
             # the whole path stays in one room (or ends in its doorway), or goes on after the stairs
             if rtype == "hallway":

@@ -1,6 +1,6 @@
 """Procedural toy houses: floor plans, viewpoints, navigation graph, regions and view features.
 
-A house is generated from an integer seed, deterministically and in a few milliseconds:
+A house is generated from an integer seed, deterministically, in about 10 ms (features: ~70 ms more):
 
 - Floor plan. Each floor is a hallway (a corridor along +x) with two bands of rooms, one on each side
   (north, y > corridor; south, y < 0), plus optional end rooms (a large living room at the west end,
