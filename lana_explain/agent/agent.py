@@ -100,11 +100,11 @@ class LanaAgent:
         return describe_states(self.model, self.vocab, [rollout.route_so_far(i)], beam_size=beam_size)[0]
 
     # ----------------------------------------------------------------- storage
-    def save(self, path: str | os.PathLike, metadata: dict | None = None) -> Path:
+    def save(self, path: str | os.PathLike, metadata: dict | None = None, overwrite: bool = False) -> Path:
         from ..model.checkpoint import save_checkpoint
 
         meta = {**self.metadata, **(metadata or {}), "name": self.name, "recipe": self.recipe}
-        return save_checkpoint(path, self.model, self.vocab, meta)
+        return save_checkpoint(path, self.model, self.vocab, meta, overwrite=overwrite)
 
     @classmethod
     def load(cls, path: str | os.PathLike, name: str | None = None) -> "LanaAgent":

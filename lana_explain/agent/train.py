@@ -222,6 +222,8 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     out.mkdir(parents=True, exist_ok=True)
     world = world or load_world(cfg.world)
     train_eps = world.episodes(cfg.split)
+    if hasattr(world.features, "cache_all"):
+        world.features.cache_all()      # lazily computed features (toy houses): keep them for the run
     torch.manual_seed(cfg.seed)
     start = 0
     latest = _latest_checkpoint(out) if resume else None
@@ -286,9 +288,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     final_eval = {s: quick_eval(agent, world, s, eps, tasks) for s, eps in evals.items()}
     agent.metadata.update(_metadata(cfg, cfg.total_steps, world, final_eval))
     final = out / "final"
-    if final.exists():
-        shutil.rmtree(final)
-    agent.save(final)
+    agent.save(final, overwrite=True)
     for old in out.glob("checkpoint-*"):
         shutil.rmtree(old)
     return LanaAgent.load(final, name=agent.name)

@@ -21,6 +21,7 @@ from typing import Callable
 import numpy as np
 
 from ..data.episodes import Episode
+from ..data.r4r import build_r4r
 from ..data.toy_instructions import make_episodes, sample_paths
 from ..errors import ConfigError, UnknownScanError
 from .toyhouse import CONCEPT_SEED, DEFAULT_FEATURE_DIM, ToyFeatureStore, ToyHouse, generate_house
@@ -30,6 +31,7 @@ __all__ = ["toy_world", "toy_house", "ToyHouses", "TOY_SPLITS"]
 
 TOY_SPLITS = ("train", "val_seen", "val_unseen", "test")
 _SPLIT_NO = {s: i for i, s in enumerate(TOY_SPLITS)}
+R4R_TOY_PATHS = 100   # joined paths per R4R-style split (9 instructions each)
 
 
 def _house_seed(seed: int, index: int) -> int:
@@ -122,6 +124,15 @@ def toy_world(seed: int = 0, n_train: int = 60, n_val_unseen: int = 10, n_test: 
             return eps
         return load
 
+    world_ref: list[World] = []
+
+    def r4r_loader(split: str) -> Callable[[], list[Episode]]:
+        # R4R-style: join this split's paths (Jain et al. 2019), a seeded subset of R4R_TOY_PATHS paths
+        return lambda: build_r4r(world_ref[0].episodes(split), world_ref[0].graph, max_paths=R4R_TOY_PATHS,
+                                 seed=seed)
+
+    splits = {s: split_loader(s) for s in TOY_SPLITS}
+    splits.update({f"r4r_{s}": r4r_loader(s) for s in TOY_SPLITS})
     features = ToyFeatureStore(houses.scans, houses, dim=feature_dim, concept_seed=concept_seed,
                                max_cached_houses=max_cached_houses, source=f"world {name} features")
     features.houses = houses
@@ -129,11 +140,12 @@ def toy_world(seed: int = 0, n_train: int = 60, n_val_unseen: int = 10, n_test: 
         name=name,
         scans=houses.scans,
         graph_loader=lambda scan: houses(scan).graph,
-        splits={s: split_loader(s) for s in TOY_SPLITS},
+        splits=splits,
         features=features,
         region_loader=lambda scan: dict(houses(scan).regions),
         scene_loader=lambda scan: houses(scan).scene,
         split_scans=houses.split_scans,
     )
     _REGISTRY[world] = houses
+    world_ref.append(world)
     return world
