@@ -118,7 +118,7 @@ def draw_topdown(graph: NavGraph, scene: Scene | None = None, path: Sequence[str
         a.set_aspect("equal")
         a.set_xlabel("x (m)")
         a.set_ylabel("y (m)")
-        a.set_title(title or f"{graph.scan} — floor {fl}" if len(floors) > 1 else (title or graph.scan), fontsize=9)
+        a.set_title((title or graph.scan) + (f" — floor {fl}" if len(floors) > 1 else ""), fontsize=9)
         if a.get_legend_handles_labels()[0]:
             a.legend(loc="lower right", fontsize=7)
     return fig
