@@ -82,6 +82,7 @@ class FollowRollout:
         self.keep_steps = keep_steps
         b = len(self.episodes)
         self.t = 0
+        self.active: list[int] = list(range(b))
         self.viewpoints = [e.path[0] for e in self.episodes]
         self.headings = [float(e.heading) for e in self.episodes]
         self.elevations = [0.0] * b
@@ -111,10 +112,6 @@ class FollowRollout:
     def finished(self) -> bool:
         return all(self.done)
 
-    def observe(self) -> list[Observation]:
-        return [observe(self.world, e.scan, vp, h, el)
-                for e, vp, h, el in zip(self.episodes, self.viewpoints, self.headings, self.elevations)]
-
     def route_so_far(self, i: int) -> torch.Tensor:
         """r_1..r_t of agent i as a (t, d) tensor."""
         states = self.route_states[i]
@@ -132,43 +129,53 @@ class FollowRollout:
         raise ValueError(f"unknown policy {self.policy!r}")
 
     def step(self) -> torch.Tensor:
-        """Advance every unfinished agent by one action; returns the logits (B, K+1) of this step."""
+        """Advance every unfinished agent by one action.
+
+        Only the unfinished agents are computed: `self.active` lists them (indices into the batch) and
+        the returned logits (A, K+1) have one row per active agent, STOP last.
+        """
         model = self.model
-        b = len(self.episodes)
-        obs = self.observe()
+        active = [i for i, d in enumerate(self.done) if not d]
+        if not active:
+            raise RuntimeError("every agent of this rollout has stopped")
+        self.active = active
+        rows_all = torch.tensor(active, dtype=torch.long)
+        a = len(active)
+        obs = [observe(self.world, self.episodes[i].scan, self.viewpoints[i], self.headings[i], self.elevations[i])
+               for i in active]
         batch = collate(obs)
         t = self.t
-        step = torch.full((b,), t, dtype=torch.long)
+        step = torch.full((a,), t, dtype=torch.long)
         tokens = model.embed_observation(batch.features, batch.angles, step)
-        hist_mask = torch.ones(b, self._history.shape[1], dtype=torch.bool)
-        out = model.follow_step(self.instruction, self.instruction_mask, self._history, hist_mask, tokens,
+        history = self._history.index_select(0, rows_all)
+        hist_mask = torch.ones(a, history.shape[1], dtype=torch.bool)
+        out = model.follow_step(self.instruction.index_select(0, rows_all),
+                                self.instruction_mask.index_select(0, rows_all), history, hist_mask, tokens,
                                 batch.obs_mask, batch.candidate_mask, return_attention=self.return_attention)
         logits = out.logits
         k = tokens.shape[1]
         if t >= self.max_actions:      # the action budget is spent: only STOP remains
-            forced = torch.full((b, k + 1), float("-inf"))
+            forced = torch.full((a, k + 1), float("-inf"))
             forced[:, k] = 0.0
             logits = logits + forced
         self.current_observations = obs
         choice = self._choose(logits)
-        # r_t for every agent (finished ones get STOP states that are never used)
-        act_feat = torch.zeros(b, batch.features.shape[-1])
-        act_angle = torch.zeros(b, 4)
+        act_feat = torch.zeros(a, batch.features.shape[-1])
+        act_angle = torch.zeros(a, 4)
         is_move = choice < k
         if bool(is_move.any()):
             rows = torch.nonzero(is_move).squeeze(-1)
             act_feat[rows] = batch.features[rows, choice[rows]]
             act_angle[rows] = batch.angles[rows, choice[rows]]
         rs = model.route_state(act_feat, act_angle, step, tokens, batch.obs_mask).state
-        self._history = torch.cat([self._history, rs[:, None]], dim=1)
-        for i, o in enumerate(obs):
-            if self.done[i]:
-                continue
-            c = int(choice[i])
+        full = torch.zeros(len(self.episodes), rs.shape[-1], dtype=rs.dtype).index_copy(0, rows_all, rs)
+        self._history = torch.cat([self._history, full[:, None]], dim=1)
+        for j, (i, o) in enumerate(zip(active, obs)):
+            c = int(choice[j])
             n_cand = len(o.candidates)
-            self.route_states[i].append(rs[i])
+            self.route_states[i].append(rs[j])
             if self.keep_steps:
-                self.steps[i].append(self._record(i, o, out, logits, c, k))
+                self.steps[i].append(self._record(j, o, out, logits, c, k))
             if c >= N_VIEWS + n_cand or c == k:
                 self.done[i] = True
                 self.stopped[i] = t < self.max_actions
@@ -182,9 +189,10 @@ class FollowRollout:
         self.last_logits, self.last_batch = logits, batch
         return logits
 
-    def _record(self, i: int, o: Observation, out, logits: torch.Tensor, c: int, k: int) -> StepOutput:
+    def _record(self, j: int, o: Observation, out, logits: torch.Tensor, c: int, k: int) -> StepOutput:
+        """StepOutput of row j of this step's batch."""
         n_cand = len(o.candidates)
-        row = logits[i].detach()
+        row = logits[j].detach()
         sel = torch.cat([row[N_VIEWS:N_VIEWS + n_cand], row[k:k + 1]])
         probs = torch.softmax(sel, -1)
         p = probs[probs > 0]
@@ -192,7 +200,7 @@ class FollowRollout:
         chosen = n_cand if c == k else c - N_VIEWS
         att = None
         if out.attentions is not None:
-            att = {name: a[i].detach().numpy() for name, a in out.attentions.items()}
+            att = {name: a[j].detach().numpy() for name, a in out.attentions.items()}
         return StepOutput(t=self.t, viewpoint=o.panorama.viewpoint, heading=o.panorama.heading,
                           elevation=o.panorama.elevation, candidates=[x.viewpoint for x in o.candidates],
                           candidate_views=[x.view_index for x in o.candidates], logits=sel.numpy().copy(),
@@ -209,13 +217,14 @@ class FollowRollout:
 
 
 def teacher_actions(world: World, rollout: FollowRollout) -> list[str]:
-    """The expert's next viewpoint for each agent (STOP at the goal).
+    """The expert's next viewpoint for each active agent (STOP at the goal).
 
     On the reference path the expert follows it (the occurrence nearest to step t when the path
     revisits a viewpoint); off it, the first step of the shortest path to the goal.
     """
     out = []
-    for e, vp in zip(rollout.episodes, rollout.viewpoints):
+    for i in rollout.active:
+        e, vp = rollout.episodes[i], rollout.viewpoints[i]
         on_path = [i for i, p in enumerate(e.path) if p == vp]
         if on_path:
             i = min(on_path, key=lambda j: abs(j - rollout.t))

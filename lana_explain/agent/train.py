@@ -121,14 +121,13 @@ def if_loss(model, vocab, world: World, episodes: Sequence[Episode], teacher_for
     r = FollowRollout(model, vocab, world, episodes, max_actions=max_actions, policy=policy, keep_steps=False)
     total, count, correct = 0.0, 0, 0
     while not r.finished:
-        active = torch.tensor([not d for d in r.done]) & (r.t < max_actions)
-        logits = r.step()
-        tgt = targets_per_step[-1]
-        if bool(active.any()):
-            lg, tg = logits[active], tgt[active]
-            total = total + torch.nn.functional.cross_entropy(lg, tg, reduction="sum")
-            count += int(active.sum())
-            correct += int((lg.argmax(-1) == tg).sum())
+        forced = r.t >= max_actions      # only STOP is allowed then: no decision to learn from
+        logits = r.step()                # rows: the agents active at this step
+        if not forced:
+            tgt = targets_per_step[-1]
+            total = total + torch.nn.functional.cross_entropy(logits, tgt, reduction="sum")
+            count += len(tgt)
+            correct += int((logits.argmax(-1) == tgt).sum())
     loss = total / max(count, 1)
     return loss, {"if_loss": float(loss.detach()), "if_acc": correct / max(count, 1)}
 
