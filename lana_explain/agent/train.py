@@ -32,14 +32,32 @@ from .agent import RECIPES, LanaAgent
 from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, teacher_actions
 
-__all__ = ["Stage", "TrainConfig", "train", "train_recipes", "if_loss", "ig_loss", "quick_eval"]
+__all__ = ["Stage", "DEFAULT_STAGES", "recipe_stages", "TrainConfig", "train", "train_recipes", "if_loss", "ig_loss", "quick_eval"]
 
 
 @dataclass
 class Stage:
     name: str
     steps: int
-    ig_if_ratio: tuple[int, int]      # IG : IF mini-batches
+    ig_if_ratio: tuple[int, int]      # IG : IF mini-batches (of the multi-task recipe)
+    teacher_forcing: float = 0.5      # share of IF batches that are teacher-forced (else sampled)
+
+
+#: the multi-task schedule; single-task recipes get, per stage, as many batches of their own task as
+#: `mt` gets of that task in expectation, so every recipe sees the same number of updates per task
+DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0), Stage("finetune", 2500, (2, 5), 0.7))
+
+
+def recipe_stages(recipe: str, stages=DEFAULT_STAGES) -> list[Stage]:
+    """The stage list of a recipe: mt as given; st-* with each stage cut to its task's share."""
+    if recipe == "mt":
+        return [Stage(s.name, s.steps, tuple(s.ig_if_ratio), s.teacher_forcing) for s in stages]
+    out = []
+    for s in stages:
+        ig, if_ = s.ig_if_ratio
+        share = (if_ if recipe == "st-follower" else ig) / (ig + if_)
+        out.append(Stage(s.name, max(1, round(s.steps * share)), tuple(s.ig_if_ratio), s.teacher_forcing))
+    return out
 
 
 @dataclass
@@ -48,13 +66,11 @@ class TrainConfig:
     world: str = "toy"
     split: str = "train"
     preset: str = "tiny"
-    stages: list[Stage] = field(default_factory=lambda: [Stage("pretrain", 1200, (4, 1)),
-                                                         Stage("finetune", 3600, (2, 5))])
+    stages: list[Stage] | None = None   # default: recipe_stages(recipe)
     batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 0.01
     warmup_steps: int = 200
-    teacher_forcing: float = 0.5      # share of IF batches that are teacher-forced (else sampled)
     label_smoothing: float = 0.1
     grad_clip: float = 1.0
     seed: int = 0
@@ -68,7 +84,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.recipe not in RECIPES:
             raise ConfigError(f"unknown recipe {self.recipe!r} (one of {', '.join(RECIPES)})")
-        self.stages = [s if isinstance(s, Stage) else Stage(s["name"], int(s["steps"]), tuple(s["ig_if_ratio"]))
+        if self.stages is None:
+            self.stages = recipe_stages(self.recipe)
+        self.stages = [s if isinstance(s, Stage) else Stage(s["name"], int(s["steps"]), tuple(s["ig_if_ratio"]),
+                                                            float(s.get("teacher_forcing", 0.5)))
                        for s in self.stages]
         if self.preset not in ("tiny", "paper"):
             raise ConfigError(f"unknown model preset {self.preset!r} (tiny or paper)")
@@ -256,7 +275,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         for g in opt.param_groups:
             g["lr"] = _lr_at(cfg, step)
         if task == "follow":
-            tf = bool(rng.random() < cfg.teacher_forcing)
+            tf = bool(rng.random() < cfg.stage_at(step).teacher_forcing)
             gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
             loss, stats = if_loss(model, vocab, world, batch, tf, gen, cfg.max_actions)
         else:
@@ -335,7 +354,8 @@ def _append_log(path: Path, rec: dict, log: Callable[[dict], None] | None) -> No
 def _scaled(cfg: TrainConfig, steps: int | None) -> TrainConfig:
     if steps:
         scale = steps / cfg.total_steps
-        cfg.stages = [Stage(s.name, max(1, round(s.steps * scale)), s.ig_if_ratio) for s in cfg.stages]
+        cfg.stages = [Stage(s.name, max(1, round(s.steps * scale)), s.ig_if_ratio, s.teacher_forcing)
+                      for s in cfg.stages]
     return cfg
 
 
