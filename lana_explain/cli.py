@@ -140,6 +140,16 @@ def cmd_table(args) -> int:
         print(json.dumps(t))
     else:
         print(text, end="")
+    if args.readme:
+        import re
+
+        path = Path(args.readme)
+        old = path.read_text()
+        pattern = re.compile(r"(<!-- results-table:begin -->\n).*?(<!-- results-table:end -->)", re.S)
+        if not pattern.search(old):
+            raise ConfigError(f"{path}: no <!-- results-table:begin --> ... <!-- results-table:end --> block")
+        path.write_text(pattern.sub(lambda m: m.group(1) + text + m.group(2), old))
+        print(f"updated the results table in {path}", file=sys.stderr)
     return 0
 
 
@@ -190,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--world", default="toy")
     p.add_argument("--json", action="store_true")
     p.add_argument("--progress", action="store_true")
+    p.add_argument("--readme", default=None, help="also replace the results-table block of this file")
     p.set_defaults(func=cmd_table)
 
     p = sub.add_parser("demo", help="the main job on the embedded default world")
