@@ -219,7 +219,6 @@ def test_kitchen_view_closest_to_kitchen_concept(houses):
     n_ok = n = 0
     for h in houses[:20]:
         f = h.feature_array()
-        portals = [d for d in h.scene.doors]
         for i, vp in enumerate(h.graph.viewpoints):
             if h.regions[vp] != "kitchen" or h.info[vp].kind != "room":
                 continue

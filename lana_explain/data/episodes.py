@@ -8,15 +8,16 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from ..atomic import atomic_write_json
 from ..errors import DataError
 
-__all__ = ["SubInstruction", "Episode", "load_r2r_annotations", "episodes_to_r2r", "write_r2r_annotations",
-           "atomic_write_json"]
+__all__ = ["SubInstruction", "Episode", "load_r2r_annotations", "episodes_to_r2r", "write_r2r_annotations"]
+
+
 
 
 @dataclass(frozen=True)
@@ -149,22 +150,6 @@ def episodes_to_r2r(episodes: Iterable[Episode]) -> list[dict]:
             entry["joined_from"] = first.extra["joined_from"]
         out.append(entry)
     return out
-
-
-def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = None) -> Path:
-    """Write JSON to `path` via a temporary file and rename: a failure leaves nothing half-written."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=indent)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def write_r2r_annotations(path: str | os.PathLike, episodes: Sequence[Episode]) -> Path:

@@ -100,7 +100,7 @@ class Vocabulary:
         return cls(itos[4:])
 
     def save(self, path: str | Path) -> Path:
-        from .episodes import atomic_write_json
+        from ..atomic import atomic_write_json
 
         return atomic_write_json(path, self.to_dict())
 

@@ -36,7 +36,7 @@ def viewpoint_floors(graph: NavGraph, scene: Scene | None = None) -> dict[str, i
     z = {vp: float(graph.position(vp)[2]) for vp in graph.viewpoints}
     if scene is not None:
         return {vp: floor_of(h) for vp, h in z.items()}
-    levels, out, current, last = sorted(set(z.values())), {}, 0, None
+    levels, current, last = sorted(set(z.values())), 0, None
     level_of = {}
     for h in levels:
         if last is not None and h - last > 2.0:

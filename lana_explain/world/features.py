@@ -7,12 +7,12 @@ shape (36, D)), read lazily and checked on read.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Iterable, Iterator, Mapping
 
 import numpy as np
 
+from ..atomic import atomic_file
 from ..errors import FeatureError
 from .panorama import N_VIEWS
 
@@ -148,22 +148,14 @@ def write_hdf5_features(path: str | os.PathLike,
     import h5py
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     if isinstance(items, FeatureStore):
         store = items
         items = ((s, v, store.get(s, v)) for s, v in store.keys())
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_file(path) as tmp:
         dim = None
         with h5py.File(tmp, "w") as f:
             for scan, vp, arr in items:
                 arr = _check(arr, dim, f"{path}: scan {scan} viewpoint {vp}")
                 dim = arr.shape[1]
                 f.create_dataset(feature_key(scan, vp), data=arr)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path

@@ -23,8 +23,9 @@ import tempfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from ..data.episodes import Episode, atomic_write_json, episodes_to_r2r, load_r2r_annotations
-from ..errors import DataError, UnknownScanError, WorldError
+from ..atomic import atomic_write_json
+from ..data.episodes import episodes_to_r2r, load_r2r_annotations
+from ..errors import WorldError
 from .features import FeatureStore, HDF5FeatureStore, write_hdf5_features
 from .graph import NavGraph
 from .scene import Scene

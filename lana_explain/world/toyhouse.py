@@ -38,7 +38,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
-from ..errors import FeatureError, UnknownScanError, WorldError
+from ..errors import UnknownScanError, WorldError
 from .features import FeatureStore
 from .graph import NavGraph
 from .panorama import N_VIEWS, view_angles
