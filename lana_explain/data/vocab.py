@@ -12,7 +12,7 @@ from typing import Iterable, Sequence
 
 from ..errors import DataError
 
-__all__ = ["tokenize", "Vocabulary", "PAD", "UNK", "BOS", "EOS"]
+__all__ = ["tokenize", "detokenize", "Vocabulary", "PAD", "UNK", "BOS", "EOS"]
 
 PAD, UNK, BOS, EOS = "<pad>", "<unk>", "<bos>", "<eos>"
 SPECIALS = (PAD, UNK, BOS, EOS)
