@@ -67,7 +67,7 @@ def routes_states(model, routes: Sequence[tuple[Sequence[Observation], Sequence[
     acts = torch.tensor([a for r in routes for a in r[1]], dtype=torch.long)
     step = torch.cat([torch.arange(len(r[0])) for r in routes])
     batch = collate(obs)
-    tokens = model.embed_observation(batch.features, batch.angles, step)
+    tokens = model.embed_observation(batch.features, batch.angles, step, navigable=batch.candidate_mask)
     n = len(obs)
     feat = torch.zeros(n, batch.features.shape[-1])
     angle = torch.zeros(n, 4)

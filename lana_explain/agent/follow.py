@@ -70,12 +70,15 @@ class FollowRollout:
     by the caller (training); `keep_steps` builds per-step records (explanations, evaluation).
     """
 
-    def __init__(self, model, vocab, world: World, episodes: Sequence[Episode], max_actions: int = 15,
+    def __init__(self, model, vocab, world: World, episodes: Sequence[Episode], max_actions: int | Sequence[int] = 15,
                  policy: str | Callable = "greedy", generator: torch.Generator | None = None,
                  return_attention: bool = False, keep_steps: bool = True) -> None:
         self.model, self.vocab, self.world = model, vocab, world
         self.episodes = list(episodes)
         self.max_actions = max_actions
+        # per-agent action budget: after it only STOP remains
+        self.budgets = [int(max_actions)] * len(self.episodes) if isinstance(max_actions, int) else \
+            [int(x) for x in max_actions]
         self.policy = policy
         self.generator = generator
         self.return_attention = return_attention
@@ -146,7 +149,7 @@ class FollowRollout:
         batch = collate(obs)
         t = self.t
         step = torch.full((a,), t, dtype=torch.long)
-        tokens = model.embed_observation(batch.features, batch.angles, step)
+        tokens = model.embed_observation(batch.features, batch.angles, step, navigable=batch.candidate_mask)
         history = self._history.index_select(0, rows_all)
         hist_mask = torch.ones(a, history.shape[1], dtype=torch.bool)
         out = model.follow_step(self.instruction.index_select(0, rows_all),
@@ -154,10 +157,11 @@ class FollowRollout:
                                 batch.obs_mask, batch.candidate_mask, return_attention=self.return_attention)
         logits = out.logits
         k = tokens.shape[1]
-        if t >= self.max_actions:      # the action budget is spent: only STOP remains
-            forced = torch.full((a, k + 1), float("-inf"))
-            forced[:, k] = 0.0
-            logits = logits + forced
+        self.forced = torch.tensor([t >= self.budgets[i] for i in active])   # budget spent: only STOP remains
+        if bool(self.forced.any()):
+            only_stop = torch.zeros(a, k + 1)
+            only_stop[self.forced, :k] = float("-inf")
+            logits = logits + only_stop
         self.current_observations = obs
         choice = self._choose(logits)
         act_feat = torch.zeros(a, batch.features.shape[-1])
@@ -178,7 +182,7 @@ class FollowRollout:
                 self.steps[i].append(self._record(j, o, out, logits, c, k))
             if c >= N_VIEWS + n_cand or c == k:
                 self.done[i] = True
-                self.stopped[i] = t < self.max_actions
+                self.stopped[i] = t < self.budgets[i]
             else:
                 cand = o.candidates[c - N_VIEWS]
                 self.viewpoints[i] = cand.viewpoint

@@ -45,7 +45,7 @@ class Stage:
 
 #: the multi-task schedule; single-task recipes get, per stage, as many batches of their own task as
 #: `mt` gets of that task in expectation, so every recipe sees the same number of updates per task
-DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0), Stage("finetune", 2500, (2, 5), 0.7))
+DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0), Stage("finetune", 2700, (2, 5), 0.5))
 
 
 def recipe_stages(recipe: str, stages=DEFAULT_STAGES) -> list[Stage]:
@@ -79,7 +79,8 @@ class TrainConfig:
     checkpoint_every: int = 600
     log_every: int = 50
     max_actions: int = 15
-    model_overrides: dict = field(default_factory=dict)
+    extra_actions: int | None = 4     # sampled training episodes: reference length + this many actions
+    model_overrides: dict = field(default_factory=lambda: {"dropout": 0.0})
 
     def __post_init__(self) -> None:
         if self.recipe not in RECIPES:
@@ -125,8 +126,13 @@ class TrainConfig:
 
 # ---------------------------------------------------------------------------------------------- losses
 def if_loss(model, vocab, world: World, episodes: Sequence[Episode], teacher_forcing: bool,
-            generator: torch.Generator | None = None, max_actions: int = 15) -> tuple[torch.Tensor, dict]:
-    """Imitation of the expert's next action; teacher-forced or with sampled (student) actions."""
+            generator: torch.Generator | None = None, max_actions: int = 15, extra_actions: int | None = None
+            ) -> tuple[torch.Tensor, dict]:
+    """Imitation of the expert's next action; teacher-forced or with sampled (student) actions.
+
+    `extra_actions` caps each sampled episode at its reference length + that many actions (at most
+    `max_actions`): a lost agent's later steps cost compute and teach little.
+    """
     targets_per_step: list[torch.Tensor] = []
 
     def policy(logits: torch.Tensor, rollout: FollowRollout) -> torch.Tensor:
@@ -137,18 +143,20 @@ def if_loss(model, vocab, world: World, episodes: Sequence[Episode], teacher_for
         probs = torch.softmax(logits.detach().float(), -1)
         return torch.multinomial(probs, 1, generator=generator).squeeze(-1)
 
-    r = FollowRollout(model, vocab, world, episodes, max_actions=max_actions, policy=policy, keep_steps=False)
+    budgets = max_actions if extra_actions is None else \
+        [min(max_actions, len(e.path) - 1 + extra_actions) for e in episodes]
+    r = FollowRollout(model, vocab, world, episodes, max_actions=budgets, policy=policy, keep_steps=False)
     total, count, correct = 0.0, 0, 0
     while not r.finished:
-        forced = r.t >= max_actions      # only STOP is allowed then: no decision to learn from
         logits = r.step()                # rows: the agents active at this step
-        if not forced:
-            tgt = targets_per_step[-1]
-            total = total + torch.nn.functional.cross_entropy(logits, tgt, reduction="sum")
-            count += len(tgt)
-            correct += int((logits.argmax(-1) == tgt).sum())
+        free = ~r.forced                 # a forced STOP is no decision to learn from
+        if bool(free.any()):
+            lg, tg = logits[free], targets_per_step[-1][free]
+            total = total + torch.nn.functional.cross_entropy(lg, tg, reduction="sum")
+            count += len(tg)
+            correct += int((lg.argmax(-1) == tg).sum())
     loss = total / max(count, 1)
-    return loss, {"if_loss": float(loss.detach()), "if_acc": correct / max(count, 1)}
+    return loss, {"if_loss": float(loss.detach()) if count else 0.0, "if_acc": correct / max(count, 1)}
 
 
 def _instruction_tensors(vocab: Vocabulary, texts: Sequence[str], max_words: int, pad_id: int):
@@ -277,7 +285,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         if task == "follow":
             tf = bool(rng.random() < cfg.stage_at(step).teacher_forcing)
             gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
-            loss, stats = if_loss(model, vocab, world, batch, tf, gen, cfg.max_actions)
+            loss, stats = if_loss(model, vocab, world, batch, tf, gen, cfg.max_actions, cfg.extra_actions)
         else:
             loss, stats = ig_loss(model, vocab, world, batch, cfg.label_smoothing)
         opt.zero_grad(set_to_none=True)

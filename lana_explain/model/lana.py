@@ -466,7 +466,7 @@ class LanaModel(nn.Module):
 
     Named submodules (Captum layer methods attach to them): ``word_embedding``, ``position_embedding``,
     ``view_projection`` (F^v), ``angle_projection`` (F^θ), ``step_embedding`` (τ^t), ``type_embedding``
-    (τ^O row 0, τ^A row 1), ``language_encoder``, ``route_encoder``, ``route_decoder``,
+    (τ^O row 0, τ^A row 1), ``navigable_embedding`` (τ^N: view 0, candidate 1), ``language_encoder``, ``route_encoder``, ``route_decoder``,
     ``language_decoder``, ``action_head`` (F^r), ``word_head`` (F^l); parameter ``stop_token``.
     """
 
@@ -480,6 +480,7 @@ class LanaModel(nn.Module):
         self.angle_projection = FeatureProjection(cfg.angle_dim, d)
         self.step_embedding = nn.Embedding(cfg.max_steps, d)
         self.type_embedding = nn.Embedding(2, d)
+        self.navigable_embedding = nn.Embedding(2, d)
         self.stop_token = nn.Parameter(torch.zeros(d))
         self.embedding_dropout = nn.Dropout(cfg.dropout)
         self.language_encoder = LanguageEncoder(cfg)
@@ -523,11 +524,14 @@ class LanaModel(nn.Module):
         return self.step_embedding(step.long().clamp(0, self.config.max_steps - 1))
 
     def embed_observation(self, view_feats: Optional[Tensor] = None, angle_feats: Optional[Tensor] = None,
-                          step: Optional[Tensor] = None, *, view_embeds: Optional[Tensor] = None) -> Tensor:
-        """O_t: o_{t,k} = F^v(v_{t,k}) + F^θ(θ_{t,k}) + τ^t + τ^O.
+                          step: Optional[Tensor] = None, *, view_embeds: Optional[Tensor] = None,
+                          navigable: Optional[Tensor] = None) -> Tensor:
+        """O_t: o_{t,k} = F^v(v_{t,k}) + F^θ(θ_{t,k}) + τ^t + τ^O + τ^N_{k}.
 
         view_feats (B, K, D_v) or ``view_embeds`` = F^v(view_feats) (B, K, d) (attribution);
-        angle_feats (B, K, 4); step (B,) long. Returns (B, K, d).
+        angle_feats (B, K, 4); step (B,) long; ``navigable`` (B, K) bool marks the candidate tokens
+        (τ^N, the navigation-type embedding of LANA's and HAMT's code; default: none navigable).
+        Returns (B, K, d).
         """
         if (view_feats is None) == (view_embeds is None):
             raise ValueError("pass exactly one of view_feats or view_embeds")
@@ -536,6 +540,10 @@ class LanaModel(nn.Module):
         v = self.view_projection(view_feats) if view_embeds is None else view_embeds
         o = v + self.angle_projection(angle_feats) + self._step(step)[:, None, :] \
             + self.type_embedding.weight[OBSERVATION_TYPE]
+        if navigable is None:
+            o = o + self.navigable_embedding.weight[0]
+        else:
+            o = o + self.navigable_embedding(navigable.long())
         return self.embedding_dropout(o)
 
     def embed_action(self, action_feat: Optional[Tensor], action_angle: Tensor, step: Tensor, *,
