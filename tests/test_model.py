@@ -325,3 +325,13 @@ def test_gradients_reach_word_and_view_embeddings(model):
     out.logits[:, -1].sum().backward()
     assert embeds.grad.abs().sum() > 0 and v.grad.abs().sum() > 0
     assert (embeds.grad[~mask] == 0).all()  # padded words carry no gradient
+
+
+def test_navigable_embedding_marks_candidate_tokens(model):
+    """τ^N adds the candidate row to navigable tokens and the view row elsewhere (default: all views)."""
+    views, angles, default, _, cand = _observation(model, 2)
+    marked = model.embed_observation(views, angles, torch.full((B,), 2), navigable=cand)
+    rows = model.navigable_embedding.weight
+    diff = marked - default
+    torch.testing.assert_close(diff[cand], (rows[1] - rows[0]).expand(int(cand.sum()), -1))
+    assert torch.count_nonzero(diff[~cand]) == 0
