@@ -64,26 +64,46 @@ def _find_episode(world, instr_id: str, split: str | None, scan: str | None = No
 
 
 def cmd_demo(args) -> int:
+    """A toy episode, then LANA_mt following it step by step, describing its route so far at each step."""
+    import math
+
+    from .agent import load_agent
     from .viz.topdown import draw_topdown
     from .world import load_world
 
     world = load_world(args.world)
     ep = world.episodes(args.split)[args.index]
-    regions = world.regions(ep.scan)
+    regions = world.regions(ep.scan) or {}
+    graph = world.graph(ep.scan)
     print(f"world {world.name} · split {args.split} · episode {ep.instr_id} · scan {ep.scan}")
     print(f"instruction: {ep.instruction}")
-    graph = world.graph(ep.scan)
-    print(f"path ({len(ep.path)} viewpoints, {graph.path_length(ep.path):.2f} m):")
-    for i, vp in enumerate(ep.path):
-        room = regions.get(vp) if regions else None
-        print(f"  {i}: {vp}" + (f"  ({room})" if room else ""))
-    if ep.sub_instructions:
-        print("sub-instructions:")
-        for s in ep.sub_instructions:
-            print(f"  steps {s.start}-{s.end}: {s.text}")
+    print(f"reference path ({len(ep.path)} viewpoints, {graph.path_length(ep.path):.2f} m): "
+          + " → ".join(f"{vp} ({regions.get(vp, '?')})" for vp in ep.path))
+    for sub in ep.sub_instructions or []:
+        print(f"  steps {sub.start}-{sub.end}: {sub.text}")
+    agent = load_agent(args.agent)
+    print(f"\n{agent.name} follows it (checkpoint {agent.digest[:12]}):")
+    rollout = agent.start(world, [ep])
+    while not rollout.finished:
+        rollout.step()
+        s = rollout.steps[0][-1]
+        where = f"{s.viewpoint} ({regions.get(s.viewpoint, '?')})"
+        if s.chosen_viewpoint is None:
+            act = f"STOP (p = {s.stop_prob:.2f})"
+        else:
+            rel = math.degrees(world.panorama(ep.scan, s.viewpoint, s.heading).candidate(s.chosen_viewpoint).rel_heading)
+            act = (f"→ {s.chosen_viewpoint} ({regions.get(s.chosen_viewpoint, '?')}, {rel:+.0f}°, "
+                   f"p = {s.probs[s.chosen]:.2f}; STOP p = {s.stop_prob:.2f})")
+        print(f"  step {s.t}: at {where} {act}; entropy {s.entropy:.2f} nats")
+        report = agent.describe_route_so_far(rollout, 0)
+        print(f"           route so far, in its own words: \"{report.text}\"")
+    result = rollout.results()[0]
+    d = graph.distance(result.path[-1], ep.goal)
+    print(f"\nstopped {d:.2f} m from the goal: {'success' if d < 3.0 else 'failure'} (success is < 3 m)")
     out = Path(args.out) / f"demo_{ep.instr_id}_map.png"
     out.parent.mkdir(parents=True, exist_ok=True)
-    draw_topdown(graph, world.scene(ep.scan), path=ep.path, title=f"{ep.scan} — {ep.instr_id}").savefig(out, dpi=120)
+    draw_topdown(graph, world.scene(ep.scan), path=ep.path, trajectory=result.path,
+                 title=f"{ep.scan} — {ep.instr_id}").savefig(out, dpi=120)
     print(f"wrote {out}")
     return 0
 
@@ -207,6 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--world", default="toy")
     p.add_argument("--split", default="val_unseen")
     p.add_argument("--index", type=int, default=0, help="which episode of the split")
+    p.add_argument("--agent", default="mt", help="mt | st-follower | st-speaker | checkpoint directory")
     p.add_argument("--out", default="out/demo", help="output directory")
     p.set_defaults(func=cmd_demo)
     return parser
