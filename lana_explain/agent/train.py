@@ -6,8 +6,8 @@ next viewpoint on the shortest path to the goal, STOP at the goal) under a mixtu
 and student forcing (actions sampled from p_t). IG loss: teacher-forced language-model loss of q_l
 with BOS/EOS (Eq. 12-13). Recipes: `mt` (both tasks, one model), `st-follower`, `st-speaker`.
 
-Every step draws its randomness from (seed, step), so a run resumed from a checkpoint continues
-exactly as the uninterrupted run would.
+Every step draws its randomness from (seed, step), so a run resumed from a checkpoint draws the same
+batches, tasks and samples as the uninterrupted run (weights agree to float round-off).
 """
 from __future__ import annotations
 
