@@ -307,11 +307,13 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
             rec = {"step": done, "eval": {s: quick_eval(agent, world, s, eps, tasks) for s, eps in evals.items()}}
             model.train()
             _append_log(log_path, rec, log)
+            final_eval = rec["eval"]
         if done % cfg.checkpoint_every == 0 and done < cfg.total_steps:
             _save_training_checkpoint(out / f"checkpoint-{done}", agent, opt, cfg, done)
     bar.close()
     model.eval()
-    final_eval = {s: quick_eval(agent, world, s, eps, tasks) for s, eps in evals.items()}
+    if start >= cfg.total_steps:     # resumed a finished run: measure it now
+        final_eval = {s: quick_eval(agent, world, s, eps, tasks) for s, eps in evals.items()}
     agent.metadata.update(_metadata(cfg, cfg.total_steps, world, final_eval))
     final = out / "final"
     agent.save(final, overwrite=True)
