@@ -316,7 +316,8 @@ def test_toy_house_of_other_world_refused(world):
 # --------------------------------------------------------------------------------------- splits
 def test_world_splits_and_sizes(world):
     assert world.name == "toy"
-    assert set(world.splits) == {"train", "val_seen", "val_unseen", "test"}
+    r2r_style = {"train", "val_seen", "val_unseen", "test"}
+    assert set(world.splits) == r2r_style | {f"r4r_{s}" for s in r2r_style}
     train, unseen, test = (set(world.split_scans(s)) for s in ("train", "val_unseen", "test"))
     assert len(train) >= 60 and len(unseen) >= 10 and len(test) >= 10
     assert not train & unseen and not train & test and not unseen & test
@@ -331,7 +332,7 @@ def test_world_splits_and_sizes(world):
     tr_pairs = {(e.scan, e.path[0], e.path[-1]) for e in eps}
     assert not tr_pairs & {(e.scan, e.path[0], e.path[-1]) for e in world.episodes("val_seen")}
     # ids: unique integer path ids across splits, instr ids f"{path_id}_{k}"
-    all_eps = [e for s in world.splits for e in world.episodes(s)]
+    all_eps = [e for s in world.splits if not s.startswith("r4r_") for e in world.episodes(s)]
     assert len({e.instr_id for e in all_eps}) == len(all_eps)
     pids = {e.path_id for e in all_eps}
     assert all(isinstance(p, int) for p in pids)
