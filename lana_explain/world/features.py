@@ -7,6 +7,7 @@ shape (36, D)), read lazily and checked on read.
 from __future__ import annotations
 
 import os
+from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Iterable, Iterator, Mapping
 
@@ -35,20 +36,23 @@ def _check(arr: np.ndarray, dim: int | None, where: str) -> np.ndarray:
     return arr.astype(np.float32, copy=False)
 
 
-class FeatureStore:
+class FeatureStore(ABC):
     """Interface: `get(scan, viewpoint) -> (36, D) float32`, `dim`, `in`, `keys()`."""
 
     dim: int
     source: str = "features"
 
-    def get(self, scan: str, viewpoint: str) -> np.ndarray:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def get(self, scan: str, viewpoint: str) -> np.ndarray:
+        """The (36, D) float32 features of one viewpoint."""
 
-    def keys(self) -> Iterator[tuple[str, str]]:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def keys(self) -> Iterator[tuple[str, str]]:
+        """Every (scan, viewpoint) the store holds."""
 
-    def __contains__(self, key: tuple[str, str]) -> bool:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def __contains__(self, key: tuple[str, str]) -> bool:
+        """Whether the store holds (scan, viewpoint)."""
 
     def _missing(self, scan: str, viewpoint: str) -> FeatureError:
         return FeatureError(f"{self.source}: no features for scan {scan} viewpoint {viewpoint} "
