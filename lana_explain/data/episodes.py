@@ -6,13 +6,12 @@ sub-instruction <-> path-step alignment (like Fine-Grained R2R), kept for plausi
 """
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from ..atomic import atomic_write_json
+from ..files import atomic_write_json, read_json
 from ..errors import DataError
 
 __all__ = ["SubInstruction", "Episode", "load_r2r_annotations", "episodes_to_r2r", "write_r2r_annotations"]
@@ -115,12 +114,7 @@ def _parse_entry(entry: Any, i: int, source: str) -> list[Episode]:
 def load_r2r_annotations(path: str | os.PathLike) -> list[Episode]:
     """Read an R2R/R4R annotation JSON file into episodes, one per instruction."""
     path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: annotation file not found")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{path}: malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    data = read_json(path, "annotation file", DataError)
     if not isinstance(data, list):
         raise DataError(f"{path}: expected a list of path entries, found a {type(data).__name__}")
     episodes: list[Episode] = []

@@ -4,7 +4,6 @@ Works on toy and real R2R text alike; built from a train split with a minimum co
 """
 from __future__ import annotations
 
-import json
 import re
 from collections import Counter
 from pathlib import Path
@@ -100,19 +99,15 @@ class Vocabulary:
         return cls(itos[4:])
 
     def save(self, path: str | Path) -> Path:
-        from ..atomic import atomic_write_json
+        from ..files import atomic_write_json
 
         return atomic_write_json(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> "Vocabulary":
-        path = Path(path)
-        try:
-            return cls.from_dict(json.loads(path.read_text()), source=str(path))
-        except FileNotFoundError:
-            raise DataError(f"{path}: vocabulary file not found") from None
-        except json.JSONDecodeError as exc:
-            raise DataError(f"{path}: malformed JSON at line {exc.lineno}: {exc.msg}") from None
+        from ..files import read_json
+
+        return cls.from_dict(read_json(path, "vocabulary file", DataError), source=str(path))
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Vocabulary) and other.itos == self.itos

@@ -12,13 +12,13 @@ Every error is a `DataError` that names the instr_id(s), plus the viewpoints for
 """
 from __future__ import annotations
 
-import json
 import os
 from numbers import Real
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence, Union
 
 from ..data.episodes import Episode
+from ..files import read_json
 from ..errors import DataError, LanaExplainError
 from .navigation import NavScores, aggregate_navigation, navigation_metrics
 
@@ -79,14 +79,7 @@ def parse_results(results: Iterable[Any], source: str = "results") -> list[tuple
 def load_results_file(path: str | os.PathLike) -> list[dict]:
     """Read and validate an R2R results JSON file; returns its entries (instr_id as a string)."""
     path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: results file not found")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{path}: malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
-    except UnicodeDecodeError as exc:
-        raise DataError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    data = read_json(path, "results file", DataError)
     parse_results(data, str(path))
     for entry in data:
         entry["instr_id"] = str(entry["instr_id"])

@@ -13,7 +13,7 @@ from typing import Iterable, Iterator, Mapping
 
 import numpy as np
 
-from ..atomic import atomic_file
+from ..files import atomic_file
 from ..errors import FeatureError
 from .panorama import N_VIEWS
 

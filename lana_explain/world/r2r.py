@@ -15,7 +15,6 @@ pose[3], pose[7], pose[11]), `included`, `unobstructed` (navigable flags, one pe
 """
 from __future__ import annotations
 
-import json
 import os
 import re
 import shutil
@@ -23,7 +22,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from ..atomic import atomic_write_json
+from ..files import atomic_write_json, read_json
 from ..data.episodes import episodes_to_r2r, load_r2r_annotations
 from ..errors import WorldError
 from .features import FeatureStore, HDF5FeatureStore, write_hdf5_features
@@ -38,14 +37,7 @@ _SPLIT_RE = re.compile(r"^R2R_(.+)\.json$")
 
 
 def _read_json(path: Path, what: str):
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise WorldError(f"{path}: {what} not found") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise WorldError(f"{path}: malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    return read_json(path, what, WorldError)
 
 
 def load_connectivity(path: str | os.PathLike, scan: str | None = None) -> NavGraph:
