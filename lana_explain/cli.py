@@ -21,13 +21,17 @@ def _world_arg(p: argparse.ArgumentParser) -> None:
 def cmd_world(args) -> int:
     from .world import load_world, world_stats
 
+    from .data.language_stats import language_stats
+
     world = load_world(args.world, features=args.features)
-    stats = world_stats(world, args.split)
+    texts = [e.instruction for e in world.episodes(args.split)]
+    train = [e.instruction for e in world.episodes("train")] if "train" in world.splits else []
+    stats = {**world_stats(world, args.split).to_dict(), **language_stats(texts, train)}
     if args.json:
-        print(json.dumps(stats.to_dict()))
+        print(json.dumps(stats))
     else:
         print(f"world {world.name}, split {args.split}")
-        for k, v in stats.to_dict().items():
+        for k, v in stats.items():
             print(f"  {k:22s} {v}")
     return 0
 
