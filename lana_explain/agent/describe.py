@@ -17,7 +17,7 @@ import torch
 
 from ..data.vocab import detokenize
 from ..world.world import World
-from .observation import N_VIEWS, Observation, collate, observe
+from .observation import N_VIEWS, Observation, action_features, collate, observe
 
 __all__ = ["Description", "path_observations", "route_states", "routes_states", "describe_states", "beam_search"]
 
@@ -41,11 +41,16 @@ class Description:
         return float(self.log_probs.mean()) if len(self.log_probs) else 0.0
 
 
-def path_observations(world: World, scan: str, path: Sequence[str], heading: float) -> tuple[list[Observation], list[int]]:
-    """O_t along a path and the token index of each action (the move to the next viewpoint; STOP = -1)."""
+def path_observations(world: World, scan: str, path: Sequence[str], heading: float, stop: bool = True
+                      ) -> tuple[list[Observation], list[int]]:
+    """O_t along a path and the token index of each action (the move to the next viewpoint; STOP = -1).
+
+    With `stop=False` the route ends with its last move, as a rollout's route so far after
+    len(path) - 1 moves: O_t at path[0..-2] with the moves to path[1..], no STOP state at path[-1].
+    """
     obs, actions = [], []
     h = float(heading)
-    for i, vp in enumerate(path):
+    for i, vp in enumerate(path if stop else path[:-1]):
         o = observe(world, scan, vp, h)
         obs.append(o)
         if i + 1 < len(path):
@@ -63,17 +68,13 @@ def routes_states(model, routes: Sequence[tuple[Sequence[Observation], Sequence[
     Each route is (observations, actions) from `path_observations`; action -1 is STOP (zero
     feature and angle). Returns one (T_i, d) tensor per route.
     """
+    device = next(model.parameters()).device
     obs = [o for r in routes for o in r[0]]
-    acts = torch.tensor([a for r in routes for a in r[1]], dtype=torch.long)
-    step = torch.cat([torch.arange(len(r[0])) for r in routes])
-    batch = collate(obs)
+    acts = torch.tensor([a for r in routes for a in r[1]], dtype=torch.long, device=device)
+    step = torch.cat([torch.arange(len(r[0])) for r in routes]).to(device)
+    batch = collate(obs, device)
     tokens = model.embed_observation(batch.features, batch.angles, step, navigable=batch.candidate_mask)
-    n = len(obs)
-    feat = torch.zeros(n, batch.features.shape[-1])
-    angle = torch.zeros(n, 4)
-    rows = torch.nonzero(acts >= 0).squeeze(-1)
-    feat[rows] = batch.features[rows, acts[rows]]
-    angle[rows] = batch.angles[rows, acts[rows]]
+    feat, angle = action_features(batch, acts)
     states = model.route_state(feat, angle, step, tokens, batch.obs_mask).state
     return list(torch.split(states, [len(r[0]) for r in routes]))
 
@@ -85,9 +86,9 @@ def route_states(model, observations: Sequence[Observation], actions: Sequence[i
 
 def _pad_routes(states: Sequence[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
     b, t = len(states), max(max(s.shape[0] for s in states), 1)
-    d = states[0].shape[-1]
-    out = torch.zeros(b, t, d)
-    mask = torch.zeros(b, t, dtype=torch.bool)
+    d, device = states[0].shape[-1], states[0].device
+    out = torch.zeros(b, t, d, device=device)
+    mask = torch.zeros(b, t, dtype=torch.bool, device=device)
     for i, s in enumerate(states):
         out[i, : s.shape[0]] = s
         mask[i, : s.shape[0]] = True
@@ -118,9 +119,9 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
     route, mask = _pad_routes(states)
     enc = model.encode_route(route, mask)
     b = route.shape[0]
-    inp = torch.full((b, 1), cfg.bos_id, dtype=torch.long)
+    inp = torch.full((b, 1), cfg.bos_id, dtype=torch.long, device=route.device)
     cache = None
-    finished = torch.zeros(b, dtype=torch.bool)
+    finished = torch.zeros(b, dtype=torch.bool, device=route.device)
     words: list[list[int]] = [[] for _ in range(b)]
     lps: list[list[float]] = [[] for _ in range(b)]
     atts: list[list[np.ndarray]] = [[] for _ in range(b)]
@@ -141,7 +142,7 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
                 continue
             words[i].append(tok)
             lps[i].append(float(logp[i, tok]))
-            atts[i].append(att[i, : states[i].shape[0]].numpy().copy())
+            atts[i].append(att[i, : states[i].shape[0]].cpu().numpy().copy())
         if bool(finished.all()):
             break
         inp = nxt[:, None]

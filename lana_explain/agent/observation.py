@@ -17,7 +17,7 @@ from ..errors import WorldError
 from ..world.panorama import N_VIEWS, Candidate, Panorama
 from ..world.world import World
 
-__all__ = ["Observation", "observe", "ObservationBatch", "collate", "N_VIEWS"]
+__all__ = ["Observation", "observe", "ObservationBatch", "collate", "action_features", "N_VIEWS"]
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,8 @@ class ObservationBatch:
     observations: list[Observation]
 
 
-def collate(observations: Sequence[Observation]) -> ObservationBatch:
+def collate(observations: Sequence[Observation], device: torch.device | str | None = None) -> ObservationBatch:
+    """Pad B observations into tensors (on `device`, default CPU)."""
     k = max(o.n_tokens for o in observations)
     d = observations[0].features.shape[1]
     b = len(observations)
@@ -84,5 +85,17 @@ def collate(observations: Sequence[Observation]) -> ObservationBatch:
         angles[i, :n] = o.angles
         obs_mask[i, :n] = True
         cand_mask[i, N_VIEWS:n] = True
-    return ObservationBatch(torch.from_numpy(feats), torch.from_numpy(angles), torch.from_numpy(obs_mask),
-                            torch.from_numpy(cand_mask), list(observations))
+    t = lambda x: torch.from_numpy(x).to(device) if device is not None else torch.from_numpy(x)  # noqa: E731
+    return ObservationBatch(t(feats), t(angles), t(obs_mask), t(cand_mask), list(observations))
+
+
+def action_features(batch: ObservationBatch, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """v_{t,a_t} (B, D_v) and θ_{t,a_t} (B, 4) of each row's action token; action -1 (STOP) gives zeros."""
+    b = batch.features.shape[0]
+    feat = batch.features.new_zeros(b, batch.features.shape[-1])
+    angle = batch.angles.new_zeros(b, batch.angles.shape[-1])
+    rows = torch.nonzero(actions >= 0).squeeze(-1)
+    if len(rows):
+        feat[rows] = batch.features[rows, actions[rows]]
+        angle[rows] = batch.angles[rows, actions[rows]]
+    return feat, angle
