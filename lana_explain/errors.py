@@ -38,3 +38,8 @@ class CheckpointError(LanaExplainError):
 
 class ConfigError(LanaExplainError):
     """An invalid configuration value or command-line argument."""
+
+
+class RolloutError(LanaExplainError):
+    """A rollout step that cannot be taken: a policy's action that is neither a candidate nor STOP,
+    or action logits that are NaN / +inf."""
