@@ -1,29 +1,71 @@
-"""File helpers: atomic writes (a file appears complete or not at all) and JSON reads with named errors."""
+"""File helpers: atomic writes (a file appears complete or not at all, with the user's umask) and JSON
+reads with named errors."""
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-__all__ = ["atomic_file", "atomic_write_json", "read_json"]
+__all__ = ["atomic_file", "atomic_dir", "atomic_write_json", "read_json", "read_text", "umask"]
+
+
+def umask() -> int:
+    """The process's umask, read without changing it where the OS allows (Linux: /proc/self/status)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    old = os.umask(0o022)  # no /proc: set and restore (not thread-safe, but only where /proc is missing)
+    os.umask(old)
+    return old
+
+
+def _give_umask_mode(path: str | os.PathLike, directory: bool) -> None:
+    """mkstemp/mkdtemp create 0600/0700 whatever the umask: give `path` what open()/mkdir() would."""
+    os.chmod(path, (0o777 if directory else 0o666) & ~umask())
 
 
 @contextmanager
 def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; on success it is renamed to `path`, on failure removed."""
+    """Yield a temporary path beside `path`; on success it is renamed to `path`, on failure removed.
+
+    The file gets the permissions a plain ``open(path, "w")`` would give (0666 less the umask).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
+        _give_umask_mode(tmp, directory=False)
         yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        raise
+
+
+@contextmanager
+def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary directory beside `path` (0777 less the umask); on failure it is removed.
+
+    The caller renames it into place (checkpoints and exports replace an old directory their own way).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    try:
+        _give_umask_mode(tmp, directory=True)
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
@@ -34,14 +76,29 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = No
     return Path(path)
 
 
-def read_json(path: str | os.PathLike, what: str, error: type[Exception]) -> Any:
-    """Parse a JSON file; a missing file, malformed JSON or non-UTF-8 text raises `error` naming the file."""
+def read_text(path: str | os.PathLike, what: str, error: type[Exception]) -> str:
+    """A UTF-8 text file's contents; a missing or unreadable file or non-UTF-8 text raises `error`."""
     path = Path(path)
     if not path.is_file():
         raise error(f"{path}: {what} not found")
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: {what} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise error(f"{path}: {what} cannot be read ({exc.strerror or exc})") from None
+
+
+def read_json(path: str | os.PathLike, what: str, error: type[Exception]) -> Any:
+    """Parse a JSON file; a missing file, malformed JSON, non-UTF-8 text or nesting too deep for the
+    parser raises `error` naming the file."""
+    path = Path(path)
+    text = read_text(path, what, error)
+    try:
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise error(f"{path}: malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
-    except UnicodeDecodeError as exc:
-        raise error(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except RecursionError:
+        raise error(f"{path}: {what} is nested too deeply to parse") from None
+    except ValueError as exc:  # e.g. an integer literal longer than Python's int digit limit
+        raise error(f"{path}: malformed JSON: {exc}") from None

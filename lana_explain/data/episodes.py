@@ -74,56 +74,59 @@ class Episode:
                    extra=dict(d.get("extra") or {}))
 
 
-_REQUIRED = {"scan": str, "path_id": (int, str), "path": list, "heading": (int, float), "instructions": list}
-
-
-def _parse_entry(entry: Any, i: int, source: str) -> list[Episode]:
-    if not isinstance(entry, dict):
-        raise DataError(f"{source}: entry {i} is a {type(entry).__name__}, expected an object")
-    for key, typ in _REQUIRED.items():
-        if key not in entry:
-            raise DataError(f"{source}: entry {i} (path_id {entry.get('path_id')!r}) has no field {key!r}")
-        if not isinstance(entry[key], typ) or isinstance(entry[key], bool):
-            raise DataError(f"{source}: entry {i} (path_id {entry.get('path_id')!r}) field {key!r} "
-                            f"is a {type(entry[key]).__name__}")
-    path = entry["path"]
-    if not path or not all(isinstance(v, str) for v in path):
-        raise DataError(f"{source}: path_id {entry['path_id']} field 'path' must be a non-empty list of viewpoint ids")
-    instrs = entry["instructions"]
-    if not all(isinstance(s, str) for s in instrs):
-        raise DataError(f"{source}: path_id {entry['path_id']} field 'instructions' must hold strings")
+def _entry_episodes(entry: dict, i: int, source: str) -> list[Episode]:
+    """Episodes of one validated path entry (see `schema.AnnotationEntry`); cross-field checks here."""
+    pid, path, instrs = entry["path_id"], entry["path"], entry["instructions"]
+    where = f"{source}: entry {i} (path_id {pid!r})"
+    for k, text in enumerate(instrs):
+        if not text.strip():
+            raise DataError(f"{where}: instruction {k} (instr_id {pid}_{k}) is empty")
     subs_all = entry.get("sub_instructions")
+    if subs_all is not None and len(subs_all) != len(instrs):
+        raise DataError(f"{where}: field 'sub_instructions' has {len(subs_all)} lists for "
+                        f"{len(instrs)} instructions")
+    distance = entry.get("distance")
+    extra = {"joined_from": entry["joined_from"]} if "joined_from" in entry else {}
     out = []
     for k, text in enumerate(instrs):
         subs = None
         if subs_all is not None:
-            try:
-                subs = [SubInstruction.from_dict(s) for s in subs_all[k]]
-            except (KeyError, IndexError, TypeError, ValueError):
-                raise DataError(f"{source}: path_id {entry['path_id']} field 'sub_instructions'[{k}] is malformed") from None
-        out.append(Episode(
-            instr_id=f"{entry['path_id']}_{k}", path_id=entry["path_id"], scan=entry["scan"], path=list(path),
-            heading=float(entry["heading"]), instruction=text,
-            distance=float(entry["distance"]) if entry.get("distance") is not None else None,
-            sub_instructions=subs,
-            extra={k2: entry[k2] for k2 in ("joined_from",) if k2 in entry},
-        ))
+            subs = []
+            for j, s in enumerate(subs_all[k]):
+                start, end = s["steps"]
+                if not start <= end < len(path):
+                    raise DataError(f"{where}: field 'sub_instructions'[{k}][{j}] covers steps {start}..{end}, "
+                                    f"outside the path's steps 0..{len(path) - 1}")
+                subs.append(SubInstruction(text=s["text"], start=start, end=end))
+        out.append(Episode(instr_id=f"{pid}_{k}", path_id=pid, scan=entry["scan"], path=list(path),
+                           heading=entry["heading"], instruction=text, distance=distance,
+                           sub_instructions=subs, extra=dict(extra)))
     return out
 
 
 def load_r2r_annotations(path: str | os.PathLike) -> list[Episode]:
-    """Read an R2R/R4R annotation JSON file into episodes, one per instruction."""
+    """Read an R2R/R4R annotation JSON file into episodes, one per instruction.
+
+    The file is validated as a whole first (`schema.ANNOTATIONS`: types, finite numbers, non-empty
+    paths and instruction lists), then each instruction id must be unique; any problem raises DataError
+    naming the file, the entry, its path_id and the field. Linear in the file's size.
+    """
+    from ..schema import ANNOTATIONS, entry_label, validate
+
     path = Path(path)
     data = read_json(path, "annotation file", DataError)
     if not isinstance(data, list):
         raise DataError(f"{path}: expected a list of path entries, found a {type(data).__name__}")
+    entries = validate(ANNOTATIONS, data, str(path), DataError, entry_label(data, "path_id"))
     episodes: list[Episode] = []
-    for i, entry in enumerate(data):
-        episodes.extend(_parse_entry(entry, i, str(path)))
-    ids = [e.instr_id for e in episodes]
-    if len(set(ids)) != len(ids):
-        dup = next(x for x in ids if ids.count(x) > 1)
-        raise DataError(f"{path}: instr_id {dup} occurs twice (path_id repeated)")
+    seen: dict[str, int] = {}
+    for i, entry in enumerate(entries):
+        for ep in _entry_episodes(entry, i, str(path)):
+            first = seen.setdefault(ep.instr_id, i)
+            if first != i:
+                raise DataError(f"{path}: instr_id {ep.instr_id} occurs twice (path_id {entry['path_id']!r} "
+                                f"in entries {first} and {i})")
+            episodes.append(ep)
     return episodes
 
 

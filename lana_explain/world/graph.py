@@ -38,14 +38,17 @@ class NavGraph:
         self._index: dict[str, int] = {vp: i for i, vp in enumerate(self._ids)}
         if len(self._index) != len(self._ids):
             raise WorldError(f"{self.source}: scan {scan} lists a viewpoint twice")
-        pos = np.asarray([positions[vp] for vp in self._ids], dtype=np.float64).reshape(-1, 3)
-        if not np.isfinite(pos).all():
-            bad = self._ids[int(np.where(~np.isfinite(pos).all(axis=1))[0][0])]
-            raise WorldError(f"{self.source}: scan {scan} viewpoint {bad} has a non-finite position")
-        self._pos = pos
+        self._pos = self._check_positions(positions)
         self.heights = dict(heights) if heights else {}
+        for vp, h in self.heights.items():
+            self._idx(vp, "viewpoint in 'heights'")
+            if isinstance(h, bool) or not isinstance(h, (int, float, np.floating, np.integer)) or not np.isfinite(h):
+                raise WorldError(f"{self.source}: scan {scan} viewpoint {vp} has height {h!r}, expected a finite number")
         adj: list[set[int]] = [set() for _ in self._ids]
-        for u, v in edges:
+        for k, edge in enumerate(edges):
+            if not isinstance(edge, (tuple, list)) or len(edge) != 2:
+                raise WorldError(f"{self.source}: scan {scan} edge {k} is {edge!r}, expected a pair of viewpoint ids")
+            u, v = edge
             iu, iv = self._idx(u, "edge endpoint"), self._idx(v, "edge endpoint")
             if iu == iv:
                 continue
@@ -54,6 +57,23 @@ class NavGraph:
         self._adj = [sorted(a) for a in adj]
         self._dist: np.ndarray | None = None
         self._pred: np.ndarray | None = None
+
+    def _check_positions(self, positions: Mapping[str, Sequence[float]]) -> np.ndarray:
+        """(N, 3) float64 array of the positions: each exactly 3 finite numbers, nothing reshaped."""
+        pos = np.empty((len(self._ids), 3), dtype=np.float64)
+        for i, vp in enumerate(self._ids):
+            p = positions[vp]
+            try:
+                row = np.asarray(p, dtype=np.float64)
+            except (TypeError, ValueError):
+                row = None
+            if row is None or row.shape != (3,) or isinstance(p, (str, bytes)):
+                raise WorldError(f"{self.source}: scan {self.scan} viewpoint {vp} has position {p!r:.80}, "
+                                 "expected 3 numbers (x, y, z)")
+            if not np.isfinite(row).all():
+                raise WorldError(f"{self.source}: scan {self.scan} viewpoint {vp} has a non-finite position")
+            pos[i] = row
+        return pos
 
     # ------------------------------------------------------------------ lookup
     def _idx(self, vp: str, what: str = "viewpoint") -> int:

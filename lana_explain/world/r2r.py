@@ -17,20 +17,19 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from ..files import atomic_write_json, read_json
+from ..files import atomic_dir, atomic_write_json, read_json, read_text
 from ..data.episodes import episodes_to_r2r, load_r2r_annotations
 from ..errors import WorldError
+from ..schema import SCAN_ID_PATTERN
 from .features import FeatureStore, HDF5FeatureStore, write_hdf5_features
 from .graph import NavGraph
 from .scene import Scene
 from .world import World
 
-__all__ = ["load_connectivity", "write_connectivity", "r2r_world", "export_world", "R4R_PREFIX"]
+__all__ = ["load_connectivity", "load_regions", "write_connectivity", "r2r_world", "export_world", "R4R_PREFIX"]
 
 R4R_PREFIX = "r4r_"
 _SPLIT_RE = re.compile(r"^R2R_(.+)\.json$")
@@ -41,42 +40,65 @@ def _read_json(path: Path, what: str):
 
 
 def load_connectivity(path: str | os.PathLike, scan: str | None = None) -> NavGraph:
-    """Read `{scan}_connectivity.json` into a NavGraph of the included viewpoints."""
+    """Read `{scan}_connectivity.json` into a NavGraph of the included viewpoints.
+
+    Validated first as a whole (`schema.CONNECTIVITY`: flags are JSON booleans, poses 16 finite numbers,
+    heights finite), then: one `unobstructed` flag per entry, each `image_id` once, at least one
+    included viewpoint. Errors name the file, the entry, the viewpoint and the field.
+    """
+    from ..schema import CONNECTIVITY, validate
+
     path = Path(path)
     scan = scan or path.name.replace("_connectivity.json", "")
     data = _read_json(path, f"connectivity file of scan {scan}")
     if not isinstance(data, list) or not data:
         raise WorldError(f"{path}: expected a non-empty list of viewpoint objects")
-    n = len(data)
-    positions, heights, included = {}, {}, []
-    for i, item in enumerate(data):
-        if not isinstance(item, dict):
-            raise WorldError(f"{path}: entry {i} is not an object")
-        for key in ("image_id", "pose", "included", "unobstructed"):
-            if key not in item:
-                raise WorldError(f"{path}: entry {i} (viewpoint {item.get('image_id', '?')}) has no field {key!r}")
-        vp, pose, unob = item["image_id"], item["pose"], item["unobstructed"]
-        if not isinstance(pose, list) or len(pose) != 16:
-            raise WorldError(f"{path}: viewpoint {vp} field 'pose' must be 16 numbers")
-        if not isinstance(unob, list) or len(unob) != n:
-            raise WorldError(f"{path}: viewpoint {vp} field 'unobstructed' has {len(unob) if isinstance(unob, list) else 'no'} "
+
+    def label(i) -> str:
+        item = data[i] if isinstance(i, int) and 0 <= i < len(data) else None
+        if isinstance(item, dict) and isinstance(item.get("image_id"), str):
+            return f"entry {i}, viewpoint {item['image_id']}"
+        return f"entry {i}"
+
+    entries = validate(CONNECTIVITY, data, str(path), WorldError, label)
+    n = len(entries)
+    first_entry: dict[str, int] = {}
+    for i, item in enumerate(entries):
+        vp = item["image_id"]
+        if len(item["unobstructed"]) != n:
+            raise WorldError(f"{path}: {label(i)} field 'unobstructed' has {len(item['unobstructed'])} "
                              f"flags, expected {n}")
-        included.append(bool(item["included"]))
-        if item["included"]:
-            try:
-                positions[vp] = (float(pose[3]), float(pose[7]), float(pose[11]))
-            except (TypeError, ValueError):
-                raise WorldError(f"{path}: viewpoint {vp} field 'pose' holds a non-number") from None
-            if "height" in item:
-                heights[vp] = float(item["height"])
+        if "visible" in item and len(item["visible"]) != n:
+            raise WorldError(f"{path}: {label(i)} field 'visible' has {len(item['visible'])} flags, expected {n}")
+        j = first_entry.setdefault(vp, i)
+        if j != i:
+            raise WorldError(f"{path}: viewpoint {vp} is listed twice (entries {j} and {i}): "
+                             "field 'image_id' must be unique")
+    included = [item["included"] for item in entries]
+    if not any(included):
+        raise WorldError(f"{path}: no viewpoint of scan {scan} is included (every 'included' is false)")
+    positions = {it["image_id"]: (it["pose"][3], it["pose"][7], it["pose"][11]) for it in entries if it["included"]}
+    heights = {it["image_id"]: it["height"] for it in entries if it["included"] and "height" in it}
     edges = []
-    for i, item in enumerate(data):
+    for i, item in enumerate(entries):
         if not included[i]:
             continue
         for j, flag in enumerate(item["unobstructed"]):
             if flag and included[j] and j != i:
-                edges.append((item["image_id"], data[j]["image_id"]))
+                edges.append((item["image_id"], entries[j]["image_id"]))
     return NavGraph(scan, positions, edges, source=str(path), heights=heights)
+
+
+def load_regions(path: str | os.PathLike, scan: str | None = None) -> dict[str, str]:
+    """Read `{scan}_regions.json`: an object {viewpoint id: room label}."""
+    from ..schema import REGIONS, validate
+
+    path = Path(path)
+    scan = scan or path.name.replace("_regions.json", "")
+    data = _read_json(path, f"regions of scan {scan}")
+    if not isinstance(data, dict):
+        raise WorldError(f"{path}: expected an object {{viewpoint: room label}}, found a {type(data).__name__}")
+    return validate(REGIONS, data, str(path), WorldError, lambda vp: f"viewpoint {vp}")
 
 
 def write_connectivity(path: str | os.PathLike, graph: NavGraph) -> Path:
@@ -101,7 +123,16 @@ def _scan_list(root: Path) -> list[str]:
         raise WorldError(f"{root}: no connectivity/ directory (expected connectivity/{{scan}}_connectivity.json)")
     listed = conn / "scans.txt"
     if listed.is_file():
-        scans = [s.strip() for s in listed.read_text().split() if s.strip()]
+        scans = read_text(listed, "scan list", WorldError).split()
+        pattern = re.compile(SCAN_ID_PATTERN)
+        seen: set[str] = set()
+        for k, s in enumerate(scans):
+            if not pattern.match(s):
+                raise WorldError(f"{listed}: scan {k + 1} {s!r} is not a scan id "
+                                 "(letters, digits, '_', '-', '.'; no path separators)")
+            if s in seen:
+                raise WorldError(f"{listed}: scan {s} is listed twice")
+            seen.add(s)
     else:
         scans = sorted(p.name[: -len("_connectivity.json")] for p in conn.glob("*_connectivity.json"))
     if not scans:
@@ -139,23 +170,25 @@ def r2r_world(root: str | os.PathLike, features: str | os.PathLike | FeatureStor
 
     region_dir, scene_dir = root / "regions", root / "scenes"
 
-    def load_regions(scan: str):
+    def regions_of(scan: str):
         f = region_dir / f"{scan}_regions.json"
         if not f.is_file():
             return None
-        data = _read_json(f, f"regions of scan {scan}")
-        if not isinstance(data, dict) or not all(isinstance(v, str) for v in data.values()):
-            raise WorldError(f"{f}: expected an object {{viewpoint: room label}}")
-        return data
+        return load_regions(f, scan)
 
     def load_scene(scan: str):
         f = scene_dir / f"{scan}_scene.json"
         if not f.is_file():
             return None
+        data = _read_json(f, f"scene of scan {scan}")
+        if not isinstance(data, dict):
+            raise WorldError(f"{f}: expected a scene object, found a {type(data).__name__}")
         try:
-            return Scene.from_dict(_read_json(f, f"scene of scan {scan}"))
-        except (KeyError, TypeError) as exc:
-            raise WorldError(f"{f}: malformed scene ({exc})") from None
+            return Scene.from_dict(data)
+        except WorldError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+            raise WorldError(f"{f}: malformed scene ({type(exc).__name__}: {exc})") from None
 
     world_ref: list[World] = []
     splits = {}
@@ -178,7 +211,7 @@ def r2r_world(root: str | os.PathLike, features: str | os.PathLike | FeatureStor
     else:
         store = HDF5FeatureStore(features)
     world = World(name or f"r2r:{root}", scans, load_graph, splits, features=store,
-                  region_loader=load_regions if region_dir.is_dir() else None,
+                  region_loader=regions_of if region_dir.is_dir() else None,
                   scene_loader=load_scene if scene_dir.is_dir() else None)
     world_ref.append(world)
     return world
@@ -203,8 +236,7 @@ def export_world(world: World, out_dir: str | os.PathLike, splits: Sequence[str]
     for s in scans:
         world.graph(s)  # raises UnknownScanError early
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=out.name + ".tmp"))
-    try:
+    with atomic_dir(out) as tmp:   # the user's umask, removed on failure
         (tmp / "connectivity").mkdir()
         for s in scans:
             write_connectivity(tmp / "connectivity" / f"{s}_connectivity.json", world.graph(s))
@@ -229,7 +261,4 @@ def export_world(world: World, out_dir: str | os.PathLike, splits: Sequence[str]
         if out.exists():
             out.rmdir()
         os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
