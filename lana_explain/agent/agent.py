@@ -49,10 +49,17 @@ class LanaAgent:
     def __repr__(self) -> str:
         return f"LanaAgent({self.name!r}, recipe={self.recipe!r}, vocab={len(self.vocab)})"
 
+    def _check_features(self, world: World) -> None:
+        """A world's view features must have the model's view_dim: a named FeatureError, not a matmul error."""
+        from ..world.features import check_feature_dim
+
+        check_feature_dim(world.features, self.model.config.view_dim, f"agent {self.name}")
+
     # ------------------------------------------------------------------ follow
     def start(self, world: World, episodes: Sequence[Episode], policy="greedy", seed: int | None = None,
               max_actions: int = 15, return_attention: bool = False) -> FollowRollout:
         """A steppable rollout of `episodes`; call `.step()` until `.finished`."""
+        self._check_features(world)
         gen = torch.Generator().manual_seed(seed) if seed is not None else None
         self.model.eval()
         return FollowRollout(self.model, self.vocab, world, episodes, max_actions=max_actions, policy=policy,
@@ -63,6 +70,7 @@ class LanaAgent:
                seed: int | None = None, max_actions: int = 15, progress: bool = False,
                keep_steps: bool = True) -> list[FollowResult]:
         """Batched rollouts; trajectories in the R2R submission format (`FollowResult.to_submission`)."""
+        self._check_features(world)
         out: list[FollowResult] = []
         gen = torch.Generator().manual_seed(seed) if seed is not None else None
         self.model.eval()
@@ -82,6 +90,7 @@ class LanaAgent:
                  beam_size: int = 1, batch_size: int = 64, max_len: int | None = None,
                  progress: bool = False) -> list[Description]:
         """Describe routes given as episodes or (scan, path, heading) triples."""
+        self._check_features(world)
         self.model.eval()
         triples = [(r.scan, r.path, r.heading) if isinstance(r, Episode) else tuple(r) for r in routes]
         out: list[Description] = []

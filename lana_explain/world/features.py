@@ -17,7 +17,8 @@ from ..files import atomic_file
 from ..errors import FeatureError
 from .panorama import N_VIEWS
 
-__all__ = ["FeatureStore", "InMemoryFeatureStore", "HDF5FeatureStore", "write_hdf5_features", "feature_key"]
+__all__ = ["FeatureStore", "InMemoryFeatureStore", "HDF5FeatureStore", "write_hdf5_features", "feature_key",
+           "check_feature_dim"]
 
 
 def feature_key(scan: str, viewpoint: str) -> str:
@@ -25,15 +26,36 @@ def feature_key(scan: str, viewpoint: str) -> str:
 
 
 def _check(arr: np.ndarray, dim: int | None, where: str) -> np.ndarray:
-    arr = np.asarray(arr)
-    if arr.ndim != 2 or arr.shape[0] != N_VIEWS or (dim is not None and arr.shape[1] != dim):
+    """The (36, D) float32 array of `arr`, or FeatureError naming `where`: shape, dtype, finiteness."""
+    try:
+        arr = np.asarray(arr)
+    except (TypeError, ValueError) as exc:
+        raise FeatureError(f"{where}: features are not an array ({exc})") from None
+    if arr.ndim != 2 or arr.shape[0] != N_VIEWS or arr.shape[1] < 1 or (dim is not None and arr.shape[1] != dim):
         want = f"({N_VIEWS}, {dim if dim is not None else 'D'})"
         raise FeatureError(f"{where}: features have shape {tuple(arr.shape)}, expected {want}")
     if not np.issubdtype(arr.dtype, np.floating):
         raise FeatureError(f"{where}: features have dtype {arr.dtype}, expected a float type")
-    if not np.isfinite(arr).all():
-        raise FeatureError(f"{where}: features contain NaN or inf")
-    return arr.astype(np.float32, copy=False)
+    with np.errstate(over="ignore"):
+        out = arr.astype(np.float32, copy=False)
+    if not np.isfinite(out).all():
+        what = "NaN or inf" if not np.isfinite(arr).all() else "values beyond float32's range"
+        raise FeatureError(f"{where}: features contain {what}")
+    return out
+
+
+def check_feature_dim(features: "FeatureStore | None", view_dim: int, who: str = "the model") -> None:
+    """Raise FeatureError unless `features` give `view_dim`-dimensional view features.
+
+    Call it where a world's features meet an agent (before a rollout or a description): otherwise a
+    wrong dimension surfaces as a matrix-multiplication error deep inside F^v.
+    """
+    if features is None:
+        raise FeatureError(f"the world has no view features, but {who} needs {view_dim}-dimensional ones")
+    dim = getattr(features, "dim", None)
+    if dim != view_dim:
+        raise FeatureError(f"{getattr(features, 'source', 'features')}: view features have dimension {dim}, "
+                           f"but {who} expects view_dim {view_dim}")
 
 
 class FeatureStore(ABC):
@@ -109,15 +131,33 @@ class HDF5FeatureStore(FeatureStore):
             self._file = h5py.File(self.path, "r")
         except OSError as exc:
             raise FeatureError(f"{self.path}: not a readable HDF5 file ({exc})") from None
-        self._keys = set(self._file.keys())
-        if not self._keys:
-            raise FeatureError(f"{self.path}: the feature file holds no datasets")
-        first = self._file[next(iter(sorted(self._keys)))]
-        if len(first.shape) != 2 or first.shape[0] != N_VIEWS:
-            raise FeatureError(f"{self.path}: dataset {first.name} has shape {first.shape}, "
-                               f"expected ({N_VIEWS}, D)")
+        try:  # nothing half-opened: on any refusal the file is closed again
+            self._keys = set(self._file.keys())
+            if not self._keys:
+                raise FeatureError(f"{self.path}: the feature file holds no datasets")
+            first = self._dataset(sorted(self._keys)[0])
+            if len(first.shape) != 2 or first.shape[0] != N_VIEWS or first.shape[1] < 1:
+                raise FeatureError(f"{self.path}: dataset {first.name} has shape {first.shape}, "
+                                   f"expected ({N_VIEWS}, D)")
+            if not np.issubdtype(first.dtype, np.floating):
+                raise FeatureError(f"{self.path}: dataset {first.name} has dtype {first.dtype}, expected a float type")
+        except BaseException:
+            self._file.close()
+            raise
         self.dim = int(first.shape[1])
         self._cache: dict[str, np.ndarray] | None = {} if cache else None
+
+    def _dataset(self, key: str):
+        import h5py
+
+        try:
+            obj = self._file[key]
+        except (KeyError, OSError, RuntimeError) as exc:
+            raise FeatureError(f"{self.path}: entry {key!r} cannot be read ({exc})") from None
+        if not isinstance(obj, h5py.Dataset):
+            raise FeatureError(f"{self.path}: entry {key!r} is a {type(obj).__name__}, expected a dataset "
+                               f"of shape ({N_VIEWS}, D)")
+        return obj
 
     def get(self, scan: str, viewpoint: str) -> np.ndarray:
         key = feature_key(scan, viewpoint)
@@ -125,7 +165,12 @@ class HDF5FeatureStore(FeatureStore):
             return self._cache[key]
         if key not in self._keys:
             raise self._missing(scan, viewpoint)
-        arr = _check(self._file[key][()], self.dim, f"{self.path}: dataset {key!r}")
+        dataset = self._dataset(key)
+        try:
+            raw = dataset[()]
+        except (OSError, RuntimeError, TypeError, ValueError) as exc:
+            raise FeatureError(f"{self.path}: dataset {key!r} cannot be read ({exc})") from None
+        arr = _check(raw, self.dim, f"{self.path}: dataset {key!r}")
         if self._cache is not None:
             self._cache[key] = arr
         return arr
