@@ -16,7 +16,11 @@ from .follow import FollowResult, FollowRollout
 
 __all__ = ["LanaAgent", "load_agent", "SHIPPED_AGENTS", "RECIPES", "shipped_agent_dir"]
 
-RECIPES = {"mt": ("follow", "describe"), "st-follower": ("follow",), "st-speaker": ("describe",)}
+#: recipe -> the tasks its agent is for. The paper's LANA_mt and LANA_st (§4) fine-tune from one shared
+#: joint pre-training (`pretrain`, IG:IF 4:1); `scratch-*` train one task from a fresh model (the
+#: paper's single-task baselines). See agent/train.py.
+RECIPES = {"mt": ("follow", "describe"), "st-follower": ("follow",), "st-speaker": ("describe",),
+           "pretrain": ("follow", "describe"), "scratch-follower": ("follow",), "scratch-speaker": ("describe",)}
 SHIPPED_AGENTS = ("mt", "st-follower", "st-speaker")
 _SHIPPED_DIR = Path(__file__).resolve().parents[1] / "agents"
 
