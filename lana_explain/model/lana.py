@@ -56,6 +56,11 @@ KV = tuple[Tensor, Tensor]
 # Configuration
 # ----------------------------------------------------------------------------------------------------
 
+# Upper bounds, checked before anything is built (a config.json asking for 20,000 layers is refused at once).
+_CONFIG_MAX = {"vocab_size": 1_000_000, "view_dim": 65_536, "angle_dim": 64, "d_model": 8_192, "n_heads": 256,
+               "n_layers": 64, "d_ff": 65_536, "max_words": 4_096, "max_steps": 4_096}
+_MAX_PARAMETERS = 2_000_000_000
+
 @dataclass
 class LanaConfig:
     """Sizes of a LANA network. ``paper()`` is §3.1's model, ``tiny()`` trains on a laptop CPU."""
@@ -90,6 +95,9 @@ class LanaConfig:
             minimum = 0 if f.name.endswith("_id") else 1
             if value < minimum:
                 raise ConfigError(f"LanaConfig field {f.name!r} must be >= {minimum}, got {value}")
+            maximum = _CONFIG_MAX.get(f.name, _CONFIG_MAX["n_layers"] if f.name.endswith("_layers") else None)
+            if maximum is not None and value > maximum:
+                raise ConfigError(f"LanaConfig field {f.name!r} must be <= {maximum:,}, got {value:,}")
         if self.d_model % self.n_heads:
             raise ConfigError(f"LanaConfig field 'd_model' ({self.d_model}) must be divisible by "
                               f"'n_heads' ({self.n_heads})")
@@ -99,6 +107,18 @@ class LanaConfig:
                                   f"vocab_size ({self.vocab_size})")
         if len({self.pad_id, self.bos_id, self.eos_id}) != 3:
             raise ConfigError("LanaConfig fields 'pad_id', 'bos_id', 'eos_id' must be distinct")
+        if self.estimated_parameters() > _MAX_PARAMETERS:
+            raise ConfigError(f"LanaConfig describes about {self.estimated_parameters():,} parameters, more than "
+                              f"the {_MAX_PARAMETERS:,} this toolkit builds (the paper's model has ~143 M)")
+
+    def estimated_parameters(self) -> int:
+        """Parameter count from the sizes alone (within a few %), checked before anything is built."""
+        d, ff = self.d_model, self.d_ff
+        layer = 4 * d * d + 2 * d * ff                       # self-attention + FFN
+        stacks = (self.n_language_encoder_layers + self.n_route_encoder_layers + 1) * layer
+        stacks += (self.n_route_decoder_layers + self.n_language_decoder_layers) * (layer + 4 * d * d)
+        embeddings = 2 * self.vocab_size * d + (self.view_dim + self.angle_dim + self.max_words + self.max_steps) * d
+        return stacks + embeddings
 
     @classmethod
     def paper(cls, vocab_size: int, view_dim: int = 512, **overrides: Any) -> "LanaConfig":
