@@ -16,13 +16,14 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 from pathlib import Path
-from typing import Any, Mapping, Optional
+from typing import Any, Mapping, Optional, Sequence
 
 import torch
 
 from ..errors import CheckpointError, ConfigError, DataError
+from ..files import atomic_dir, read_json
+from ..schema import METADATA, validate
 from ..data.vocab import Vocabulary
 from .lana import LanaConfig, LanaModel
 
@@ -80,25 +81,26 @@ def save_checkpoint(path: str | os.PathLike, model: LanaModel, vocab: Vocabulary
     meta = dict(metadata or {})
     meta.setdefault("package_version", _package_version())
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
     old: Optional[Path] = None
-    try:
+    with atomic_dir(path) as tmp:   # 0777 less the umask, like mkdir; removed on failure
         state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
+        bad = next((k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()), None)
+        if bad is not None:
+            raise CheckpointError(f"{path}: tensor {bad!r} holds NaN or inf; refusing to save a broken model")
         save_file(state, str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
-        meta["weights_sha256"] = _sha256(tmp / WEIGHTS_FILE)
+        meta["weights_sha256"] = _sha256(tmp / WEIGHTS_FILE)   # always written, whatever the caller gave
         _write_json(tmp / CONFIG_FILE, config.to_dict(), "config")
         _write_json(tmp / VOCAB_FILE, vocab.to_dict(), "vocabulary")
         _write_json(tmp / METADATA_FILE, meta, "metadata")
-        if path.exists():
-            old = path.with_name(f".{path.name}.{os.getpid()}.old")
-            os.replace(path, old)
-        os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None and old.exists() and not path.exists():
-            os.replace(old, path)
-        raise
+        try:
+            if path.exists():
+                old = path.with_name(f".{path.name}.{os.getpid()}.old")
+                os.replace(path, old)
+            os.replace(tmp, path)
+        except BaseException:
+            if old is not None and old.exists() and not path.exists():
+                os.replace(old, path)
+            raise
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     return path
@@ -107,12 +109,7 @@ def save_checkpoint(path: str | os.PathLike, model: LanaModel, vocab: Vocabulary
 def _read_json(path: Path) -> Any:
     if not path.is_file():
         raise CheckpointError(f"{path}: missing file {path.name}")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CheckpointError(f"{path}: malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
-    except UnicodeDecodeError as exc:
-        raise CheckpointError(f"{path}: not UTF-8 text ({exc.reason})") from None
+    return read_json(path, path.name, CheckpointError)
 
 
 def read_config(path: str | os.PathLike) -> LanaConfig:
@@ -136,13 +133,17 @@ def checkpoint_digest(path: str | os.PathLike) -> str:
 
 
 def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
-                    verify_digest: bool = True) -> tuple[LanaModel, Vocabulary, dict]:
+                    verify_digest: bool = True,
+                    require_metadata: Sequence[str] = ()) -> tuple[LanaModel, Vocabulary, dict]:
     """Load a checkpoint directory: returns (model in eval mode, vocabulary, metadata dict).
 
     Raises CheckpointError naming what is wrong: a missing file, malformed JSON (file, line / field),
     a config whose vocab_size differs from the vocabulary, missing or unexpected tensors, a tensor
-    whose shape differs from the configured model's, or weights whose sha256 differs from
-    metadata.json's "weights_sha256" (when ``verify_digest``).
+    whose shape differs from the configured model's, a tensor holding NaN or inf, metadata.json
+    fields of the wrong type (`schema.METADATA`), a field of ``require_metadata`` that is absent (resume
+    asks for "train_config" and "training_steps"), or weights whose sha256 differs from metadata.json's
+    "weights_sha256" (checked whenever present, unless ``verify_digest=False``; `save_checkpoint` always
+    writes it). The config's sizes are bounded (`LanaConfig`) before the model is built.
     """
     from safetensors import SafetensorError
     from safetensors.torch import load_file
@@ -167,6 +168,11 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
     metadata = _read_json(meta_file)
     if not isinstance(metadata, dict):
         raise CheckpointError(f"{meta_file}: expected a JSON object, got {type(metadata).__name__}")
+    validate(METADATA, metadata, str(meta_file), CheckpointError)
+    for name in require_metadata:
+        if name not in metadata:
+            raise CheckpointError(f"{meta_file}: no field {name!r} (needed here; was this checkpoint written by "
+                                  "an older version or by hand?)")
 
     weights_file = path / WEIGHTS_FILE
     expected = metadata.get("weights_sha256")
@@ -177,7 +183,7 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
                                   f"'weights_sha256' ({expected})")
     try:
         state = load_file(str(weights_file), device="cpu")
-    except (SafetensorError, OSError, ValueError) as exc:
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
         raise CheckpointError(f"{weights_file}: unreadable safetensors file: {exc}") from None
 
     with torch.device("meta"):
@@ -199,7 +205,10 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
         if not tensor.dtype.is_floating_point:
             raise CheckpointError(f"{weights_file}: tensor {name!r} has dtype {tensor.dtype}, expected {ref.dtype}")
         if tensor.dtype != ref.dtype:
-            state[name] = tensor.to(ref.dtype)
+            state[name] = tensor = tensor.to(ref.dtype)
+        if not torch.isfinite(tensor).all():
+            raise CheckpointError(f"{weights_file}: tensor {name!r} holds NaN or inf "
+                                  f"({int((~torch.isfinite(tensor)).sum())} of {tensor.numel()} values)")
 
     # The model was built on the meta device (no wasted initialisation); assign the loaded tensors.
     model.load_state_dict(state, strict=True, assign=True)
