@@ -5,18 +5,28 @@ Works on toy and real R2R text alike; built from a train split with a minimum co
 from __future__ import annotations
 
 import re
+import warnings
 from collections import Counter
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from ..errors import DataError
+from ..errors import ConfigError, DataError
 
-__all__ = ["tokenize", "detokenize", "Vocabulary", "PAD", "UNK", "BOS", "EOS"]
+__all__ = ["tokenize", "detokenize", "Vocabulary", "TruncationWarning", "PAD", "UNK", "BOS", "EOS"]
 
 PAD, UNK, BOS, EOS = "<pad>", "<unk>", "<bos>", "<eos>"
 SPECIALS = (PAD, UNK, BOS, EOS)
 
-_TOKEN_RE = re.compile(r"[a-z0-9]+(?:'[a-z]+)?|[^\sa-z0-9]")
+# A word is a run of letters/digits (any script: "café" and "客厅" stay one word each, an unknown word
+# becomes UNK, not a string of single characters), with an optional "'s"-style suffix; every other
+# non-space character is a token of its own. On ASCII text this is exactly [a-z0-9]+('[a-z]+)? | [^\sa-z0-9].
+_WORD = r"[^\W_]+(?:'[^\W\d_]+)?"
+_TOKEN_RE = re.compile(rf"{_WORD}|[^\s\w]|_")
+_PUNCT_RE = re.compile(r"[^\s\w]|_")
+
+
+class TruncationWarning(UserWarning):
+    """An instruction longer than the model's word positions was cut to fit."""
 
 
 def tokenize(text: str) -> list[str]:
@@ -25,16 +35,25 @@ def tokenize(text: str) -> list[str]:
     >>> tokenize("Walk out of the bedroom, turn LEFT.")
     ['walk', 'out', 'of', 'the', 'bedroom', ',', 'turn', 'left', '.']
     """
+    if not isinstance(text, str):
+        raise DataError(f"tokenize: expected an instruction string, got a {type(text).__name__}")
     return _TOKEN_RE.findall(text.lower())
 
 
 def detokenize(words: Sequence[str]) -> str:
     out = ""
     for w in words:
-        if out and not re.fullmatch(r"[^\sa-z0-9]", w):
+        if out and not _PUNCT_RE.fullmatch(w):
             out += " "
         out += w
     return out
+
+
+def _check_max_len(max_len: object, specials: int) -> int:
+    """Room for words within `max_len` ids after `specials` BOS/EOS ids."""
+    if isinstance(max_len, bool) or not isinstance(max_len, int) or max_len < specials:
+        raise ConfigError(f"encode: max_len must be an integer >= {specials} (room for BOS/EOS), got {max_len!r}")
+    return max_len - specials
 
 
 class Vocabulary:
@@ -66,16 +85,33 @@ class Vocabulary:
 
     def encode(self, text: str | Sequence[str], max_len: int | None = None, add_bos: bool = False,
                add_eos: bool = False) -> list[int]:
-        words = tokenize(text) if isinstance(text, str) else list(text)
+        """Word ids of `text` (a string, or its words); unknown words are UNK.
+
+        With `max_len`, the result (BOS and EOS included) is at most `max_len` ids: longer text is cut and
+        a `TruncationWarning` says so. An empty or whitespace-only text gives no word ids (only BOS/EOS).
+        """
+        if isinstance(text, str):
+            words = tokenize(text)
+        elif isinstance(text, Sequence) and all(isinstance(w, str) for w in text):
+            words = list(text)
+        else:
+            raise DataError(f"encode: expected an instruction string or a list of words, got {type(text).__name__}")
         ids = [self.stoi.get(w, self.unk_id) for w in words]
         if max_len is not None:
-            ids = ids[: max_len - int(add_bos) - int(add_eos)]
+            room = _check_max_len(max_len, int(add_bos) + int(add_eos))
+            if len(ids) > room:
+                warnings.warn(f"instruction of {len(ids)} words cut to the first {room} "
+                              f"(max_len {max_len})", TruncationWarning, stacklevel=2)
+                ids = ids[:room]
         return ([self.bos_id] if add_bos else []) + ids + ([self.eos_id] if add_eos else [])
 
     def decode_words(self, ids: Iterable[int], strip_special: bool = True) -> list[str]:
         out = []
         for i in ids:
-            i = int(i)
+            try:
+                i = int(i)
+            except (TypeError, ValueError, OverflowError):
+                raise DataError(f"decode: word id {i!r} is not an integer") from None
             if i == self.eos_id and strip_special:
                 break
             if strip_special and i in (self.pad_id, self.bos_id):

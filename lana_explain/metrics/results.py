@@ -12,6 +12,7 @@ Every error is a `DataError` that names the instr_id(s), plus the viewpoints for
 """
 from __future__ import annotations
 
+import math
 import os
 from numbers import Real
 from pathlib import Path
@@ -43,6 +44,8 @@ def _parse_step(step: Any, k: int, where: str) -> str:
     for name, val in (("heading", heading), ("elevation", elevation)):
         if not isinstance(val, Real) or isinstance(val, bool):
             raise DataError(f"{where}: trajectory step {k} has {name} {val!r}, expected a number")
+        if not math.isfinite(val):
+            raise DataError(f"{where}: trajectory step {k} has {name} {val!r}, expected a finite number")
     return vp
 
 
