@@ -1,0 +1,104 @@
+"""Named attention views of a step, their axis labels, and reductions (head mean, attention rollout).
+
+At step t the route side runs over the sequence S_t = [r_1..r_{t-1}, O_t (36 views + candidates), STOP]:
+- ``instruction``: D^r cross-attention, S_t's O_t and STOP tokens over the instruction words
+  (layer, head, token, word);
+- ``route_decoder_self``: D^r self-attention over S_t (layer, head, query, key);
+- ``route_encoder_self``: E^r self-attention over S_t (layer, head, query, key);
+- ``views``: E^r's cross-attention of the action token a_t over O_t (Eq. 3) (layer, head, action, token);
+- per report word, D^l's cross-attention over the route steps is in `Report.route_attention`.
+"""
+from __future__ import annotations
+
+import math
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ..agent.observation import N_VIEWS
+from .episode import AttentionView
+
+__all__ = ["step_attention_views", "attention_rollout", "view_labels", "token_labels", "head_mean",
+           "instruction_relevance"]
+
+
+def view_labels() -> list[str]:
+    """'view k (heading°, elevation°)' relative to the agent, for the 36 views (12 headings × 3 levels)."""
+    out = []
+    for k in range(N_VIEWS):
+        level, h = divmod(k, 12)
+        out.append(f"view {k} ({h * 30:+d}°, {(level - 1) * 30:+d}°)")
+    return out
+
+
+def token_labels(candidates: Sequence[str]) -> list[str]:
+    """Labels of O_t's tokens: the 36 views then one per candidate viewpoint."""
+    return view_labels() + [f"→ {c}" for c in candidates]
+
+
+def _stack(att: Mapping[str, np.ndarray], prefix: str, kind: str) -> np.ndarray | None:
+    layers = []
+    i = 0
+    while f"{prefix}.{i}.{kind}" in att:
+        layers.append(att[f"{prefix}.{i}.{kind}"])
+        i += 1
+    return np.stack(layers).astype(np.float32) if layers else None
+
+
+def step_attention_views(att: Mapping[str, np.ndarray], t: int, candidates: Sequence[str],
+                         words: Sequence[str]) -> dict[str, AttentionView]:
+    """The named views of one step from the rollout's raw maps (name -> (heads, Lq, Lk))."""
+    tokens = token_labels(candidates)
+    history = [f"r_{j + 1}" for j in range(t)]
+    seq = history + tokens + ["STOP"]
+    n_hist, n_tok = len(history), len(tokens)
+    out: dict[str, AttentionView] = {}
+    cross = _stack(att, "route_decoder", "cross")
+    # a batched rollout pads O_t to the batch's largest K: keep this agent's tokens and the STOP (last)
+    if cross is not None:
+        rows = list(range(n_hist, n_hist + n_tok)) + [cross.shape[2] - 1]
+        a = cross[:, :, rows, : len(words)]
+        out["instruction"] = AttentionView("instruction", a, ["layer", "head", "token", "word"],
+                                           {"token": tokens + ["STOP"], "word": list(words)})
+    for name, prefix in (("route_decoder_self", "route_decoder"), ("route_encoder_self", "route_encoder")):
+        a = _stack(att, prefix, "self")
+        if a is not None:
+            keep = list(range(n_hist + n_tok)) + [a.shape[2] - 1]
+            a = a[:, :, keep][:, :, :, keep]
+            out[name] = AttentionView(name, a, ["layer", "head", "query", "key"], {"query": seq, "key": seq})
+    if "route_state.cross" in att:
+        a = att["route_state.cross"][None].astype(np.float32)
+        out["views"] = AttentionView("views", a[..., : n_tok], ["layer", "head", "action", "token"],
+                                     {"action": [f"a_{t + 1}"], "token": tokens})
+    return out
+
+
+def head_mean(view: AttentionView) -> np.ndarray:
+    """(layer, query, key) with heads averaged."""
+    return view.array.mean(axis=view.axes.index("head"))
+
+
+def attention_rollout(view: AttentionView, residual: float = 0.5) -> np.ndarray:
+    """Attention rollout (Abnar & Zuidema 2020) of a self-attention stack: prod_l (residual I + (1-residual) Ā_l),
+    rows renormalised; (query, key)."""
+    if view.axes[:2] != ["layer", "head"] or view.array.shape[-1] != view.array.shape[-2]:
+        raise ValueError(f"attention rollout needs a square self-attention stack, not {view.name} {view.axes}")
+    a = head_mean(view)
+    n = a.shape[-1]
+    out = np.eye(n)
+    for layer in a:
+        m = residual * np.eye(n) + (1 - residual) * layer
+        m = m / m.sum(-1, keepdims=True)
+        out = m @ out
+    return out.astype(np.float32)
+
+
+def instruction_relevance(views: Mapping[str, AttentionView], token: int) -> np.ndarray | None:
+    """Attention of O_t/STOP token `token` (index into the instruction view's tokens) over the words:
+    D^r cross-attention averaged over heads and layers, rows sum to 1."""
+    v = views.get("instruction")
+    if v is None:
+        return None
+    a = v.array[:, :, token, :].mean(axis=(0, 1))
+    s = a.sum()
+    return (a / s if s > 0 and math.isfinite(s) else a).astype(np.float32)

@@ -1,0 +1,240 @@
+"""Attributions with Captum: a registry of methods by string id, and the three things they explain.
+
+Subjects (what the scores are over):
+- ``words``: the instruction words, for an action logit of D^r/F^r at step t. Gradient and path
+  methods attach to the word-embedding module (`LayerIntegratedGradients`, `LayerGradientXActivation`)
+  with the token ids as input; perturbation methods replace a word's id by PAD.
+- ``views``: the 36 panorama views of O_t (a candidate token counts with the view it shows), for the
+  same logit; inputs are the raw view features, the baseline zeros.
+- ``route``: the route steps r_1..r_T, for one report word's log q_l under D^l (teacher-forced).
+
+Methods are registered by id (`register_method`), listed by `list_methods()`; Captum does the
+arithmetic, this module only says what the input, baseline, target and interpretable features are.
+IG's interpolation points run through the model in batches of `internal_batch_size` (Captum's knob),
+so memory stays bounded at any ``n_steps``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from captum.attr import (FeatureAblation, InputXGradient, IntegratedGradients, LayerGradientXActivation,
+                         LayerIntegratedGradients, Occlusion, Saliency, ShapleyValueSampling)
+
+from ..errors import ConfigError
+from .episode import Attribution
+
+__all__ = ["AttributionMethod", "AttributionProblem", "register_method", "list_methods", "get_method",
+           "attribute", "SUBJECTS", "words_problem", "views_problem", "route_problem"]
+
+SUBJECTS = ("words", "views", "route")
+
+
+@dataclass(frozen=True)
+class AttributionMethod:
+    """A Captum method under an id. family: "path" (baseline + n_steps, convergence delta), "gradient"
+    (no baseline) or "perturbation" (baseline + interpretable-feature mask, no gradients)."""
+
+    id: str
+    captum_class: type
+    family: str
+    layer_class: type | None = None            # the layer variant used for word embeddings
+    init_kwargs: dict = field(default_factory=dict)
+    call_kwargs: dict = field(default_factory=dict)
+    absolute: bool = False                      # report |attribution| (saliency)
+    description: str = ""
+
+
+_METHODS: dict[str, AttributionMethod] = {}
+
+
+def register_method(id: str, captum_class: type, family: str, *, layer_class: type | None = None,
+                    init_kwargs: dict | None = None, call_kwargs: dict | None = None, absolute: bool = False,
+                    description: str = "") -> AttributionMethod:
+    """Make a Captum method available by `id` (one line per method)."""
+    if family not in ("path", "gradient", "perturbation"):
+        raise ConfigError(f"attribution family must be path, gradient or perturbation, not {family!r}")
+    m = AttributionMethod(id, captum_class, family, layer_class, dict(init_kwargs or {}), dict(call_kwargs or {}),
+                          absolute, description)
+    _METHODS[id] = m
+    return m
+
+
+def list_methods() -> list[str]:
+    return sorted(_METHODS)
+
+
+def get_method(id: str) -> AttributionMethod:
+    try:
+        return _METHODS[id]
+    except KeyError:
+        raise ConfigError(f"unknown attribution method {id!r}; available: {', '.join(list_methods())}") from None
+
+
+register_method("integrated_gradients", IntegratedGradients, "path", layer_class=LayerIntegratedGradients,
+                description="Integrated Gradients (Sundararajan et al. 2017), Gauss-Legendre points")
+register_method("saliency", Saliency, "gradient", layer_class=LayerGradientXActivation,
+                init_kwargs={"multiply_by_inputs": False}, absolute=True, description="|gradient| (Simonyan et al. 2014)")
+register_method("input_x_gradient", InputXGradient, "gradient", layer_class=LayerGradientXActivation,
+                description="input × gradient")
+register_method("occlusion", Occlusion, "perturbation", description="drop in the target when a feature is occluded")
+register_method("feature_ablation", FeatureAblation, "perturbation",
+                description="drop in the target when one interpretable feature is set to its baseline")
+register_method("shapley_value_sampling", ShapleyValueSampling, "perturbation", call_kwargs={"n_samples": 8},
+                description="sampled Shapley values over interpretable features")
+
+
+@dataclass
+class AttributionProblem:
+    """What is explained: forward(inputs, *args) -> (B, n_out); inputs (1, N[, D]); feature groups."""
+
+    subject: str
+    forward: Callable[..., torch.Tensor]
+    inputs: torch.Tensor
+    baseline: torch.Tensor | int | float
+    baseline_label: str
+    args: tuple
+    feature_mask: torch.Tensor                   # like inputs, int64 group ids 0..n_features-1
+    labels: list[str]
+    layer: torch.nn.Module | None = None         # word embeddings: layer methods attach here
+    word: int | None = None
+
+    @property
+    def n_features(self) -> int:
+        return len(self.labels)
+
+
+def _group(scores: torch.Tensor, mask: torch.Tensor, n: int, mean: bool = False) -> np.ndarray:
+    """Sum (or mean) of element scores per interpretable feature."""
+    s = scores.detach().double().reshape(-1)
+    m = mask.reshape(-1).to(s.device)
+    out = torch.zeros(n, dtype=torch.float64, device=s.device).index_add_(0, m, s)
+    if mean:
+        out = out / torch.bincount(m, minlength=n).clamp(min=1).double()
+    return out.cpu().numpy().astype(np.float32)
+
+
+def attribute(problem: AttributionProblem, target: int, method: str = "integrated_gradients", *,
+              target_label: str = "", n_steps: int = 50, internal_batch_size: int | None = 64,
+              **kwargs: Any) -> Attribution:
+    """Scores of `method` for output `target` over the problem's interpretable features."""
+    m = get_method(method)
+    p = problem
+    call = {**m.call_kwargs, **kwargs}
+    with torch.enable_grad():
+        target_value = float(p.forward(p.inputs, *p.args)[0, target].detach())
+        delta = None
+        baseline_value = None
+        mask_mean = False
+        if m.family == "perturbation":
+            algo = m.captum_class(p.forward, **m.init_kwargs)
+            if m.captum_class is Occlusion:
+                # one window per token row (a word, an O_t token, a route step); each element of the window
+                # carries the window's drop, so a feature's score is the sum of its tokens' drops
+                window = (1,) + tuple(p.inputs.shape[2:])
+                raw = algo.attribute(p.inputs, sliding_window_shapes=window, strides=window, baselines=p.baseline,
+                                     target=target, additional_forward_args=p.args, **call)
+                raw = raw / float(np.prod(window))
+            else:
+                raw = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
+                                     feature_mask=p.feature_mask, **call)
+                mask_mean = True             # every element of a group carries the group's score
+        elif p.layer is not None and m.layer_class is not None:
+            algo = m.layer_class(p.forward, p.layer, **m.init_kwargs)
+            if m.family == "path":
+                raw, d = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
+                                        n_steps=n_steps, internal_batch_size=internal_batch_size,
+                                        return_convergence_delta=True, **call)
+                delta = float(d.reshape(-1)[0])
+            else:
+                raw = algo.attribute(p.inputs, target=target, additional_forward_args=p.args, **call)
+        else:
+            algo = m.captum_class(p.forward, **m.init_kwargs)
+            if m.family == "path":
+                raw, d = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
+                                        n_steps=n_steps, internal_batch_size=internal_batch_size,
+                                        return_convergence_delta=True, **call)
+                delta = float(d.reshape(-1)[0])
+            else:
+                raw = algo.attribute(p.inputs, target=target, additional_forward_args=p.args, **call)
+        if m.family == "path":
+            baseline_value = float(p.forward(_baseline_input(p), *p.args)[0, target].detach())
+    if m.absolute:
+        raw = raw.abs()
+    mask = p.feature_mask
+    if raw.shape != mask.shape:            # layer methods on words: (1, L, d) over a (1, L) mask
+        mask = mask[..., None].expand(raw.shape)
+    scores = _group(raw, mask, p.n_features, mean=mask_mean)
+    return Attribution(method=m.id, subject=p.subject, target=int(target), target_label=target_label,
+                       baseline=p.baseline_label, scores=scores, labels=list(p.labels), target_value=target_value,
+                       baseline_value=baseline_value, delta=delta,
+                       n_steps=n_steps if m.family == "path" else None, word=p.word)
+
+
+def _baseline_input(p: AttributionProblem) -> torch.Tensor:
+    if isinstance(p.baseline, torch.Tensor):
+        return p.baseline
+    return torch.full_like(p.inputs, p.baseline)
+
+
+# ------------------------------------------------------------------------ the three problems
+def words_problem(model, ctx, words: list[str]) -> AttributionProblem:
+    """Instruction words -> action logits (1, K+1) at step t; layer methods on `model.word_embedding`."""
+    obs = model.embed_observation(ctx.features, ctx.angles, ctx.step, navigable=ctx.candidate_mask).detach()
+
+    def forward(tokens, instr_mask, history, history_mask, obs_tokens, obs_mask, candidate_mask):
+        enc = model.encode_instruction(tokens, mask=instr_mask)
+        return model.follow_step(enc.hidden, instr_mask, history, history_mask, obs_tokens, obs_mask,
+                                 candidate_mask).logits
+
+    n = ctx.tokens.shape[1]
+    pad = model.config.pad_id
+    return AttributionProblem(
+        subject="words", forward=forward, inputs=ctx.tokens, baseline=torch.full_like(ctx.tokens, pad),
+        baseline_label="<pad> (zero word embedding)",
+        args=(ctx.instruction_mask, ctx.history.detach(), ctx.history_mask, obs, ctx.obs_mask, ctx.candidate_mask),
+        feature_mask=torch.arange(n, device=ctx.tokens.device)[None], labels=list(words)[:n],
+        layer=model.word_embedding)
+
+
+def views_problem(model, ctx) -> AttributionProblem:
+    """The 36 views of O_t (candidate tokens count with the view they show) -> action logits (1, K+1)."""
+    from .attention import view_labels
+
+    enc = model.encode_instruction(ctx.tokens, mask=ctx.instruction_mask)
+    instr = enc.hidden.detach()
+
+    def forward(features, angles, step, candidate_mask, obs_mask, instr, instr_mask, history, history_mask):
+        obs = model.embed_observation(features, angles, step, navigable=candidate_mask)
+        return model.follow_step(instr, instr_mask, history, history_mask, obs, obs_mask, candidate_mask).logits
+
+    views = torch.as_tensor(ctx.observation.token_views, dtype=torch.long, device=ctx.features.device)
+    mask = views[None, :, None].expand_as(ctx.features).contiguous()
+    return AttributionProblem(
+        subject="views", forward=forward, inputs=ctx.features, baseline=torch.zeros_like(ctx.features),
+        baseline_label="zero view features",
+        args=(ctx.angles, ctx.step, ctx.candidate_mask, ctx.obs_mask, instr, ctx.instruction_mask,
+              ctx.history.detach(), ctx.history_mask),
+        feature_mask=mask, labels=view_labels())
+
+
+def route_problem(model, states: torch.Tensor, token_ids: list[int], word: int, labels: list[str]) -> AttributionProblem:
+    """Route steps r_1..r_T -> log q_l(w) of report word `word` (teacher-forced on the words before it)."""
+    cfg = model.config
+    device = states.device
+    prev = torch.tensor([[cfg.bos_id] + list(token_ids[:word])], dtype=torch.long, device=device)
+    route_mask = torch.ones(1, states.shape[0], dtype=torch.bool, device=device)
+
+    def forward(route, route_mask, prev):
+        enc = model.encode_route(route, route_mask)
+        out = model.decode_words(prev, enc.hidden, enc.mask)
+        return torch.log_softmax(out.logits[:, -1].float(), -1)
+
+    x = states.detach()[None]
+    t = x.shape[1]
+    return AttributionProblem(
+        subject="route", forward=forward, inputs=x, baseline=torch.zeros_like(x), baseline_label="zero route states",
+        args=(route_mask, prev), feature_mask=torch.arange(t, device=device)[None, :, None].expand_as(x).contiguous(),
+        labels=list(labels)[:t], word=word)

@@ -1,0 +1,356 @@
+"""ExplainedEpisode: the plain-data contract between computing (the Explainer) and showing (viz, widgets).
+
+One dataclass tree holds what a figure or a widget needs: the episode, the agent's identity, every
+step (candidates with probabilities, STOP, the chosen action, entropy, the route report, attention
+views, attributions), the trajectory, metrics and failure tags. It round-trips through JSON: arrays
+are stored inline (``{"__ndarray__": dtype, "shape": [...], "data": [...]}``, exact for float32) or,
+with ``save(path, arrays="npz")``, in an adjacent compressed ``.npz`` referenced by key. Files carry
+``schema_version``; a file of another version is refused by name.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..errors import DataError
+
+__all__ = ["SCHEMA_VERSION", "SCHEMA", "AgentInfo", "EpisodeInfo", "Candidate", "Report", "AttentionView",
+           "Attribution", "FailureTag", "StepRecord", "ExplainedEpisode", "encode_value", "decode_value"]
+
+SCHEMA = "lana_explain.explained_episode"
+SCHEMA_VERSION = 1
+
+
+# --------------------------------------------------------------------------- array <-> JSON
+def encode_value(x: Any, arrays: dict[str, np.ndarray] | None = None, key: str = "a") -> Any:
+    """JSON-ready form of x: dataclasses by field, ndarrays inline or into `arrays` (by `key`)."""
+    if isinstance(x, np.ndarray):
+        if arrays is not None:
+            k = f"{key}#{len(arrays)}"
+            arrays[k] = x
+            return {"__npz__": k}
+        return {"__ndarray__": str(x.dtype), "shape": list(x.shape), "data": x.reshape(-1).tolist()}
+    if hasattr(x, "__dataclass_fields__"):
+        return {f.name: encode_value(getattr(x, f.name), arrays, f"{key}.{f.name}") for f in fields(x)}
+    if isinstance(x, dict):
+        return {str(k): encode_value(v, arrays, f"{key}.{k}") for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [encode_value(v, arrays, f"{key}.{i}") for i, v in enumerate(x)]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    return x
+
+
+def decode_value(x: Any, arrays: Mapping[str, np.ndarray] | None = None, source: str = "file") -> Any:
+    if isinstance(x, dict):
+        if "__ndarray__" in x:
+            try:
+                return np.asarray(x["data"], dtype=np.dtype(x["__ndarray__"])).reshape(x["shape"])
+            except (TypeError, ValueError) as exc:
+                raise DataError(f"{source}: malformed inline array ({exc})") from None
+        if "__npz__" in x:
+            if arrays is None or x["__npz__"] not in arrays:
+                raise DataError(f"{source}: array {x['__npz__']!r} is missing from its .npz file")
+            return np.asarray(arrays[x["__npz__"]])
+        return {k: decode_value(v, arrays, source) for k, v in x.items()}
+    if isinstance(x, list):
+        return [decode_value(v, arrays, source) for v in x]
+    return x
+
+
+def _build(cls, d: Any, source: str):
+    """cls(**d) with a named error for a missing or unknown field."""
+    if not isinstance(d, dict):
+        raise DataError(f"{source}: expected an object for {cls.__name__}, got {type(d).__name__}")
+    names = {f.name for f in fields(cls)}
+    unknown = set(d) - names
+    if unknown:
+        raise DataError(f"{source}: unknown field(s) {sorted(unknown)} in {cls.__name__}")
+    try:
+        return cls(**d)
+    except TypeError as exc:
+        raise DataError(f"{source}: {cls.__name__}: {exc}") from None
+
+
+# --------------------------------------------------------------------------- the tree
+@dataclass
+class AgentInfo:
+    """Who acted or spoke: name, recipe, checkpoint digest (sha256) and training provenance."""
+
+    name: str
+    recipe: str
+    checkpoint_digest: str | None = None
+    world: str | None = None
+    seed: int | None = None
+    training_steps: int | None = None
+
+
+@dataclass
+class EpisodeInfo:
+    """The instruction, its words as the agent read them, the reference path and the alignment."""
+
+    instr_id: str
+    scan: str
+    path: list[str]
+    heading: float
+    instruction: str
+    words: list[str]                        # tokens fed to E^l (after truncation to max_words)
+    sub_instructions: list[dict] = field(default_factory=list)   # {"text", "steps": [s, e], "words": [a, b)}
+    regions: dict[str, str] = field(default_factory=dict)        # viewpoint -> room label (where known)
+
+    def sub_instruction_at(self, path_index: int) -> int | None:
+        """Index of the sub-instruction that covers the move from reference viewpoint `path_index`."""
+        for j, s in enumerate(self.sub_instructions):
+            a, b = s["steps"]
+            if a <= path_index < b or (j == len(self.sub_instructions) - 1 and path_index == b):
+                return j
+        return None
+
+
+@dataclass
+class Candidate:
+    """One navigable candidate at a step: relative heading/elevation (radians) and its probability."""
+
+    viewpoint: str
+    rel_heading: float
+    rel_elevation: float
+    view_index: int
+    prob: float
+    logit: float
+    distance: float                          # metres from the current viewpoint
+    region: str | None = None
+
+
+@dataclass
+class Report:
+    """The agent's own words for a route r_s..r_t: per-word log q_l and D^l attention over the steps."""
+
+    text: str
+    words: list[str]
+    log_probs: np.ndarray                    # (L,)
+    route_attention: np.ndarray              # (L, T) head/layer mean, rows sum to 1
+    steps: list[int]                         # [first, last] step described (0-based, inclusive)
+    mode: str = "cumulative"                 # cumulative | segment | final
+    speaker: str | None = None               # agent name when another agent speaks
+    route_attention_heads: np.ndarray | None = None   # (L, layers, heads, T) where requested
+
+
+@dataclass
+class AttentionView:
+    """A named attention array with axis names and labels, e.g. axes ("layer", "head", "token", "word")."""
+
+    name: str
+    array: np.ndarray
+    axes: list[str]
+    labels: dict[str, list[str]] = field(default_factory=dict)
+
+    def reduced(self, layer: int | str = "mean", head: int | str = "mean") -> np.ndarray:
+        """The (query, key) map of one layer/head, or their mean ("mean")."""
+        a = self.array
+        if "layer" in self.axes:
+            a = a.mean(0) if layer == "mean" else a[int(layer)]
+        if "head" in self.axes:
+            a = a.mean(0) if head == "mean" else a[int(head)]
+        return a
+
+
+@dataclass
+class Attribution:
+    """Captum scores of one target over interpretable features (words, views or route steps)."""
+
+    method: str
+    subject: str                             # words | views | route
+    target: int                              # output index explained (candidate token / STOP / word)
+    target_label: str
+    baseline: str
+    scores: np.ndarray                       # (n_features,)
+    labels: list[str]
+    target_value: float | None = None        # f(x) at the target
+    baseline_value: float | None = None      # f(baseline) (path methods)
+    delta: float | None = None               # IG convergence delta
+    n_steps: int | None = None
+    word: int | None = None                  # report word index for subject "route"
+
+
+@dataclass
+class FailureTag:
+    """One failure-mode tag with the steps it concerns and its evidence (numbers and text)."""
+
+    kind: str
+    steps: list[int]
+    severity: str                            # info | minor | major
+    evidence: dict
+    message: str
+
+    @property
+    def step(self) -> int | None:
+        return self.steps[0] if self.steps else None
+
+
+@dataclass
+class StepRecord:
+    """Step t: where the agent is, what it could do, what it did and why, and what it says."""
+
+    t: int
+    viewpoint: str
+    heading: float
+    elevation: float
+    region: str | None
+    candidates: list[Candidate]
+    stop_prob: float
+    chosen: int                               # index into candidates; len(candidates) = STOP
+    entropy: float
+    margin: float                             # top-1 minus top-2 probability
+    on_reference: bool
+    report: Report | None = None
+    attention: dict[str, AttentionView] = field(default_factory=dict)
+    attributions: dict[str, Attribution] = field(default_factory=dict)
+
+    @property
+    def stopped(self) -> bool:
+        return self.chosen == len(self.candidates)
+
+    @property
+    def chosen_viewpoint(self) -> str | None:
+        return None if self.stopped else self.candidates[self.chosen].viewpoint
+
+    @property
+    def probs(self) -> np.ndarray:
+        return np.array([c.prob for c in self.candidates] + [self.stop_prob], np.float32)
+
+    @property
+    def action_label(self) -> str:
+        return "STOP" if self.stopped else self.candidates[self.chosen].viewpoint
+
+
+@dataclass
+class ExplainedEpisode:
+    """Everything the Explainer found about one agent on one episode; figures and widgets draw from it."""
+
+    episode: EpisodeInfo
+    agent: AgentInfo
+    steps: list[StepRecord]
+    trajectory: list[list]                    # R2R format [[viewpoint, heading, elevation], ...]
+    stopped: bool
+    metrics: dict
+    failure_tags: list[FailureTag] = field(default_factory=list)
+    final_report: Report | None = None        # the whole route described (with its STOP)
+    world: str | None = None
+    settings: dict = field(default_factory=dict)
+    schema_version: int = SCHEMA_VERSION
+
+    # ------------------------------------------------------------------ views
+    @property
+    def instr_id(self) -> str:
+        return self.episode.instr_id
+
+    @property
+    def path(self) -> list[str]:
+        return [p[0] for p in self.trajectory]
+
+    @property
+    def success(self) -> bool:
+        return bool(self.metrics.get("success", 0.0))
+
+    def tags(self, kind: str | None = None) -> list[FailureTag]:
+        return [t for t in self.failure_tags if kind is None or t.kind == kind]
+
+    def to_submission(self) -> dict:
+        return {"instr_id": self.instr_id, "trajectory": self.trajectory}
+
+    def __repr__(self) -> str:
+        kinds = ", ".join(t.kind for t in self.failure_tags) or "-"
+        return (f"ExplainedEpisode({self.instr_id!r}, agent={self.agent.name!r}, steps={len(self.steps)}, "
+                f"success={self.success}, tags=[{kinds}])")
+
+    def _repr_html_(self) -> str:
+        from .html import episode_html
+
+        return episode_html(self)
+
+    # --------------------------------------------------------------- storage
+    def to_dict(self, arrays: dict[str, np.ndarray] | None = None) -> dict:
+        d = encode_value(self, arrays)
+        d["schema"] = SCHEMA
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Any, arrays: Mapping[str, np.ndarray] | None = None,
+                  source: str = "ExplainedEpisode") -> "ExplainedEpisode":
+        if not isinstance(d, dict):
+            raise DataError(f"{source}: an ExplainedEpisode is a JSON object, got {type(d).__name__}")
+        if d.get("schema") != SCHEMA:
+            raise DataError(f"{source}: field 'schema' is {d.get('schema')!r}, not {SCHEMA!r}")
+        version = d.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise DataError(f"{source}: schema_version {version!r} is not supported by this lana_explain "
+                            f"(it reads version {SCHEMA_VERSION}); re-run the explanation with this version")
+        d = decode_value({k: v for k, v in d.items() if k != "schema"}, arrays, source)
+        try:
+            d["episode"] = _build(EpisodeInfo, d["episode"], source)
+            d["agent"] = _build(AgentInfo, d["agent"], source)
+            d["steps"] = [_step(s, source) for s in d["steps"]]
+            d["failure_tags"] = [_build(FailureTag, t, source) for t in d.get("failure_tags", [])]
+            if d.get("final_report") is not None:
+                d["final_report"] = _build(Report, d["final_report"], source)
+        except KeyError as exc:
+            raise DataError(f"{source}: missing field {exc}") from None
+        return _build(cls, d, source)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), allow_nan=False, separators=(",", ":"))
+
+    @classmethod
+    def from_json(cls, text: str, source: str = "ExplainedEpisode") -> "ExplainedEpisode":
+        try:
+            d = json.loads(text)
+        except (json.JSONDecodeError, RecursionError, ValueError) as exc:
+            raise DataError(f"{source}: malformed JSON ({type(exc).__name__}: {exc})") from None
+        return cls.from_dict(d, source=source)
+
+    def save(self, path: str | os.PathLike, arrays: str = "inline") -> Path:
+        """Write `path` (JSON); with arrays="npz" the arrays go to `path` with suffix .npz beside it."""
+        from ..files import atomic_file, atomic_write_json
+
+        path = Path(path)
+        if arrays not in ("inline", "npz"):
+            raise DataError(f"arrays must be 'inline' or 'npz', not {arrays!r}")
+        store: dict[str, np.ndarray] | None = {} if arrays == "npz" else None
+        d = self.to_dict(store)
+        if store is not None:
+            buf = io.BytesIO()
+            np.savez_compressed(buf, **store)
+            with atomic_file(path.with_suffix(".npz")) as tmp:
+                tmp.write_bytes(buf.getvalue())
+        return atomic_write_json(path, d)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "ExplainedEpisode":
+        from ..files import read_json
+
+        path = Path(path)
+        d = read_json(path, "explained episode", DataError)
+        arrays = None
+        npz = path.with_suffix(".npz")
+        if npz.exists():
+            with np.load(npz, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        return cls.from_dict(d, arrays, source=str(path))
+
+
+def _step(d: Any, source: str) -> StepRecord:
+    if not isinstance(d, dict):
+        raise DataError(f"{source}: a step must be an object")
+    d = dict(d)
+    d["candidates"] = [_build(Candidate, c, source) for c in d.get("candidates", [])]
+    if d.get("report") is not None:
+        d["report"] = _build(Report, d["report"], source)
+    d["attention"] = {k: _build(AttentionView, v, source) for k, v in d.get("attention", {}).items()}
+    d["attributions"] = {k: _build(Attribution, v, source) for k, v in d.get("attributions", {}).items()}
+    return _build(StepRecord, d, source)

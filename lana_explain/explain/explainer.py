@@ -1,0 +1,392 @@
+"""The Explainer: drives a LANA rollout one action at a time and, at every step, collects what the agent
+did and why (candidates, STOP, entropy, attention views, attributions) and what it says about the route
+so far (a report by its own language decoder D^l, or by another describing agent).
+
+    explainer = Explainer(load_agent("mt"), world)
+    ep = explainer.run(episode)                  # -> ExplainedEpisode
+    run = explainer.start(episode); run.step()   # one action at a time (notebooks)
+    explainer.run_batch(episodes)                # batched rollouts and reports over many episodes
+"""
+from __future__ import annotations
+
+import math
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from ..agent.agent import LanaAgent
+from ..agent.describe import describe_states, path_observations, routes_states
+from ..agent.follow import FollowRollout
+from ..data.episodes import Episode
+from ..data.vocab import tokenize
+from ..errors import ConfigError, DataError
+from ..metrics.navigation import navigation_metrics
+from ..world.world import World
+from .attention import step_attention_views
+from .attribution import SUBJECTS, attribute, get_method, route_problem, views_problem, words_problem
+from .context import candidate_token, step_context
+from .episode import (AgentInfo, Attribution, Candidate, EpisodeInfo, ExplainedEpisode, Report, StepRecord)
+from .failures import failure_tags
+from .reports import segment_starts, to_report, world_lexicon
+
+__all__ = ["Explainer", "ExplanationRun", "ExplainSettings", "agent_info", "episode_info"]
+
+REPORT_MODES = ("cumulative", "segment", "none")
+
+
+@dataclass
+class ExplainSettings:
+    """What the Explainer computes at every step."""
+
+    report_mode: str = "cumulative"           # cumulative | segment | none
+    segment_every: int | None = 3             # segment mode: close a segment after this many steps
+    attention: bool = True                    # record the attention views
+    attributions: tuple[str, ...] = ()        # method ids computed at every step for the chosen action
+    subjects: tuple[str, ...] = ("words",)    # ... over these (words, views)
+    n_steps: int = 32                         # IG interpolation points
+    internal_batch_size: int = 64             # Captum's memory knob
+    max_actions: int = 15
+    beam_size: int = 1
+    max_report_words: int | None = None
+    policy: str = "greedy"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.report_mode not in REPORT_MODES:
+            raise ConfigError(f"report_mode must be one of {', '.join(REPORT_MODES)}, not {self.report_mode!r}")
+        if self.segment_every is not None and (not isinstance(self.segment_every, int) or self.segment_every < 1):
+            raise ConfigError(f"segment_every must be a positive integer or None, not {self.segment_every!r}")
+        for m in self.attributions:
+            get_method(m)
+        for s in self.subjects:
+            if s not in ("words", "views"):
+                raise ConfigError(f"per-step attribution subjects are 'words' and 'views', not {s!r}")
+        for name in ("n_steps", "internal_batch_size", "max_actions", "beam_size"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ConfigError(f"{name} must be a positive integer, not {v!r}")
+        self.attributions = tuple(self.attributions)
+        self.subjects = tuple(self.subjects)
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+def agent_info(agent: LanaAgent) -> AgentInfo:
+    i = agent.identity()
+    return AgentInfo(name=i["name"], recipe=i["recipe"], checkpoint_digest=i["checkpoint_digest"], world=i["world"],
+                     seed=i["seed"], training_steps=i["training_steps"])
+
+
+def episode_info(world: World, episode: Episode, max_words: int, extra_viewpoints: Sequence[str] = ()) -> EpisodeInfo:
+    words = tokenize(episode.instruction)[:max_words] or ["<unk>"]
+    subs = []
+    pos = 0
+    for s in episode.sub_instructions or []:
+        n = len(tokenize(s.text))
+        subs.append({"text": s.text, "steps": [s.start, s.end], "words": [min(pos, len(words)), min(pos + n, len(words))]})
+        pos += n
+    regions = {}
+    for vp in list(episode.path) + list(extra_viewpoints):
+        r = world.region(episode.scan, vp)
+        if r is not None:
+            regions[vp] = r
+    return EpisodeInfo(instr_id=episode.instr_id, scan=episode.scan, path=list(episode.path),
+                       heading=float(episode.heading), instruction=episode.instruction, words=words,
+                       sub_instructions=subs, regions=regions)
+
+
+class Explainer:
+    """Explains an agent's episodes; `speaker` (default: the agent, if it describes) writes the reports."""
+
+    def __init__(self, agent: LanaAgent, world: World, *, speaker: LanaAgent | None = None,
+                 settings: ExplainSettings | None = None, **options) -> None:
+        if not isinstance(agent, LanaAgent):
+            raise ConfigError(f"agent must be a LanaAgent (load_agent(...)), not {type(agent).__name__}")
+        if not isinstance(world, World):
+            raise ConfigError(f"world must be a World (load_world(...)), not {type(world).__name__}")
+        if "follow" not in agent.tasks:
+            raise ConfigError(f"{agent.name} (recipe {agent.recipe}) does not follow instructions; "
+                              "explain a following agent and pass a describing one as speaker=")
+        self.agent = agent
+        self.world = world
+        self.settings = settings or ExplainSettings(**options)
+        if settings is not None and options:
+            raise ConfigError("pass either settings= or keyword options, not both")
+        if speaker is None and "describe" in agent.tasks:
+            speaker = agent
+        if speaker is not None and "describe" not in speaker.tasks:
+            raise ConfigError(f"{speaker.name} (recipe {speaker.recipe}) does not describe routes")
+        if self.settings.report_mode != "none" and speaker is None:
+            raise ConfigError(f"{agent.name} does not describe routes: pass speaker= (e.g. load_agent('st-speaker')) "
+                              "or report_mode='none'")
+        self.speaker = speaker
+        self._lexicons: dict[str, object] = {}
+
+    # ------------------------------------------------------------------ runs
+    def start(self, episodes: Episode | Sequence[Episode]) -> "ExplanationRun":
+        """A run advanced by `.step()`; one episode or several (batched)."""
+        single = isinstance(episodes, Episode)
+        eps = [episodes] if single else list(episodes)
+        if not eps:
+            raise DataError("no episodes to explain")
+        for e in eps:
+            if not isinstance(e, Episode):
+                raise ConfigError(f"expected Episode objects, got {type(e).__name__}")
+        return ExplanationRun(self, eps, single)
+
+    def run(self, episode: Episode) -> ExplainedEpisode:
+        r = self.start(episode)
+        while not r.finished:
+            r.step()
+        return r.result()
+
+    def run_batch(self, episodes: Sequence[Episode], batch_size: int = 16) -> list[ExplainedEpisode]:
+        out: list[ExplainedEpisode] = []
+        for i in range(0, len(episodes), batch_size):
+            r = self.start(list(episodes[i:i + batch_size]))
+            while not r.finished:
+                r.step()
+            out.extend(r.results())
+        return out
+
+    # --------------------------------------------------------- on demand
+    def attribute(self, ep: ExplainedEpisode, t: int, method: str = "integrated_gradients", subject: str = "words",
+                  target: int | str | None = None, word: int | None = None, store: bool = True) -> Attribution:
+        """Attribution at step t of an explained episode (recomputed from its trajectory).
+
+        subject "words"/"views": `target` is a candidate index, a candidate viewpoint, "STOP", or None
+        (the chosen action). subject "route": the report of step t, word index `word` (default 0)."""
+        if subject not in SUBJECTS:
+            raise ConfigError(f"subject must be one of {', '.join(SUBJECTS)}, not {subject!r}")
+        if not 0 <= t < len(ep.steps):
+            raise DataError(f"{ep.instr_id}: no step {t} (the episode has {len(ep.steps)})")
+        s = self.settings
+        episode = self._episode(ep)
+        if subject == "route":
+            a = self._route_attribution(ep, episode, t, method, word or 0)
+        else:
+            step = ep.steps[t]
+            chosen = self._target_index(step, target)
+            ctx = step_context(self.agent.model, self.agent.vocab, self.world, episode, ep.trajectory, t)
+            a = self._step_attribution(ctx, ep.episode.words, chosen, step, method, subject)
+        if store:
+            key = f"{method}:{subject}" + (f":{a.target_label}" if target is not None else "") + \
+                (f":w{a.word}" if subject == "route" else "")
+            ep.steps[t].attributions[key] = a
+        return a
+
+    def _target_index(self, step: StepRecord, target) -> int:
+        n = len(step.candidates)
+        if target is None:
+            return step.chosen
+        if isinstance(target, str):
+            if target.upper() == "STOP":
+                return n
+            for i, c in enumerate(step.candidates):
+                if c.viewpoint == target:
+                    return i
+            raise DataError(f"step {step.t}: {target!r} is not a candidate of {step.viewpoint}")
+        if isinstance(target, (int, np.integer)) and 0 <= int(target) <= n:
+            return int(target)
+        raise DataError(f"step {step.t}: target {target!r} is neither a candidate index 0..{n - 1}, STOP ({n}) "
+                        "nor a candidate viewpoint")
+
+    def _step_attribution(self, ctx, words, chosen: int, step: StepRecord, method: str, subject: str) -> Attribution:
+        s = self.settings
+        model = self.agent.model
+        problem = words_problem(model, ctx, words) if subject == "words" else views_problem(model, ctx)
+        label = "STOP" if chosen == len(step.candidates) else step.candidates[chosen].viewpoint
+        with _eval(model):
+            return attribute(problem, candidate_token(ctx, chosen), method, target_label=label, n_steps=s.n_steps,
+                             internal_batch_size=s.internal_batch_size)
+
+    def _route_attribution(self, ep: ExplainedEpisode, episode: Episode, t: int, method: str, word: int) -> Attribution:
+        step = ep.steps[t]
+        r = step.report
+        if r is None or not r.words:
+            raise DataError(f"{ep.instr_id}: step {t} has no report to attribute")
+        if not 0 <= word < len(r.words):
+            raise DataError(f"{ep.instr_id}: step {t}'s report has {len(r.words)} words, no word {word}")
+        speaker = self.speaker
+        a, b = r.steps
+        path = ep.path[a: b + 2] if not step.stopped else ep.path[a: b + 1]
+        heading = float(ep.trajectory[a][1])
+        states = routes_states(speaker.model, [path_observations(self.world, episode.scan, path, heading,
+                                                                 stop=step.stopped)])[0]
+        ids = [speaker.vocab.stoi.get(w, speaker.vocab.unk_id) for w in r.words]
+        labels = [f"step {a + j}: {path[j]}" + (f" → {path[j + 1]}" if j + 1 < len(path) else " STOP")
+                  for j in range(states.shape[0])]
+        problem = route_problem(speaker.model, states, ids, word, labels)
+        with _eval(speaker.model):
+            return attribute(problem, ids[word], method, target_label=r.words[word], n_steps=self.settings.n_steps,
+                             internal_batch_size=self.settings.internal_batch_size)
+
+    def _episode(self, ep: ExplainedEpisode) -> Episode:
+        e = ep.episode
+        return Episode(instr_id=e.instr_id, path_id=e.instr_id.rsplit("_", 1)[0], scan=e.scan, path=list(e.path),
+                       heading=e.heading, instruction=e.instruction)
+
+    def lexicon(self, scan: str):
+        if scan not in self._lexicons:
+            self._lexicons[scan] = world_lexicon(self.world, [scan])
+        return self._lexicons[scan]
+
+
+@contextmanager
+def _eval(model):
+    """Eval mode (no dropout) for the duration; restores the previous mode."""
+    was = model.training
+    model.eval()
+    try:
+        yield
+    finally:
+        model.train(was)
+
+
+class ExplanationRun:
+    """B episodes explained one action at a time: `.step()` advances every unfinished agent."""
+
+    def __init__(self, explainer: Explainer, episodes: list[Episode], single: bool) -> None:
+        self.explainer = ex = explainer
+        s = ex.settings
+        self.episodes = episodes
+        self.single = single
+        self.rollout: FollowRollout = ex.agent.start(ex.world, episodes, policy=s.policy, seed=s.seed,
+                                                     max_actions=s.max_actions, return_attention=s.attention)
+        mw = ex.agent.model.config.max_words
+        self.infos = [episode_info(ex.world, e, mw) for e in episodes]
+        self.records: list[list[StepRecord]] = [[] for _ in episodes]
+        self._results: list[ExplainedEpisode] | None = None
+
+    @property
+    def finished(self) -> bool:
+        return self.rollout.finished
+
+    @property
+    def t(self) -> int:
+        return self.rollout.t
+
+    def step(self):
+        """Advance one action; returns the new StepRecord (one episode) or a list (None where finished)."""
+        if self.finished:
+            raise DataError("this explanation run has finished: every agent has stopped")
+        ex, s, ro = self.explainer, self.explainer.settings, self.rollout
+        with _eval(ex.agent.model), torch.no_grad():
+            ro.step()
+        active = list(ro.active)
+        new: list[StepRecord | None] = [None] * len(self.episodes)
+        for j, i in enumerate(active):
+            rec = self._record(i, ro.steps[i][-1], ro.current_observations[j])
+            self.records[i].append(rec)
+            new[i] = rec
+        if s.report_mode != "none":
+            self._reports(active)
+        if s.attributions:
+            for i in active:
+                self._attributions(i)
+        self._results = None
+        return new[0] if self.single else new
+
+    # --------------------------------------------------------------- pieces
+    def _record(self, i: int, so, obs) -> StepRecord:
+        ex = self.explainer
+        world, scan = ex.world, self.episodes[i].scan
+        cands = [Candidate(viewpoint=c.viewpoint, rel_heading=float(c.rel_heading),
+                           rel_elevation=float(c.rel_elevation), view_index=int(c.view_index),
+                           prob=float(so.probs[k]), logit=float(so.logits[k]), distance=float(c.distance),
+                           region=world.region(scan, c.viewpoint))
+                 for k, c in enumerate(obs.candidates)]
+        p = np.sort(np.asarray(so.probs, np.float64))[::-1]
+        margin = float(p[0] - p[1]) if len(p) > 1 else 1.0
+        info = self.infos[i]
+        for c in cands:
+            if c.region is not None:
+                info.regions.setdefault(c.viewpoint, c.region)
+        region = world.region(scan, so.viewpoint)
+        if region is not None:
+            info.regions.setdefault(so.viewpoint, region)
+        views = step_attention_views(so.attentions, so.t, [c.viewpoint for c in cands], info.words) \
+            if so.attentions else {}
+        return StepRecord(t=so.t, viewpoint=so.viewpoint, heading=float(so.heading), elevation=float(so.elevation),
+                          region=region, candidates=cands, stop_prob=float(so.stop_prob), chosen=int(so.chosen),
+                          entropy=float(so.entropy), margin=margin, on_reference=so.viewpoint in set(info.path),
+                          attention=views)
+
+    def _report_span(self, i: int) -> tuple[int, int, list[str], float, bool]:
+        """(first step, last step, viewpoints, heading at the first, ended) of agent i's current report."""
+        ro, s = self.rollout, self.explainer.settings
+        traj = ro.trajectories[i]
+        t = len(self.records[i]) - 1
+        stopped = self.records[i][-1].stopped
+        first = 0
+        if s.report_mode == "segment":
+            vps = [p[0] for p in traj]
+            regions = [self.explainer.world.region(self.episodes[i].scan, v) for v in vps]
+            first = segment_starts(regions, t + 1, s.segment_every)[t]
+        vps = [p[0] for p in traj[first:]]
+        return first, t, vps, float(traj[first][1]), stopped
+
+    def _reports(self, active: list[int]) -> None:
+        ex, s, ro = self.explainer, self.explainer.settings, self.rollout
+        speaker = ex.speaker
+        spans = [self._report_span(i) for i in active]
+        if speaker is ex.agent and s.report_mode == "cumulative":
+            states = [ro.route_so_far(i) for i in active]          # r_1..r_t reused from the rollout
+        else:
+            routes = [path_observations(ex.world, self.episodes[i].scan, vps, h, stop=ended)
+                      for i, (_, _, vps, h, ended) in zip(active, spans)]
+            states = routes_states(speaker.model, routes)
+        with _eval(speaker.model):
+            descs = describe_states(speaker.model, speaker.vocab, states, beam_size=s.beam_size,
+                                    max_len=s.max_report_words)
+        name = None if speaker is ex.agent else speaker.name
+        for i, (a, b, _, _, ended), d in zip(active, spans, descs):
+            mode = "final" if ended and a == 0 else s.report_mode
+            self.records[i][-1].report = to_report(d, (a, b), mode, name)
+
+    def _attributions(self, i: int) -> None:
+        ex, s = self.explainer, self.explainer.settings
+        rec = self.records[i][-1]
+        ctx = step_context(ex.agent.model, ex.agent.vocab, ex.world, self.episodes[i], self.rollout.trajectories[i],
+                           rec.t)
+        for method in s.attributions:
+            for subject in s.subjects:
+                rec.attributions[f"{method}:{subject}"] = ex._step_attribution(ctx, self.infos[i].words, rec.chosen,
+                                                                               rec, method, subject)
+
+    # -------------------------------------------------------------- results
+    def results(self) -> list[ExplainedEpisode]:
+        if self._results is None:
+            self._results = [self._result(i) for i in range(len(self.episodes))]
+        return self._results
+
+    def result(self, i: int = 0) -> ExplainedEpisode:
+        return self.results()[i]
+
+    def _result(self, i: int) -> ExplainedEpisode:
+        ex, ro = self.explainer, self.rollout
+        e = self.episodes[i]
+        traj = [list(p) for p in ro.trajectories[i]]
+        graph = ex.world.graph(e.scan)
+        metrics = navigation_metrics([p[0] for p in traj], e.path, graph).to_dict()
+        info = self.infos[i]
+        for p in traj:
+            r = ex.world.region(e.scan, p[0])
+            if r is not None:
+                info.regions.setdefault(p[0], r)
+        steps = self.records[i]
+        final = None
+        if ro.done[i] and steps and steps[-1].report is not None and steps[-1].report.mode == "final":
+            final = steps[-1].report
+        ep = ExplainedEpisode(episode=info, agent=agent_info(ex.agent), steps=steps, trajectory=traj,
+                              stopped=bool(ro.stopped[i]), metrics=metrics, final_report=final,
+                              world=ex.world.name,
+                              settings={**ex.settings.to_dict(),
+                                        "speaker": None if ex.speaker is None else agent_info(ex.speaker).name})
+        if ro.done[i]:
+            ep.failure_tags = failure_tags(ep, graph, ex.lexicon(e.scan), max_actions=ex.settings.max_actions)
+        return ep

@@ -1,0 +1,233 @@
+"""Failure-mode tags: a documented taxonomy with exact rules; each tag has kind, steps, evidence, severity.
+
+Trajectory-level tags need only the trajectory, the reference path and the graph (so they work on any
+agent's R2R results file, `tag_trajectory`); d(·,·) is the geodesic distance, d_th = 3 m, g the goal,
+p_0..p_n the trajectory, R the reference path. Step t is the decision at p_t.
+
+- ``success``: d(p_n, g) < d_th.
+- ``timeout``: the agent did not choose STOP within its action budget (known from the rollout; for a
+  results file: n >= the budget).
+- ``overshoot`` (missed stop): not a success, but some p_i had d(p_i, g) < d_th; steps = the first such i.
+- ``early_stop``: the agent chose STOP, not a success, never within d_th of g, still near the route
+  (min_r d(p_n, r) < d_th) and short of the goal along it (the nearest reference viewpoint is not g).
+- ``wrong_turn``: not a success, and the first move p_k -> p_{k+1} to a viewpoint off R made before the
+  agent first came within d_th of g; step k; with the instruction words most attributed (or attended) at k.
+- ``loop``: a viewpoint visited twice; steps = the revisits.
+
+Step-level tags need the explained steps:
+- ``hesitation``: a step with at least two options whose normalised entropy H/log(n) >= 0.8 or whose
+  top-2 margin p_1 - p_2 <= 0.1.
+- ``room_confusion``: a report word that names a room (region lexicon) other than the region of the
+  viewpoints it describes: the step j it attends to most (D^l cross-attention) covers p_j and p_{j+1},
+  and neither is in that room.
+- ``landmark_neglect`` (failures only): an instruction word that names a landmark (an object or a
+  room) that the agent never attends to (never among the 3 words with the most D^r attention from the
+  chosen token, nor twice the uniform share) and never mentions in a report.
+"""
+from __future__ import annotations
+
+import math
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from ..world.graph import NavGraph
+from .attention import instruction_relevance
+from .episode import ExplainedEpisode, FailureTag
+from .reports import RoomLexicon
+
+__all__ = ["SUCCESS_DISTANCE", "TAG_KINDS", "tag_trajectory", "tag_steps", "failure_tags", "histogram",
+           "LANDMARK_WORDS"]
+
+SUCCESS_DISTANCE = 3.0
+HESITATION_ENTROPY = 0.8
+HESITATION_MARGIN = 0.1
+TAG_KINDS = ("success", "timeout", "overshoot", "early_stop", "wrong_turn", "loop", "hesitation",
+             "room_confusion", "landmark_neglect")
+
+#: common R2R / toy landmark nouns (objects); rooms come from the region lexicon
+LANDMARK_WORDS = frozenset("""
+armchair bathtub bed bench bookshelf bookcase cabinet chair chairs couch counter desk dishwasher door doors
+dresser fireplace fridge refrigerator lamp microwave mirror nightstand ottoman painting piano picture plant
+plants rug shelf shower sink sofa stairs staircase stove table toilet towel tv television wardrobe washer
+window windows bar island railing columns pillar sideboard treadmill car workbench boxes shelves
+""".split())
+
+
+def _tag(kind, steps, severity, message, **evidence) -> FailureTag:
+    return FailureTag(kind=kind, steps=[int(s) for s in steps], severity=severity, evidence=evidence, message=message)
+
+
+def tag_trajectory(trajectory: Sequence[str], reference: Sequence[str], graph: NavGraph, *,
+                   stopped: bool | None = None, max_actions: int = 15) -> list[FailureTag]:
+    """Trajectory-level tags of one episode (see the module docstring for the rules)."""
+    traj, ref = list(trajectory), list(reference)
+    goal = ref[-1]
+    d_goal = [graph.distance(v, goal) for v in traj]
+    ne = d_goal[-1]
+    n = len(traj) - 1
+    tags: list[FailureTag] = []
+    success = ne < SUCCESS_DISTANCE
+    if stopped is None:
+        stopped = n < max_actions
+    if success:
+        tags.append(_tag("success", [n], "info", f"stopped {ne:.2f} m from the goal", nav_error=round(ne, 3)))
+    if not stopped:
+        tags.append(_tag("timeout", [n], "major", f"no STOP within {max_actions} actions", actions=n,
+                         nav_error=round(ne, 3)))
+    near = [i for i, d in enumerate(d_goal) if d < SUCCESS_DISTANCE]
+    if not success and near:
+        i = near[0]
+        tags.append(_tag("overshoot", [i], "major",
+                         f"within {d_goal[i]:.2f} m of the goal at step {i}, stopped {ne:.2f} m away",
+                         closest=round(min(d_goal), 3), nav_error=round(ne, 3), reached_at=i))
+    if stopped and not success and not near:
+        to_ref = [graph.distance(traj[-1], r) for r in ref]
+        j = int(np.argmin(to_ref))
+        if to_ref[j] < SUCCESS_DISTANCE and j < len(ref) - 1:
+            tags.append(_tag("early_stop", [n], "major",
+                             f"stopped {ne:.2f} m from the goal, {to_ref[j]:.2f} m from reference viewpoint {j} "
+                             f"of {len(ref) - 1}", nav_error=round(ne, 3), nearest_reference_index=j,
+                             distance_to_route=round(to_ref[j], 3)))
+    if not success:
+        on = set(ref)
+        limit = near[0] if near else n
+        for k in range(min(limit, n)):
+            if traj[k + 1] not in on:
+                nxt = _reference_next(ref, traj[k], k)
+                tags.append(_tag("wrong_turn", [k], "major",
+                                 f"step {k}: moved to {traj[k + 1]} off the reference path"
+                                 + (f" (the path goes to {nxt})" if nxt else ""),
+                                 viewpoint=traj[k], chosen=traj[k + 1], reference_next=nxt,
+                                 off_route=round(min(graph.distance(traj[k + 1], r) for r in ref), 3)))
+                break
+    seen: dict[str, int] = {}
+    revisits = []
+    for i, v in enumerate(traj):
+        if v in seen:
+            revisits.append((i, v, seen[v]))
+        else:
+            seen[v] = i
+    if revisits:
+        tags.append(_tag("loop", [i for i, _, _ in revisits], "minor" if success else "major",
+                         f"revisits {revisits[0][1]} (first seen at step {revisits[0][2]}) at step {revisits[0][0]}"
+                         + (f" and {len(revisits) - 1} more" if len(revisits) > 1 else ""),
+                         revisits=[{"step": i, "viewpoint": v, "first_visit": f} for i, v, f in revisits]))
+    return tags
+
+
+def _reference_next(ref: Sequence[str], vp: str, t: int) -> str | None:
+    idx = [i for i, r in enumerate(ref) if r == vp]
+    if not idx:
+        return None
+    i = min(idx, key=lambda j: abs(j - t))
+    return ref[i + 1] if i + 1 < len(ref) else None
+
+
+def _word_scores(ep: ExplainedEpisode, t: int) -> tuple[np.ndarray | None, str]:
+    """Per-word relevance at step t: an attribution over words if one was computed, else D^r attention."""
+    step = ep.steps[t]
+    for a in step.attributions.values():
+        if a.subject == "words":
+            return np.abs(a.scores), a.method
+    tok = _chosen_token(step)
+    rel = instruction_relevance(step.attention, tok)
+    return rel, "attention"
+
+
+def _chosen_token(step) -> int:
+    """Index of the chosen action among the instruction view's tokens (36 views, candidates, STOP)."""
+    return 36 + step.chosen
+
+
+def tag_steps(ep: ExplainedEpisode, lexicon: RoomLexicon | None = None,
+              landmarks: Iterable[str] = LANDMARK_WORDS) -> list[FailureTag]:
+    """Step-level tags of an explained episode (see the module docstring for the rules)."""
+    tags: list[FailureTag] = []
+    hes = []
+    for s in ep.steps:
+        p = np.sort(s.probs)[::-1]
+        n = int((p > 0).sum())
+        if n < 2:
+            continue
+        h_norm = s.entropy / math.log(n)
+        if h_norm >= HESITATION_ENTROPY or p[0] - p[1] <= HESITATION_MARGIN:
+            hes.append((s.t, round(float(h_norm), 3), round(float(p[0] - p[1]), 3)))
+    if hes:
+        tags.append(_tag("hesitation", [t for t, _, _ in hes], "minor",
+                         f"uncertain at step(s) {', '.join(str(t) for t, _, _ in hes)}",
+                         uncertain=[{"step": t, "normalised_entropy": h, "margin": m} for t, h, m in hes]))
+    regions = ep.episode.regions
+    if lexicon is not None and regions:
+        path = ep.path
+        conf = []
+        for s in ep.steps:
+            r = s.report
+            if r is None or not len(r.words):
+                continue
+            for i, room in lexicon.mentions(r.words):
+                j = r.steps[0] + int(np.argmax(r.route_attention[i])) if r.route_attention.size else r.steps[1]
+                seen = {regions.get(path[j]) if j < len(path) else None,
+                        regions.get(path[j + 1]) if j + 1 < len(path) else None}
+                if room not in seen:
+                    conf.append({"step": s.t, "word": i, "named": room, "described_step": j,
+                                 "true_regions": sorted(x for x in seen if x), "report": r.text})
+        if conf:
+            c = conf[0]
+            tags.append(_tag("room_confusion", sorted({x["step"] for x in conf}), "minor" if ep.success else "major",
+                             f"step {c['step']}: the report calls step {c['described_step']}'s place a {c['named']} "
+                             f"(it is {' / '.join(c['true_regions']) or 'unlabelled'})", mentions=conf))
+    if not ep.success:
+        tags.extend(_landmark_neglect(ep, lexicon, landmarks))
+    return tags
+
+
+def _landmark_neglect(ep: ExplainedEpisode, lexicon: RoomLexicon | None, landmarks: Iterable[str]) -> list[FailureTag]:
+    words = ep.episode.words
+    marks = set(landmarks)
+    positions = [i for i, w in enumerate(words) if w in marks]
+    if lexicon is not None:
+        positions += [i for i, _ in lexicon.mentions(words)]
+    positions = sorted(set(positions))
+    per_step = [_word_scores(ep, s.t) for s in ep.steps]
+    if not positions or not per_step or any(sc is None for sc, _ in per_step):
+        return []
+    uniform = 1.0 / max(len(words), 1)
+    spoken = {w for s in ep.steps if s.report for w in s.report.words}
+    if ep.final_report:
+        spoken |= set(ep.final_report.words)
+    out = []
+    for i in positions:
+        attended = False
+        best = 0.0
+        for scores, _ in per_step:
+            sc = scores[: len(words)]
+            total = float(np.abs(sc).sum()) or 1.0
+            share = float(abs(sc[i])) / total
+            best = max(best, share)
+            if i in np.argsort(-np.abs(sc))[:3] or share >= 2 * uniform:
+                attended = True
+                break
+        if not attended and words[i] not in spoken:
+            out.append((i, words[i], best))
+    if not out:
+        return []
+    return [_tag("landmark_neglect", [], "major",
+                 f"the instruction names {', '.join(repr(w) for _, w, _ in out)}; the agent neither attends to "
+                 f"nor mentions {'it' if len(out) == 1 else 'them'}", source=per_step[0][1],
+                 landmarks=[{"word_index": i, "word": w, "max_share": round(b, 4)} for i, w, b in out])]
+
+
+def failure_tags(ep: ExplainedEpisode, graph: NavGraph, lexicon: RoomLexicon | None = None,
+                 max_actions: int = 15) -> list[FailureTag]:
+    tags = tag_trajectory(ep.path, ep.episode.path, graph, stopped=ep.stopped, max_actions=max_actions)
+    return tags + tag_steps(ep, lexicon)
+
+
+def histogram(tag_lists: Iterable[Iterable[FailureTag | dict]]) -> dict[str, int]:
+    """kind -> number of episodes with that tag (each kind counted once per episode)."""
+    out = {k: 0 for k in TAG_KINDS}
+    for tags in tag_lists:
+        for kind in {t["kind"] if isinstance(t, dict) else t.kind for t in tags}:
+            out[kind] = out.get(kind, 0) + 1
+    return out
