@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-__all__ = ["atomic_file", "atomic_dir", "atomic_write_json", "read_json", "read_text", "umask"]
+__all__ = ["atomic_file", "atomic_dir", "atomic_write_json", "apply_umask", "read_json", "read_text", "umask"]
 
 
 def umask() -> int:
@@ -27,8 +27,9 @@ def umask() -> int:
     return old
 
 
-def _give_umask_mode(path: str | os.PathLike, directory: bool) -> None:
-    """mkstemp/mkdtemp create 0600/0700 whatever the umask: give `path` what open()/mkdir() would."""
+def apply_umask(path: str | os.PathLike, directory: bool = False) -> None:
+    """Give `path` the mode open()/mkdir() would (0666/0777 less the umask): mkstemp/mkdtemp (and some
+    writers, e.g. safetensors) create 0600/0700 whatever the umask."""
     os.chmod(path, (0o777 if directory else 0o666) & ~umask())
 
 
@@ -43,7 +44,7 @@ def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        _give_umask_mode(tmp, directory=False)
+        apply_umask(tmp, directory=False)
         yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:
@@ -62,7 +63,7 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
     try:
-        _give_umask_mode(tmp, directory=True)
+        apply_umask(tmp, directory=True)
         yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

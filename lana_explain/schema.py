@@ -133,6 +133,8 @@ def validate(adapter: TypeAdapter, data: Any, source: str, error: type[Exception
     loc = tuple(err["loc"])
     where, loc = (label(loc[0]), loc[1:]) if label is not None and loc else ("", loc)
     head = f"{source}: {where}" if where else f"{source}:"
+    if not loc and where:
+        return _raise(error, f"{head}: {err['msg']}, got {_short(err.get('input'))}")
     if not loc:
         if err["type"] in ("list_type", "dict_type", "too_short"):
             return _raise(error, f"{head} {err['msg'].lower()}, found {_describe_type(err.get('input'))}")

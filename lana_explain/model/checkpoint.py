@@ -22,7 +22,7 @@ from typing import Any, Mapping, Optional, Sequence
 import torch
 
 from ..errors import CheckpointError, ConfigError, DataError
-from ..files import atomic_dir, read_json
+from ..files import apply_umask, atomic_dir, read_json
 from ..schema import METADATA, validate
 from ..data.vocab import Vocabulary
 from .lana import LanaConfig, LanaModel
@@ -88,6 +88,7 @@ def save_checkpoint(path: str | os.PathLike, model: LanaModel, vocab: Vocabulary
         if bad is not None:
             raise CheckpointError(f"{path}: tensor {bad!r} holds NaN or inf; refusing to save a broken model")
         save_file(state, str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
+        apply_umask(tmp / WEIGHTS_FILE)   # safetensors writes 0600
         meta["weights_sha256"] = _sha256(tmp / WEIGHTS_FILE)   # always written, whatever the caller gave
         _write_json(tmp / CONFIG_FILE, config.to_dict(), "config")
         _write_json(tmp / VOCAB_FILE, vocab.to_dict(), "vocabulary")

@@ -98,7 +98,7 @@ def load_regions(path: str | os.PathLike, scan: str | None = None) -> dict[str, 
     data = _read_json(path, f"regions of scan {scan}")
     if not isinstance(data, dict):
         raise WorldError(f"{path}: expected an object {{viewpoint: room label}}, found a {type(data).__name__}")
-    return validate(REGIONS, data, str(path), WorldError, lambda vp: f"viewpoint {vp}")
+    return validate(REGIONS, data, str(path), WorldError, lambda vp: f"viewpoint {vp} room label")
 
 
 def write_connectivity(path: str | os.PathLike, graph: NavGraph) -> Path:
