@@ -112,16 +112,34 @@ def cmd_demo(args) -> int:
     return 0
 
 
-def cmd_train(args) -> int:
-    from .agent.agent import RECIPES, SHIPPED_AGENTS
-    from .agent.train import train_recipes
+def _overrides(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--model {item!r}: expected KEY=VALUE, e.g. d_model=192")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            raise ConfigError(f"--model {item!r}: VALUE must be a number") from None
+    return out
 
-    recipes = list(SHIPPED_AGENTS) if args.recipe == "all" else [args.recipe]
-    if args.recipe != "all" and args.recipe not in RECIPES:
-        raise ConfigError(f"unknown recipe {args.recipe!r} (one of {', '.join(RECIPES)}, or all)")
-    results = train_recipes(recipes, world=args.world, out_dir=args.out, seed=args.seed, steps=args.steps,
-                            jobs=args.jobs, threads=args.threads, ship=args.ship, restart=args.restart,
-                            progress=not args.no_progress, echo=print)
+
+def cmd_train(args) -> int:
+    from .agent.train import expand_recipes, train_recipes
+
+    if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
+        raise ConfigError(f"--device {args.device!r}: cpu, cuda or cuda:N")
+    if args.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigError(f"--device {args.device}: CUDA is not available to this torch")
+    results = train_recipes(expand_recipes(args.recipe), world=args.world, out_dir=args.out, seed=args.seed,
+                            steps=args.steps, jobs=args.jobs, threads=args.threads, ship=args.ship,
+                            restart=args.restart, progress=not args.no_progress, echo=print, device=args.device,
+                            features=args.features, preset=args.preset, pretrained=args.pretrained,
+                            model_overrides=_overrides(args.model), prefix_share=args.prefix_share)
     return 0 if all(results.values()) else 1
 
 
@@ -196,13 +214,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dpi", type=int, default=120)
     p.set_defaults(func=cmd_map)
 
-    p = sub.add_parser("train", help="train LANA (mt, st-follower, st-speaker or all) on a world")
-    p.add_argument("--recipe", default="all", help="mt | st-follower | st-speaker | all")
-    p.add_argument("--world", default="toy")
+    p = sub.add_parser("train", help="train LANA (the shared pre-training, then mt, st-follower, st-speaker) on a world")
+    p.add_argument("--recipe", default="all",
+                   help="all (pretrain, then mt, st-follower, st-speaker) | ablations (scratch-follower, "
+                        "scratch-speaker) | pretrain | mt | st-follower | st-speaker | scratch-follower | "
+                        "scratch-speaker, or a comma list")
+    _world_arg(p)
+    p.add_argument("--preset", default="tiny", choices=("tiny", "paper"), help="model size")
+    p.add_argument("--model", action="append", default=[], metavar="KEY=VALUE",
+                   help="LanaConfig override, e.g. --model d_model=192 --model d_ff=768 (repeatable)")
+    p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N (model and batches)")
+    p.add_argument("--pretrained", default=None,
+                   help="the pre-trained checkpoint to fine-tune from (default: OUT/pretrain/final, trained first)")
+    p.add_argument("--prefix-share", type=float, default=None,
+                   help="share of IG routes that are prefixes (default 0.5; episodes with sub-instructions)")
     p.add_argument("--out", default="out/train", help="directory for checkpoints and logs")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=None, help="total steps (default: the recipe's schedule)")
-    p.add_argument("--jobs", type=int, default=2, help="recipes trained in parallel processes (all)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="mt's total steps, pre-training included (default 3300); other recipes scale with it")
+    p.add_argument("--jobs", type=int, default=2, help="recipes fine-tuned in parallel processes")
     p.add_argument("--threads", type=int, default=None, help="torch threads per process")
     p.add_argument("--ship", action="store_true", help="copy the final agents into the package")
     p.add_argument("--restart", action="store_true", help="ignore checkpoints in --out")

@@ -14,10 +14,12 @@ import numpy as np
 import torch
 
 from ..data.episodes import Episode
+from ..errors import RolloutError
 from ..world.world import World
-from .observation import N_VIEWS, Observation, ObservationBatch, collate, observe
+from .observation import N_VIEWS, Observation, ObservationBatch, action_features, collate, observe
 
-__all__ = ["StepOutput", "FollowResult", "FollowRollout", "STOP", "teacher_actions", "action_targets"]
+__all__ = ["StepOutput", "FollowResult", "FollowRollout", "STOP", "teacher_actions", "action_targets",
+           "instruction_tensors"]
 
 STOP = "STOP"
 
@@ -37,6 +39,7 @@ class StepOutput:
     chosen: int                      # index into candidates, n_candidates = STOP
     entropy: float                   # of probs, nats
     attentions: dict[str, np.ndarray] | None = None   # name -> (heads, Lq, Lk) for this agent
+    forced: bool = False             # STOP imposed by the action budget, whatever the policy chose
 
     @property
     def stop_prob(self) -> float:
@@ -66,8 +69,10 @@ class FollowRollout:
     """B agents following B instructions, one action per `step()`.
 
     `policy` picks actions from the masked logits (B, K+1): "greedy", "sample", or a callable
-    (logits, rollout) -> token indices (B,) (the index K means STOP). Gradients flow when enabled
-    by the caller (training); `keep_steps` builds per-step records (explanations, evaluation).
+    (logits, rollout) -> token indices (B,): a candidate token (36 .. 36 + n_candidates - 1) or K
+    (STOP); anything else raises RolloutError. The action budget is a hard bound outside the logits:
+    an agent at its budget stops whatever the policy returns. NaN or +inf logits raise RolloutError.
+    Gradients flow when enabled by the caller (training); `keep_steps` builds per-step records.
     """
 
     def __init__(self, model, vocab, world: World, episodes: Sequence[Episode], max_actions: int | Sequence[int] = 15,
@@ -95,18 +100,15 @@ class FollowRollout:
         self.steps: list[list[StepOutput]] = [[] for _ in range(b)]
         self.route_states: list[list[torch.Tensor]] = [[] for _ in range(b)]   # r_t per agent, (d,)
         cfg = model.config
-        max_len = cfg.max_words
-        ids = [vocab.encode(e.instruction, max_len=max_len) or [vocab.unk_id] for e in self.episodes]
-        length = max(len(x) for x in ids)
-        tokens = torch.full((b, length), cfg.pad_id, dtype=torch.long)
-        for i, x in enumerate(ids):
-            tokens[i, : len(x)] = torch.tensor(x)
+        self.device = next(model.parameters()).device
+        tokens = instruction_tensors(vocab, [e.instruction for e in self.episodes], cfg.max_words, cfg.pad_id,
+                                     device=self.device)
         self.instruction_tokens = tokens
         enc = model.encode_instruction(tokens, return_attention=return_attention)
         self.instruction = enc.hidden
         self.instruction_mask = enc.mask
         self.instruction_attentions = enc.attentions
-        self._history = torch.zeros(b, 0, cfg.d_model)
+        self._history = torch.zeros(b, 0, cfg.d_model, device=self.device)
         self.last_logits: torch.Tensor | None = None
         self.last_batch: ObservationBatch | None = None
 
@@ -118,7 +120,7 @@ class FollowRollout:
     def route_so_far(self, i: int) -> torch.Tensor:
         """r_1..r_t of agent i as a (t, d) tensor."""
         states = self.route_states[i]
-        return torch.stack(states) if states else torch.zeros(0, self.model.config.d_model)
+        return torch.stack(states) if states else torch.zeros(0, self.model.config.d_model, device=self.device)
 
     # ------------------------------------------------------------------- step
     def _choose(self, logits: torch.Tensor) -> torch.Tensor:
@@ -131,6 +133,33 @@ class FollowRollout:
             return torch.multinomial(probs, 1, generator=self.generator).squeeze(-1)
         raise ValueError(f"unknown policy {self.policy!r}")
 
+    def _checked(self, choice, obs: Sequence[Observation], k: int) -> torch.Tensor:
+        """The policy's choice as (A,) long on the model's device; RolloutError if a row is no action."""
+        choice = torch.as_tensor(choice)
+        if choice.shape != (len(obs),) or choice.dtype.is_floating_point or choice.dtype == torch.bool:
+            raise RolloutError(f"step {self.t}: the policy returned {tuple(choice.shape)} {choice.dtype}, "
+                               f"expected ({len(obs)},) integer token indices")
+        for j, c in enumerate(choice.tolist()):
+            n = len(obs[j].candidates)
+            if c == k or N_VIEWS <= c < N_VIEWS + n:
+                continue
+            kind = ("a view token (indices < 36 are observations, not actions)" if 0 <= c < N_VIEWS else
+                    "a padding index" if N_VIEWS + n <= c < k else "out of range")
+            e = self.episodes[self.active[j]]
+            raise RolloutError(f"episode {e.instr_id} (scan {e.scan}, viewpoint {obs[j].panorama.viewpoint}), step "
+                               f"{self.t}: the policy chose token {c}, {kind}; actions are the candidate tokens "
+                               f"{N_VIEWS}..{N_VIEWS + n - 1} and STOP = {k}")
+        return choice.to(device=self.device, dtype=torch.long)
+
+    def _check_logits(self, logits: torch.Tensor) -> None:
+        bad = torch.isnan(logits) | (logits == float("inf"))
+        if bool(bad.any()):
+            rows = sorted({int(r) for r in torch.nonzero(bad)[:, 0]})
+            where = ", ".join(f"{self.episodes[self.active[j]].instr_id} (scan {self.episodes[self.active[j]].scan}, "
+                              f"viewpoint {self.viewpoints[self.active[j]]})" for j in rows[:3])
+            raise RolloutError(f"step {self.t}: the model's action logits are NaN or +inf for {len(rows)} "
+                               f"agent(s): {where}")
+
     def step(self) -> torch.Tensor:
         """Advance every unfinished agent by one action.
 
@@ -142,47 +171,45 @@ class FollowRollout:
         if not active:
             raise RuntimeError("every agent of this rollout has stopped")
         self.active = active
-        rows_all = torch.tensor(active, dtype=torch.long)
+        rows_all = torch.tensor(active, dtype=torch.long, device=self.device)
         a = len(active)
         obs = [observe(self.world, self.episodes[i].scan, self.viewpoints[i], self.headings[i], self.elevations[i])
                for i in active]
-        batch = collate(obs)
+        batch = collate(obs, self.device)
         t = self.t
-        step = torch.full((a,), t, dtype=torch.long)
+        step = torch.full((a,), t, dtype=torch.long, device=self.device)
         tokens = model.embed_observation(batch.features, batch.angles, step, navigable=batch.candidate_mask)
         history = self._history.index_select(0, rows_all)
-        hist_mask = torch.ones(a, history.shape[1], dtype=torch.bool)
+        hist_mask = torch.ones(a, history.shape[1], dtype=torch.bool, device=self.device)
         out = model.follow_step(self.instruction.index_select(0, rows_all),
                                 self.instruction_mask.index_select(0, rows_all), history, hist_mask, tokens,
                                 batch.obs_mask, batch.candidate_mask, return_attention=self.return_attention)
         logits = out.logits
         k = tokens.shape[1]
-        self.forced = torch.tensor([t >= self.budgets[i] for i in active])   # budget spent: only STOP remains
-        if bool(self.forced.any()):
-            only_stop = torch.zeros(a, k + 1)
-            only_stop[self.forced, :k] = float("-inf")
-            logits = logits + only_stop
+        self._check_logits(logits)
+        # budget spent: STOP, whatever the policy returns (a hard bound, not a logit mask)
+        self.forced = torch.tensor([t >= self.budgets[i] for i in active], device=self.device)
         self.current_observations = obs
-        choice = self._choose(logits)
-        act_feat = torch.zeros(a, batch.features.shape[-1])
-        act_angle = torch.zeros(a, 4)
-        is_move = choice < k
-        if bool(is_move.any()):
-            rows = torch.nonzero(is_move).squeeze(-1)
-            act_feat[rows] = batch.features[rows, choice[rows]]
-            act_angle[rows] = batch.angles[rows, choice[rows]]
-        rs = model.route_state(act_feat, act_angle, step, tokens, batch.obs_mask).state
-        full = torch.zeros(len(self.episodes), rs.shape[-1], dtype=rs.dtype).index_copy(0, rows_all, rs)
+        choice = self._checked(self._choose(logits), obs, k)
+        choice = torch.where(self.forced, torch.full_like(choice, k), choice)
+        act_feat, act_angle = action_features(batch, torch.where(choice == k, torch.full_like(choice, -1), choice))
+        rs_out = model.route_state(act_feat, act_angle, step, tokens, batch.obs_mask,
+                                   return_attention=self.return_attention)   # E^r cross-attention of a_t over O_t
+        rs = rs_out.state
+        full = torch.zeros(len(self.episodes), rs.shape[-1], dtype=rs.dtype, device=self.device
+                           ).index_copy(0, rows_all, rs)
         self._history = torch.cat([self._history, full[:, None]], dim=1)
-        for j, (i, o) in enumerate(zip(active, obs)):
-            c = int(choice[j])
-            n_cand = len(o.candidates)
+        forced = self.forced.tolist()
+        for j, (i, o, c) in enumerate(zip(active, obs, choice.tolist())):
             self.route_states[i].append(rs[j])
             if self.keep_steps:
-                self.steps[i].append(self._record(j, o, out, logits, c, k))
-            if c >= N_VIEWS + n_cand or c == k:
+                self.steps[i].append(self._record(j, o, out, logits, c, k, forced[j]))
+                if rs_out.attentions:
+                    self.steps[i][-1].attentions.update(
+                        {name: a[j].detach().cpu().numpy() for name, a in rs_out.attentions.items()})
+            if c == k:
                 self.done[i] = True
-                self.stopped[i] = t < self.budgets[i]
+                self.stopped[i] = not forced[j]
             else:
                 cand = o.candidates[c - N_VIEWS]
                 self.viewpoints[i] = cand.viewpoint
@@ -193,10 +220,10 @@ class FollowRollout:
         self.last_logits, self.last_batch = logits, batch
         return logits
 
-    def _record(self, j: int, o: Observation, out, logits: torch.Tensor, c: int, k: int) -> StepOutput:
+    def _record(self, j: int, o: Observation, out, logits: torch.Tensor, c: int, k: int, forced: bool) -> StepOutput:
         """StepOutput of row j of this step's batch."""
         n_cand = len(o.candidates)
-        row = logits[j].detach()
+        row = logits[j].detach().float().cpu()
         sel = torch.cat([row[N_VIEWS:N_VIEWS + n_cand], row[k:k + 1]])
         probs = torch.softmax(sel, -1)
         p = probs[probs > 0]
@@ -204,11 +231,11 @@ class FollowRollout:
         chosen = n_cand if c == k else c - N_VIEWS
         att = None
         if out.attentions is not None:
-            att = {name: a[j].detach().numpy() for name, a in out.attentions.items()}
+            att = {name: a[j].detach().cpu().numpy() for name, a in out.attentions.items()}
         return StepOutput(t=self.t, viewpoint=o.panorama.viewpoint, heading=o.panorama.heading,
                           elevation=o.panorama.elevation, candidates=[x.viewpoint for x in o.candidates],
                           candidate_views=[x.view_index for x in o.candidates], logits=sel.numpy().copy(),
-                          probs=probs.numpy().copy(), chosen=chosen, entropy=entropy, attentions=att)
+                          probs=probs.numpy().copy(), chosen=chosen, entropy=entropy, attentions=att, forced=forced)
 
     def run(self) -> list[FollowResult]:
         while not self.finished:
@@ -238,6 +265,27 @@ def teacher_actions(world: World, rollout: FollowRollout) -> list[str]:
         else:
             out.append(world.graph(e.scan).shortest_path(vp, e.goal)[1])
     return out
+
+
+def instruction_tensors(vocab, texts: Sequence[str], max_words: int, pad_id: int, decoder: bool = False,
+                        device: torch.device | str | None = None):
+    """Instructions as padded token ids, the one tensoriser of E^l's input and of D^l's targets.
+
+    `decoder=False`: (B, L) word ids (at most `max_words`) for x̄ = E^l(X). `decoder=True`: (input,
+    target) pair (B, L+1) each for teacher-forced generation, [BOS] + words and words + [EOS] (words
+    cut to `max_words - 1`).
+    """
+    cut = max_words - 1 if decoder else max_words
+    ids = [vocab.encode(t, max_len=cut) or ([] if decoder else [vocab.unk_id]) for t in texts]
+    rows = [([vocab.bos_id] + x, x + [vocab.eos_id]) if decoder else (x,) for x in ids]
+    n = max(len(r[0]) for r in rows)
+    out = []
+    for part in range(len(rows[0])):
+        t = torch.full((len(rows), n), pad_id, dtype=torch.long)
+        for i, r in enumerate(rows):
+            t[i, : len(r[part])] = torch.tensor(r[part], dtype=torch.long)
+        out.append(t.to(device) if device is not None else t)
+    return tuple(out) if decoder else out[0]
 
 
 def action_targets(obs: Sequence[Observation], targets: Sequence[str], k: int) -> torch.Tensor:

@@ -1,13 +1,25 @@
-"""Joint training of LANA (instruction following IF + instruction generation IG), as in the paper.
+"""Training of LANA (instruction following IF + instruction generation IG), as in the paper (§3.2, §4).
 
-One task is sampled per mini-batch with a stage-dependent IG:IF ratio (the paper's 4:1 for the
-pre-training-like stage, 2:5 for the fine-tuning-like stage). IF loss: imitation of the expert (the
-next viewpoint on the shortest path to the goal, STOP at the goal) under a mixture of teacher forcing
-and student forcing (actions sampled from p_t). IG loss: teacher-forced language-model loss of q_l
-with BOS/EOS (Eq. 12-13). Recipes: `mt` (both tasks, one model), `st-follower`, `st-speaker`.
+One task per mini-batch, drawn from the stage's IG:IF ratio. Recipes (`RECIPES`):
 
-Every step draws its randomness from (seed, step), so a run resumed from a checkpoint draws the same
-batches, tasks and samples as the uninterrupted run (weights agree to float round-off).
+- `pretrain`: the shared joint pre-training, IG:IF 4:1, teacher forcing; trained once, saved with its
+  optimizer state.
+- `mt` (LANA_mt): fine-tunes jointly from `pretrain` (IG:IF 2:5, half the IF batches student-forced).
+- `st-follower`, `st-speaker` (LANA_st, §4: "jointly pre-train on the two tasks, but fine-tune on each
+  task individually"): fine-tune from the same `pretrain` checkpoint on one task, with exactly as many
+  updates of it as `mt` draws in its fine-tuning.
+- `scratch-follower`, `scratch-speaker`: one task from a fresh model in both stages, with as many
+  updates of it as `mt` draws per stage (the paper's single-task baselines; not LANA_st).
+
+IF loss: imitation of the expert (the next viewpoint on the reference path, else on the shortest path
+to the goal, STOP at the goal) under teacher or student forcing (actions sampled from p_t). IG loss:
+teacher-forced language-model loss of q_l with BOS/EOS (Eq. 12-13) for D^l given r̄ = E^r(r_1..r_T):
+a share `prefix_share` of the routes are prefixes (see `ig_examples`), so that a report of the route
+so far describes what happened and claims no stop.
+
+Every step draws its randomness from (seed, step), so a run resumed from a checkpoint, and a fine-tuning
+started from the pre-trained checkpoint, draw the same batches, tasks and samples as one uninterrupted
+run (weights agree to float round-off).
 """
 from __future__ import annotations
 
@@ -28,35 +40,76 @@ from ..data.episodes import Episode
 from ..data.vocab import Vocabulary
 from ..errors import CheckpointError, ConfigError
 from ..world.world import World
-from .agent import RECIPES, LanaAgent
+from .agent import RECIPES, SHIPPED_AGENTS, LanaAgent
 from .describe import _pad_routes, path_observations, routes_states
-from .follow import FollowRollout, action_targets, teacher_actions
+from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
+from .observation import Observation
 
-__all__ = ["Stage", "DEFAULT_STAGES", "recipe_stages", "TrainConfig", "train", "train_recipes", "if_loss", "ig_loss", "quick_eval"]
+__all__ = ["Stage", "DEFAULT_STAGES", "FINETUNED", "recipe_stages", "TrainConfig", "train", "train_recipes",
+           "if_loss", "ig_loss", "ig_examples", "prefix_reference", "quick_eval", "expand_recipes",
+           "recipe_config", "scaled_stages"]
+
+PRETRAIN = "pretrain"
+#: recipes that fine-tune from the shared pre-trained checkpoint
+FINETUNED = ("mt", "st-follower", "st-speaker")
+_SINGLE = {"st-follower": "follow", "st-speaker": "describe", "scratch-follower": "follow",
+           "scratch-speaker": "describe"}
+_ONLY = {"follow": (0, 1), "describe": (1, 0)}      # IG:IF ratio of a single-task stage
 
 
 @dataclass
 class Stage:
     name: str
     steps: int
-    ig_if_ratio: tuple[int, int]      # IG : IF mini-batches (of the multi-task recipe)
+    ig_if_ratio: tuple[int, int]      # IG : IF mini-batches; (0, 1) = IF only, (1, 0) = IG only
     teacher_forcing: float = 0.5      # share of IF batches that are teacher-forced (else sampled)
+    lr_schedule: str = "cosine"       # "constant" (after warm-up) or "cosine" (from lr to 0.05 lr over the stage)
+
+    def __post_init__(self) -> None:
+        self.ig_if_ratio = tuple(int(x) for x in self.ig_if_ratio)
+        if len(self.ig_if_ratio) != 2 or min(self.ig_if_ratio) < 0 or sum(self.ig_if_ratio) == 0:
+            raise ConfigError(f"stage {self.name!r}: field 'ig_if_ratio' must be two non-negative integers, "
+                              f"not both 0 (got {self.ig_if_ratio})")
+        if self.steps < 1:
+            raise ConfigError(f"stage {self.name!r}: field 'steps' must be >= 1 (got {self.steps})")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ConfigError(f"stage {self.name!r}: field 'lr_schedule' must be 'constant' or 'cosine' "
+                              f"(got {self.lr_schedule!r})")
 
 
-#: the multi-task schedule; single-task recipes get, per stage, as many batches of their own task as
-#: `mt` gets of that task in expectation, so every recipe sees the same number of updates per task
-DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0), Stage("finetune", 2700, (2, 5), 0.5))
+#: the multi-task schedule: stage 0 is the shared pre-training, the rest mt's fine-tuning
+DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0, "constant"), Stage("finetune", 2700, (2, 5), 0.5))
 
 
-def recipe_stages(recipe: str, stages=DEFAULT_STAGES) -> list[Stage]:
-    """The stage list of a recipe: mt as given; st-* with each stage cut to its task's share."""
+def _draw_task(seed: int, step: int, ratio: tuple[int, int]) -> str:
+    ig, if_ = ratio
+    if ig == 0 or if_ == 0:
+        return "describe" if if_ == 0 else "follow"
+    u = np.random.default_rng([seed, step, 1]).random()
+    return "describe" if u < ig / (ig + if_) else "follow"
+
+
+def recipe_stages(recipe: str, stages: Sequence[Stage] = DEFAULT_STAGES, seed: int = 0) -> list[Stage]:
+    """The stage list of a recipe, from mt's `stages` (stage 0 = the shared pre-training).
+
+    `pretrain`: stage 0. `mt`: all. `st-*`: stage 0, then each fine-tuning stage with as many steps
+    as mt draws of the task there (same seed), one task only. `scratch-*`: every stage cut that way.
+    """
+    if recipe not in RECIPES:
+        raise ConfigError(f"unknown recipe {recipe!r} (one of {', '.join(RECIPES)})")
+    stages = [Stage(**asdict(s)) for s in stages]
+    if recipe == PRETRAIN:
+        return stages[:1]
     if recipe == "mt":
-        return [Stage(s.name, s.steps, tuple(s.ig_if_ratio), s.teacher_forcing) for s in stages]
-    out = []
-    for s in stages:
-        ig, if_ = s.ig_if_ratio
-        share = (if_ if recipe == "st-follower" else ig) / (ig + if_)
-        out.append(Stage(s.name, max(1, round(s.steps * share)), tuple(s.ig_if_ratio), s.teacher_forcing))
+        return stages
+    task, out, offset = _SINGLE[recipe], [], 0
+    for j, s in enumerate(stages):
+        n = sum(_draw_task(seed, offset + i, s.ig_if_ratio) == task for i in range(s.steps))
+        offset += s.steps
+        if j == 0 and recipe in FINETUNED:
+            out.append(s)
+        else:
+            out.append(Stage(s.name, max(1, n), _ONLY[task], s.teacher_forcing, s.lr_schedule))
     return out
 
 
@@ -64,9 +117,12 @@ def recipe_stages(recipe: str, stages=DEFAULT_STAGES) -> list[Stage]:
 class TrainConfig:
     recipe: str = "mt"
     world: str = "toy"
+    features: str | None = None       # HDF5 view features of an r2r world (default: DIR/features.hdf5)
     split: str = "train"
     preset: str = "tiny"
-    stages: list[Stage] | None = None   # default: recipe_stages(recipe)
+    stages: list[Stage] | None = None   # default: recipe_stages(recipe, seed=seed)
+    pretrained: str | None = None     # fine-tuning: the `pretrain` checkpoint to start from
+    prefix_share: float = 0.5         # IG routes that are prefixes (episodes with sub-instructions only)
     batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 0.01
@@ -86,42 +142,50 @@ class TrainConfig:
         if self.recipe not in RECIPES:
             raise ConfigError(f"unknown recipe {self.recipe!r} (one of {', '.join(RECIPES)})")
         if self.stages is None:
-            self.stages = recipe_stages(self.recipe)
-        self.stages = [s if isinstance(s, Stage) else Stage(s["name"], int(s["steps"]), tuple(s["ig_if_ratio"]),
-                                                            float(s.get("teacher_forcing", 0.5)))
-                       for s in self.stages]
+            self.stages = recipe_stages(self.recipe, seed=self.seed)
+        self.stages = [s if isinstance(s, Stage) else Stage(**{**s, "steps": int(s["steps"])}) for s in self.stages]
         if self.preset not in ("tiny", "paper"):
             raise ConfigError(f"unknown model preset {self.preset!r} (tiny or paper)")
+        if not 0.0 <= self.prefix_share <= 1.0:
+            raise ConfigError(f"TrainConfig field 'prefix_share' must be in [0, 1], got {self.prefix_share!r}")
 
     @property
     def total_steps(self) -> int:
         return sum(s.steps for s in self.stages)
 
-    def stage_at(self, step: int) -> Stage:
+    def stage_bounds(self, step: int) -> tuple[Stage, int, int]:
+        """The stage of `step` with its first and one-past-last step."""
         n = 0
         for s in self.stages:
+            if step < n + s.steps:
+                return s, n, n + s.steps
             n += s.steps
-            if step < n:
-                return s
-        return self.stages[-1]
+        s = self.stages[-1]
+        return s, n - s.steps, n
+
+    def stage_at(self, step: int) -> Stage:
+        return self.stage_bounds(step)[0]
 
     def task_at(self, step: int) -> str:
-        """The task of mini-batch `step`: drawn from the stage's IG:IF ratio (seeded by step)."""
-        tasks = RECIPES[self.recipe]
-        if len(tasks) == 1:
-            return tasks[0]
-        ig, if_ = self.stage_at(step).ig_if_ratio
-        u = np.random.default_rng([self.seed, step, 1]).random()
-        return "describe" if u < ig / (ig + if_) else "follow"
+        """The task of mini-batch `step`: drawn from its stage's IG:IF ratio (seeded by step)."""
+        return _draw_task(self.seed, step, self.stage_at(step).ig_if_ratio)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["stages"] = [asdict(s) for s in self.stages]
+        for s in d["stages"]:
+            s["ig_if_ratio"] = list(s["ig_if_ratio"])
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
         return cls(**d)
+
+
+#: fields a fine-tuning must share with the pre-training it starts from
+_SHARED_FIELDS = ("world", "features", "split", "preset", "prefix_share", "batch_size", "lr", "weight_decay",
+                  "warmup_steps", "label_smoothing", "grad_clip", "seed", "max_actions", "extra_actions",
+                  "model_overrides")
 
 
 # ---------------------------------------------------------------------------------------------- losses
@@ -136,7 +200,8 @@ def if_loss(model, vocab, world: World, episodes: Sequence[Episode], teacher_for
     targets_per_step: list[torch.Tensor] = []
 
     def policy(logits: torch.Tensor, rollout: FollowRollout) -> torch.Tensor:
-        tgt = action_targets(rollout.current_observations, teacher_actions(world, rollout), logits.shape[-1] - 1)
+        tgt = action_targets(rollout.current_observations, teacher_actions(world, rollout),
+                             logits.shape[-1] - 1).to(logits.device)
         targets_per_step.append(tgt)
         if teacher_forcing:
             return tgt
@@ -159,33 +224,77 @@ def if_loss(model, vocab, world: World, episodes: Sequence[Episode], teacher_for
     return loss, {"if_loss": float(loss.detach()) if count else 0.0, "if_acc": correct / max(count, 1)}
 
 
-def _instruction_tensors(vocab: Vocabulary, texts: Sequence[str], max_words: int, pad_id: int):
-    ids = [vocab.encode(t, max_len=max_words - 1) for t in texts]
-    n = max(len(x) for x in ids) + 1
-    inp = torch.full((len(ids), n), pad_id, dtype=torch.long)
-    tgt = torch.full((len(ids), n), pad_id, dtype=torch.long)
-    for i, x in enumerate(ids):
-        inp[i, : len(x) + 1] = torch.tensor([vocab.bos_id] + x)
-        tgt[i, : len(x) + 1] = torch.tensor(x + [vocab.eos_id])
-    return inp, tgt
+def prefix_reference(episode: Episode, moves: int) -> str | None:
+    """The reference of the route's first `moves` moves: the sub-instructions it has completed.
+
+    A sub-instruction (path indices start..end) is completed after `end` moves. Inside a leg the
+    prefix is described up to its last completed sub-instruction; the partial leg is left out (it
+    would otherwise have to be described by words of a leg not yet walked). None where no
+    sub-instruction is completed, where the episode has no alignment (real R2R), or for the whole
+    route (`moves` = len(path) - 1: its reference is the full instruction, stop clause included).
+    """
+    subs = episode.sub_instructions
+    if not subs or not 1 <= moves < len(episode.path) - 1:
+        return None
+    done = [s.text for s in subs if s.end <= moves]
+    return " ".join(done) if done else None
 
 
-def ig_loss(model, vocab, world: World, episodes: Sequence[Episode], label_smoothing: float = 0.0
-            ) -> tuple[torch.Tensor, dict]:
-    """Teacher-forced language-model loss of the instruction given the expert route (BOS ... EOS)."""
+@dataclass
+class IGExample:
+    """One IG training pair: a route (O_t and action tokens, as `path_observations`) and its words."""
+
+    observations: list[Observation]
+    actions: list[int]
+    text: str
+    prefix: bool
+
+    @property
+    def moves(self) -> int:
+        return sum(a >= 0 for a in self.actions)
+
+
+def ig_examples(world: World, episodes: Sequence[Episode], prefix_share: float = 0.0,
+                rng: np.random.Generator | None = None) -> list[IGExample]:
+    """IG routes and targets: with probability `prefix_share` (per episode with a sub-instruction
+    alignment) a prefix of t moves, t uniform over the moves that complete at least one
+    sub-instruction and stop short of the goal, as a rollout's route so far (r_1..r_t of the moves, no
+    STOP state) with `prefix_reference` as target; else the whole route (STOP state last) and the full
+    instruction."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    out = []
+    for e in episodes:
+        n = len(e.path) - 1
+        ends = [s.end for s in e.sub_instructions or () if 1 <= s.end < n]
+        if ends and prefix_share > 0 and rng.random() < prefix_share:
+            t = int(rng.integers(min(ends), n))
+            obs, acts = path_observations(world, e.scan, e.path[: t + 1], e.heading, stop=False)
+            out.append(IGExample(obs, acts, prefix_reference(e, t), True))
+        else:
+            obs, acts = path_observations(world, e.scan, e.path, e.heading)
+            out.append(IGExample(obs, acts, e.instruction, False))
+    return out
+
+
+def ig_loss(model, vocab, world: World, episodes: Sequence[Episode], label_smoothing: float = 0.0,
+            prefix_share: float = 0.0, rng: np.random.Generator | None = None) -> tuple[torch.Tensor, dict]:
+    """Teacher-forced language-model loss of D^l (BOS ... EOS) given r̄ of each route (`ig_examples`)."""
     from ..model.lana import word_loss
 
-    states = routes_states(model, [path_observations(world, e.scan, e.path, e.heading) for e in episodes])
+    examples = ig_examples(world, episodes, prefix_share, rng)
+    states = routes_states(model, [(x.observations, x.actions) for x in examples])
     route, mask = _pad_routes(states)
     enc = model.encode_route(route, mask)
     cfg = model.config
-    inp, tgt = _instruction_tensors(vocab, [e.instruction for e in episodes], cfg.max_words, cfg.pad_id)
+    inp, tgt = instruction_tensors(vocab, [x.text for x in examples], cfg.max_words, cfg.pad_id, decoder=True,
+                                   device=route.device)
     out = model.decode_words(inp, enc.hidden, enc.mask)
     loss = word_loss(out.logits, tgt, pad_id=cfg.pad_id, label_smoothing=label_smoothing)
     with torch.no_grad():
         valid = tgt != cfg.pad_id
         acc = float((out.logits.argmax(-1)[valid] == tgt[valid]).float().mean())
-    return loss, {"ig_loss": float(loss.detach()), "ig_acc": acc}
+    return loss, {"ig_loss": float(loss.detach()), "ig_acc": acc,
+                  "ig_prefix": sum(x.prefix for x in examples) / max(len(examples), 1)}
 
 
 # ------------------------------------------------------------------------------------------ evaluation
@@ -220,9 +329,15 @@ def quick_eval(agent: LanaAgent, world: World, split: str, episodes: Sequence[Ep
 
 # ------------------------------------------------------------------------------------------ the loop
 def _lr_at(cfg: TrainConfig, step: int) -> float:
+    """Linear warm-up over the first `warmup_steps` steps, then per stage: constant, or a cosine from
+    lr to 0.05 lr over the stage (what is left of it after the warm-up)."""
     if step < cfg.warmup_steps:
         return cfg.lr * (step + 1) / cfg.warmup_steps
-    p = (step - cfg.warmup_steps) / max(cfg.total_steps - cfg.warmup_steps, 1)
+    stage, first, end = cfg.stage_bounds(step)
+    if stage.lr_schedule == "constant":
+        return cfg.lr
+    first = max(first, cfg.warmup_steps)
+    p = (step - first) / max(end - first, 1)
     return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(p, 1.0))))
 
 
@@ -234,60 +349,115 @@ def _build_model(cfg: TrainConfig, vocab: Vocabulary, view_dim: int):
     return LanaModel(mcfg)
 
 
+def _load_optimizer(opt, path: Path, device) -> None:
+    if path.is_file():
+        opt.load_state_dict(torch.load(path, map_location=device, weights_only=True))
+
+
+def _pretrained_start(cfg: TrainConfig, device):
+    """Model, vocabulary, optimizer-state file, start step and identity of `cfg.pretrained`."""
+    from ..model.checkpoint import checkpoint_digest, load_checkpoint
+
+    pre = Path(cfg.pretrained)
+    model, vocab, meta = load_checkpoint(pre, device=device)
+    saved = meta.get("train_config")
+    if not isinstance(saved, dict):
+        raise CheckpointError(f"{pre}: metadata has no field 'train_config' (not a training checkpoint)")
+    saved = TrainConfig.from_dict(saved)
+    for name in _SHARED_FIELDS:
+        if getattr(saved, name) != getattr(cfg, name):
+            raise CheckpointError(f"{pre}: pre-trained with {name} = {getattr(saved, name)!r}, the fine-tuning "
+                                  f"asks for {getattr(cfg, name)!r}")
+    n = len(saved.stages)
+    mine = cfg.to_dict()["stages"]
+    if saved.to_dict()["stages"] != mine[:n] or n >= len(mine):
+        raise CheckpointError(f"{pre}: its stages {[s.name for s in saved.stages]} are not the first stages of "
+                              f"recipe {cfg.recipe}'s {[s.name for s in cfg.stages]}")
+    start = int(meta.get("training_steps", -1))
+    if start != saved.total_steps:
+        raise CheckpointError(f"{pre}: field 'training_steps' is {start}, its stages have {saved.total_steps} "
+                              "(an unfinished pre-training)")
+    info = {"path": str(pre), "digest": checkpoint_digest(pre), "recipe": meta.get("recipe"),
+            "training_steps": start}
+    return model, vocab, pre / "optimizer.pt", start, info
+
+
 def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = None, resume: bool = True,
           progress: bool = True, eval_splits: Sequence[str] = ("val_seen", "val_unseen"),
-          log: Callable[[dict], None] | None = None) -> LanaAgent:
+          log: Callable[[dict], None] | None = None, device: str | torch.device = "cpu") -> LanaAgent:
     """Train one recipe; checkpoints go to `out_dir/checkpoint-{step}`, the final agent to `out_dir/final`.
 
-    With `resume`, the latest checkpoint in `out_dir` is continued (weights, optimizer, step).
+    With `resume`, a finished run (`final` with this config) is returned as it is and the latest
+    checkpoint in `out_dir` is continued (weights, optimizer, step). With `cfg.pretrained` a new run
+    starts from that checkpoint (weights, vocabulary, optimizer state, step count); the agent's metadata
+    field "pretrained" names it by path and digest. The model and every batch live on `device`.
     """
     from ..model.checkpoint import load_checkpoint
     from ..world import load_world
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    world = world or load_world(cfg.world)
+    final = out / "final"
+    if resume and final.is_dir():
+        done = LanaAgent.load(final)
+        if TrainConfig.from_dict(done.metadata.get("train_config", {})).to_dict() != cfg.to_dict():
+            raise CheckpointError(f"{final}: a finished run with another training config; use another out_dir "
+                                  "or resume=False")
+        done.model.to(device)
+        return done
+    world = world or load_world(cfg.world, features=cfg.features)
+    if world.features is None:
+        raise ConfigError(f"world {world.name}: no view features to train on (an r2r world needs DIR/features.hdf5 "
+                          "or --features FILE)")
     train_eps = world.episodes(cfg.split)
     if hasattr(world.features, "cache_all"):
         world.features.cache_all()      # lazily computed features (toy houses): keep them for the run
     torch.manual_seed(cfg.seed)
-    start = 0
+    start, opt_file, pretrained = 0, None, None
     latest = _latest_checkpoint(out) if resume else None
     if latest is not None:
-        model, vocab, meta = load_checkpoint(latest)
+        model, vocab, meta = load_checkpoint(latest, device=device)
         saved = TrainConfig.from_dict(meta["train_config"])
         if saved.to_dict() != cfg.to_dict():
             raise CheckpointError(f"{latest}: saved training config differs from the requested one; "
                                   "use another out_dir or resume=False")
-        start = int(meta["training_steps"])
-        model.train()
-    else:
+        start, opt_file, pretrained = int(meta["training_steps"]), latest / "optimizer.pt", meta.get("pretrained")
+    elif cfg.pretrained:
+        model, vocab, opt_file, start, pretrained = _pretrained_start(cfg, device)
+    else:       # a fresh model (a fine-tuned recipe without `pretrained` runs its own stage 0)
         vocab = Vocabulary.build(e.instruction for e in train_eps)
-        model = _build_model(cfg, vocab, world.features.dim)
+        model = _build_model(cfg, vocab, world.features.dim).to(device)
+    if model.config.view_dim != world.features.dim:
+        raise ConfigError(f"world {world.name}: features have view_dim {world.features.dim}, the model "
+                          f"{model.config.view_dim}")
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    if latest is not None and (latest / "optimizer.pt").is_file():
-        opt.load_state_dict(torch.load(latest / "optimizer.pt", weights_only=True))
-    agent = LanaAgent(model, vocab, name=f"LANA_{cfg.recipe}", recipe=cfg.recipe)
+    if opt_file is not None:
+        _load_optimizer(opt, opt_file, device)
+    agent = LanaAgent(model, vocab, name=f"LANA_{cfg.recipe}", recipe=cfg.recipe,
+                      metadata={"pretrained": pretrained} if pretrained else None)
     tasks = RECIPES[cfg.recipe]
     log_path = out / "train_log.jsonl"
     evals = {s: _eval_subset(world, s, cfg) for s in eval_splits if s in world.splits}
     bar = tqdm(total=cfg.total_steps, initial=start, desc=f"train {cfg.recipe}", disable=not progress)
     t0 = time.time()
     running: dict[str, list[float]] = {}
+    final_eval: dict = {}
     model.train()
     for step in range(start, cfg.total_steps):
         torch.manual_seed(cfg.seed * 1_000_003 + step)
         rng = np.random.default_rng([cfg.seed, step, 0])
-        batch = [train_eps[i] for i in rng.choice(len(train_eps), size=cfg.batch_size, replace=False)]
+        batch = [train_eps[i] for i in rng.choice(len(train_eps), size=min(cfg.batch_size, len(train_eps)),
+                                                  replace=False)]
         task = cfg.task_at(step)
         for g in opt.param_groups:
             g["lr"] = _lr_at(cfg, step)
         if task == "follow":
             tf = bool(rng.random() < cfg.stage_at(step).teacher_forcing)
-            gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
+            gen = torch.Generator(device=device).manual_seed(int(rng.integers(2**31)))
             loss, stats = if_loss(model, vocab, world, batch, tf, gen, cfg.max_actions, cfg.extra_actions)
         else:
-            loss, stats = ig_loss(model, vocab, world, batch, cfg.label_smoothing)
+            loss, stats = ig_loss(model, vocab, world, batch, cfg.label_smoothing, cfg.prefix_share,
+                                  np.random.default_rng([cfg.seed, step, 2]))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
@@ -315,11 +485,14 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     if start >= cfg.total_steps:     # resumed a finished run: measure it now
         final_eval = {s: quick_eval(agent, world, s, eps, tasks) for s, eps in evals.items()}
     agent.metadata.update(_metadata(cfg, cfg.total_steps, world, final_eval))
-    final = out / "final"
     agent.save(final, overwrite=True)
+    if cfg.recipe == PRETRAIN:       # fine-tunings continue its optimizer state
+        _save_optimizer(final / "optimizer.pt", opt)
     for old in out.glob("checkpoint-*"):
         shutil.rmtree(old)
-    return LanaAgent.load(final, name=agent.name)
+    loaded = LanaAgent.load(final, name=agent.name)
+    loaded.model.to(device)
+    return loaded
 
 
 def _eval_subset(world: World, split: str, cfg: TrainConfig) -> list[Episode]:
@@ -336,13 +509,17 @@ def _metadata(cfg: TrainConfig, steps: int, world: World, metrics: dict | None =
             "torch_version": torch.__version__}
 
 
+def _save_optimizer(path: Path, opt) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(opt.state_dict(), tmp)
+    os.replace(tmp, path)
+
+
 def _save_training_checkpoint(path: Path, agent: LanaAgent, opt, cfg: TrainConfig, step: int) -> None:
     agent.metadata.update({"recipe": cfg.recipe, "world": cfg.world, "seed": cfg.seed, "training_steps": step,
                            "train_config": cfg.to_dict()})
     agent.save(path)
-    tmp = path / "optimizer.pt.tmp"
-    torch.save(opt.state_dict(), tmp)
-    os.replace(tmp, path / "optimizer.pt")
+    _save_optimizer(path / "optimizer.pt", opt)
     for old in path.parent.glob("checkpoint-*"):
         if old != path:
             shutil.rmtree(old)
@@ -360,32 +537,88 @@ def _append_log(path: Path, rec: dict, log: Callable[[dict], None] | None) -> No
         log(rec)
 
 
-
-def _scaled(cfg: TrainConfig, steps: int | None) -> TrainConfig:
+def scaled_stages(steps: int | None, stages: Sequence[Stage] = DEFAULT_STAGES) -> list[Stage]:
+    """mt's stages with `steps` in all, in the default proportions (at least 1 step per stage)."""
+    stages = [Stage(**asdict(s)) for s in stages]
     if steps:
-        scale = steps / cfg.total_steps
-        cfg.stages = [Stage(s.name, max(1, round(s.steps * scale)), s.ig_if_ratio, s.teacher_forcing)
-                      for s in cfg.stages]
-    return cfg
+        total = sum(s.steps for s in stages)
+        for s in stages:
+            s.steps = max(1, round(s.steps * steps / total))
+    return stages
+
+
+def recipe_config(recipe: str, out_dir: str | os.PathLike, steps: int | None = None, **fields) -> TrainConfig:
+    """The TrainConfig of `recipe` as `train_recipes` runs it: mt's schedule scaled to `steps`; the
+    fine-tuned recipes start from `out_dir/pretrain/final` unless `pretrained` is given."""
+    seed = fields.get("seed", 0)
+    stages = recipe_stages(recipe, scaled_stages(steps), seed=seed)
+    if recipe in FINETUNED and not fields.get("pretrained"):
+        fields["pretrained"] = str(Path(out_dir) / PRETRAIN / "final")
+    if recipe not in FINETUNED:
+        fields.pop("pretrained", None)
+    return TrainConfig(recipe=recipe, stages=stages, **fields)
+
+
+def expand_recipes(spec: str) -> list[str]:
+    """`all` (pretrain, mt, st-follower, st-speaker), `ablations` (scratch-*) or a comma list."""
+    out: list[str] = []
+    for part in spec.split(","):
+        part = part.strip()
+        names = [PRETRAIN, *FINETUNED] if part == "all" else \
+            [r for r in RECIPES if r.startswith("scratch-")] if part == "ablations" else [part]
+        for r in names:
+            if r not in RECIPES:
+                raise ConfigError(f"unknown recipe {r!r} (one of {', '.join(RECIPES)}, all or ablations)")
+            if r not in out:
+                out.append(r)
+    return out
 
 
 def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.PathLike = "out/train",
                   seed: int = 0, steps: int | None = None, jobs: int = 1, threads: int | None = None,
                   ship: bool = False, restart: bool = False, progress: bool = True,
-                  echo: Callable[[str], None] = print) -> dict[str, bool]:
-    """Train several recipes (in `jobs` parallel processes, one torch thread each) and optionally ship
-    the final agents into the package (`lana_explain/agents/{recipe}`). Returns {recipe: succeeded}."""
+                  echo: Callable[[str], None] = print, device: str = "cpu", features: str | None = None,
+                  preset: str = "tiny", pretrained: str | None = None, model_overrides: dict | None = None,
+                  prefix_share: float | None = None) -> dict[str, bool]:
+    """Train several recipes and optionally ship mt / st-follower / st-speaker into the package
+    (`lana_explain/agents/{recipe}`). Returns {recipe: succeeded}.
+
+    The fine-tuned recipes need the shared pre-training: it is trained first, once, in this process
+    (`out_dir/pretrain`; with `jobs` torch threads), unless `pretrained` names a checkpoint. The other
+    recipes then train in `jobs` parallel processes (one torch thread each) or one after the other.
+    """
     import subprocess
     import sys
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if len(recipes) > 1 and jobs > 1:
+    recipes = list(recipes)
+    fields = dict(world=world, features=features, preset=preset, seed=seed)
+    if model_overrides:
+        fields["model_overrides"] = {"dropout": 0.0, **model_overrides}
+    if prefix_share is not None:
+        fields["prefix_share"] = prefix_share
+    status: dict[str, bool] = {}
+    log_fn = None if progress else (lambda rec: echo(json.dumps(rec)))
+    if pretrained is None and (PRETRAIN in recipes or any(r in FINETUNED for r in recipes)):
+        if threads or jobs > 1:
+            torch.set_num_threads(threads or jobs)
+        cfg = recipe_config(PRETRAIN, out, steps, **fields)
+        agent = train(cfg, out / PRETRAIN, resume=not restart, progress=progress, log=log_fn, device=device)
+        echo(f"{PRETRAIN}: shared pre-trained checkpoint {out / PRETRAIN / 'final'} (digest {agent.digest[:12]})")
+        status[PRETRAIN] = True
+    rest = [r for r in recipes if r != PRETRAIN]
+    if len(rest) > 1 and jobs > 1:
+        pre = pretrained or str(out / PRETRAIN / "final")
         cmd = [sys.executable, "-m", "lana_explain.cli", "train", "--world", world, "--out", str(out),
-               "--seed", str(seed), "--threads", "1", "--jobs", "1", "--no-progress"]
+               "--seed", str(seed), "--threads", "1", "--jobs", "1", "--no-progress", "--device", device,
+               "--preset", preset, "--pretrained", pre]
         cmd += (["--ship"] if ship else []) + (["--restart"] if restart else []) + \
-            (["--steps", str(steps)] if steps else [])
-        pending, running, status = list(recipes), [], {}
+            (["--steps", str(steps)] if steps else []) + (["--features", features] if features else []) + \
+            (["--prefix-share", str(prefix_share)] if prefix_share is not None else [])
+        for k, v in (model_overrides or {}).items():
+            cmd += ["--model", f"{k}={v}"]
+        pending, running = list(rest), []
         while pending or running:
             while pending and len(running) < jobs:
                 r = pending.pop(0)
@@ -404,23 +637,25 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
         return status
     if threads:
         torch.set_num_threads(threads)
-    status = {}
-    for r in recipes:
-        cfg = _scaled(TrainConfig(recipe=r, world=world, seed=seed), steps)
-        agent = train(cfg, out / r, resume=not restart, progress=progress,
-                      log=None if progress else (lambda rec: echo(json.dumps(rec))))
+    for r in rest:
+        cfg = recipe_config(r, out, steps, pretrained=pretrained, **fields)
+        agent = train(cfg, out / r, resume=not restart, progress=progress, log=log_fn, device=device)
         echo(f"{r}: final agent in {out / r / 'final'}; metrics {json.dumps(agent.metadata.get('metrics'))}")
-        if ship:
-            from .agent import shipped_agent_dir
-
-            dest = shipped_agent_dir(r)
-            tmp = dest.with_name(dest.name + ".tmp")
-            if tmp.exists():
-                shutil.rmtree(tmp)
-            shutil.copytree(out / r / "final", tmp)
-            if dest.exists():
-                shutil.rmtree(dest)
-            os.replace(tmp, dest)
-            echo(f"{r}: shipped to {dest}")
+        if ship and r in SHIPPED_AGENTS:
+            _ship(out / r / "final", r, echo)
         status[r] = True
     return status
+
+
+def _ship(final: Path, recipe: str, echo: Callable[[str], None]) -> None:
+    from .agent import shipped_agent_dir
+
+    dest = shipped_agent_dir(recipe)
+    tmp = dest.with_name(dest.name + ".tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    shutil.copytree(final, tmp)
+    if dest.exists():
+        shutil.rmtree(dest)
+    os.replace(tmp, dest)
+    echo(f"{recipe}: shipped to {dest}")
