@@ -53,6 +53,12 @@ class SceneObject:
     room: str                     # room id
     position: tuple[float, float, float]   # centre, metres
     size: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    colour: str | None = None     # "white", ... (toy houses v2)
+    material: str | None = None   # "wooden", ... (toy houses v2)
+
+    def to_dict(self) -> dict:
+        """Fields as a dict; attributes that are None are left out (v1 scenes keep their layout)."""
+        return {k: v for k, v in asdict(self).items() if v is not None or k not in ("colour", "material")}
 
 
 @dataclass
@@ -88,7 +94,7 @@ class Scene:
 
     def to_dict(self) -> dict:
         return {"scan": self.scan, "rooms": [asdict(r) for r in self.rooms],
-                "doors": [asdict(d) for d in self.doors], "objects": [asdict(o) for o in self.objects]}
+                "doors": [asdict(d) for d in self.doors], "objects": [o.to_dict() for o in self.objects]}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Scene":
