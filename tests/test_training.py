@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 import torch
 
-from lana_explain.agent.train import Stage, TrainConfig, recipe_stages, train
+from lana_explain.agent.train import FINETUNED, Stage, TrainConfig, _lr_at, recipe_stages, train
 from lana_explain.errors import CheckpointError, ConfigError
 from lana_explain.world import load_world
 
@@ -29,18 +30,38 @@ def world():
 
 def test_recipe_schedules_share_per_task_updates():
     mt = recipe_stages("mt")
-    fol, spk = recipe_stages("st-follower"), recipe_stages("st-speaker")
-    for m, f, s in zip(mt, fol, spk):
-        ig, if_ = m.ig_if_ratio
-        assert f.steps == round(m.steps * if_ / (ig + if_)) and s.steps == round(m.steps * ig / (ig + if_))
+    pre, fol, spk = recipe_stages("pretrain"), recipe_stages("st-follower"), recipe_stages("st-speaker")
+    # LANA_st: the same joint pre-training stage as mt (IG:IF 4:1), then one task only
+    assert pre == mt[:1] == fol[:1] == spk[:1] and pre[0].ig_if_ratio == (4, 1)
+    assert fol[1].ig_if_ratio == (0, 1) and spk[1].ig_if_ratio == (1, 0)
+    # exactly mt's fine-tuning updates of each task: mt's draws there, counted by hand
     cfg = TrainConfig(recipe="mt")
-    tasks = [cfg.task_at(i) for i in range(cfg.total_steps)]
-    assert tasks == [cfg.task_at(i) for i in range(cfg.total_steps)]          # seeded, not stateful
-    first = tasks[: mt[0].steps]
+    fine = [cfg.task_at(i) for i in range(mt[0].steps, cfg.total_steps)]
+    assert fol[1].steps == fine.count("follow") and spk[1].steps == fine.count("describe")
+    assert fol[1].steps + spk[1].steps == mt[1].steps and 0.6 < fol[1].steps / mt[1].steps < 0.8   # 2:5
+    first = [cfg.task_at(i) for i in range(mt[0].steps)]
     assert 0.7 < first.count("describe") / len(first) < 0.9                   # 4:1 in the first stage
-    assert set(TrainConfig(recipe="st-speaker").task_at(i) for i in range(50)) == {"describe"}
+    st = TrainConfig(recipe="st-speaker")
+    assert [st.task_at(i) for i in range(mt[0].steps)] == first               # pre-trained jointly ...
+    assert {st.task_at(i) for i in range(mt[0].steps, st.total_steps)} == {"describe"}   # ... fine-tuned alone
+    # the from-scratch ablations: one task in every stage, mt's count of it per stage
+    scratch = recipe_stages("scratch-follower")
+    assert [s.ig_if_ratio for s in scratch] == [(0, 1), (0, 1)]
+    assert scratch[0].steps == first.count("follow") and scratch[1].steps == fol[1].steps
     with pytest.raises(ConfigError, match="unknown recipe 'both'"):
         TrainConfig(recipe="both")
+    with pytest.raises(ConfigError, match="ig_if_ratio"):
+        Stage("x", 3, (0, 0))
+
+
+def test_lr_schedule_constant_in_pretraining_cosine_in_finetuning():
+    cfg = TrainConfig(recipe="mt", warmup_steps=10,
+                      stages=[Stage("pretrain", 20, (4, 1), 1.0, "constant"), Stage("finetune", 40, (2, 5))])
+    lr = [_lr_at(cfg, i) for i in range(cfg.total_steps)]
+    assert lr[0] == pytest.approx(1e-4) and lr[9] == pytest.approx(1e-3)   # linear warm-up
+    assert lr[10:21] == [1e-3] * 11                                         # constant to the end of pretrain
+    assert lr[21] < 1e-3 and lr[-1] == pytest.approx(1e-3 * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * 39 / 40))))
+    assert all(a >= b for a, b in zip(lr[20:], lr[21:]))
 
 
 def test_same_seed_same_weights_and_resume_is_exact(world, tmp_path):
@@ -80,3 +101,51 @@ def test_resume_refuses_a_different_config(world, tmp_path):
     with pytest.raises(CheckpointError, match="saved training config differs"):
         train(_cfg(seed=5, stages=[Stage("pretrain", 3, (4, 1), 1.0)]), tmp_path, world=world, progress=False,
               eval_splits=())
+
+
+SMALL = [Stage("pretrain", 3, (4, 1), 1.0, "constant"), Stage("finetune", 4, (2, 5), 0.5)]
+
+
+def _recipe_cfg(recipe, **kw):
+    return _cfg(recipe=recipe, stages=recipe_stages(recipe, SMALL), **kw)
+
+
+def test_mt_and_both_st_agents_start_from_the_shared_pretraining(world, tmp_path):
+    pre = train(_recipe_cfg("pretrain"), tmp_path / "pretrain", world=world, progress=False, eval_splits=())
+    assert (tmp_path / "pretrain" / "final" / "optimizer.pt").is_file()
+    path = str(tmp_path / "pretrain" / "final")
+    agents = {r: train(_recipe_cfg(r, pretrained=path), tmp_path / r, world=world, progress=False, eval_splits=())
+              for r in FINETUNED}
+    w0 = _weights(pre)
+    for r, agent in agents.items():
+        assert agent.metadata["pretrained"] == {"path": path, "digest": pre.digest, "recipe": "pretrain",
+                                                "training_steps": 3}, r
+        assert agent.metadata["training_steps"] == 3 + agent.metadata["train_config"]["stages"][1]["steps"]
+    # st-follower never updated D^l / F^l, st-speaker never D^r / F^r: they hold the pre-trained weights
+    # exactly, while the part each one fine-tuned moved away from them
+    fol, spk = _weights(agents["st-follower"]), _weights(agents["st-speaker"])
+    for k in w0:
+        if k.startswith(("language_decoder.", "word_head.")):
+            assert torch.equal(fol[k], w0[k]), k
+        if k.startswith(("route_decoder.", "action_head.")):
+            assert torch.equal(spk[k], w0[k]), k
+    assert not torch.equal(fol["action_head.2.weight"], w0["action_head.2.weight"])
+    assert not torch.equal(spk["word_head.2.weight"], w0["word_head.2.weight"])
+    # mt fine-tuned from the checkpoint is mt trained in one go (same batches, optimizer state carried over)
+    straight = train(_cfg(stages=SMALL), tmp_path / "straight", world=world, progress=False, eval_splits=())
+    for k, v in _weights(straight).items():
+        torch.testing.assert_close(v, _weights(agents["mt"])[k], atol=1e-5, rtol=0), k
+    # a fine-tuning refuses a pre-training of another configuration
+    with pytest.raises(CheckpointError, match="pre-trained with seed = 0"):
+        train(_recipe_cfg("mt", pretrained=path, seed=3), tmp_path / "other", world=world, progress=False,
+              eval_splits=())
+
+
+def test_a_finished_run_is_returned_not_retrained(world, tmp_path):
+    cfg = _recipe_cfg("pretrain")
+    first = train(cfg, tmp_path, world=world, progress=False, eval_splits=())
+    log = (tmp_path / "train_log.jsonl").read_text()
+    again = train(cfg, tmp_path, world=world, progress=False, eval_splits=())
+    assert again.digest == first.digest and (tmp_path / "train_log.jsonl").read_text() == log
+    with pytest.raises(CheckpointError, match="a finished run with another training config"):
+        train(_recipe_cfg("pretrain", seed=4), tmp_path, world=world, progress=False, eval_splits=())
