@@ -208,6 +208,7 @@ class StepRecord:
     entropy: float
     margin: float                             # top-1 minus top-2 probability
     on_reference: bool
+    action: str = ""                          # the chosen candidate's viewpoint, or "STOP"
     report: Report | None = None
     attention: dict[str, AttentionView] = field(default_factory=dict)
     attributions: dict[str, Attribution] = field(default_factory=dict)
@@ -278,6 +279,7 @@ class ExplainedEpisode:
     def to_dict(self, arrays: dict[str, np.ndarray] | None = None) -> dict:
         d = encode_value(self, arrays)
         d["schema"] = SCHEMA
+        d["instr_id"], d["scan"] = self.episode.instr_id, self.episode.scan   # convenience keys for readers
         return d
 
     @classmethod
@@ -291,7 +293,7 @@ class ExplainedEpisode:
         if version != SCHEMA_VERSION:
             raise DataError(f"{source}: schema_version {version!r} is not supported by this lana_explain "
                             f"(it reads version {SCHEMA_VERSION}); re-run the explanation with this version")
-        d = decode_value({k: v for k, v in d.items() if k != "schema"}, arrays, source)
+        d = decode_value({k: v for k, v in d.items() if k not in ("schema", "instr_id", "scan")}, arrays, source)
         try:
             d["episode"] = _build(EpisodeInfo, d["episode"], source)
             d["agent"] = _build(AgentInfo, d["agent"], source)

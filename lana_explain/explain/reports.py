@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from ..agent.describe import Description, describe_states, path_observations, routes_states
 from ..data.vocab import tokenize
@@ -23,7 +24,7 @@ from ..world.world import World
 from .episode import Report
 
 __all__ = ["STOP_WORDS", "ROOM_SYNONYMS", "RoomLexicon", "room_lexicon", "report_checks", "ReportChecks",
-           "describe_routes", "segment_starts", "to_report", "prefix_references"]
+           "describe_routes", "segment_starts", "to_report", "prefix_references", "report_quality", "world_lexicon"]
 
 #: words that claim the agent has stopped / will stop
 STOP_WORDS = frozenset({"stop", "stops", "stopping", "stopped", "halt", "wait", "waiting"})
@@ -150,3 +151,95 @@ def prefix_references(episodes: Sequence, path_index: int) -> list[str]:
 def visited_regions(world: World, scan: str, path: Sequence[str]) -> list[str | None]:
     return [world.region(scan, vp) for vp in path]
 
+
+
+def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, batch_size: int = 32,
+                   progress: bool = False, spice: bool = False) -> dict:
+    """The numbers of `lana-explain reports` over `episodes`.
+
+    Mid-route reports come from two sources, both described by `speaker` (default: the agent): the
+    route so far at every step of the agent's own rollouts (when it follows) and every proper prefix of
+    each reference path. For each: does it claim a stop, does it name a room the route has not visited
+    (regions of the viewpoints so far). Prefixes that end at a sub-instruction boundary are scored with
+    BLEU-4 / CIDEr against the sub-instructions they cover (`prefix_references`); whole reference routes
+    (ending with STOP) against their full instructions.
+    """
+    from ..metrics.language import language_metrics
+    from .explainer import Explainer
+
+    speaker = speaker or agent
+    episodes = list(episodes)
+    by_path: dict = {}
+    for e in episodes:
+        by_path.setdefault((e.scan, e.path_id), []).append(e)
+    lex = world_lexicon(world, sorted({e.scan for e in episodes}))
+    checks: list[tuple[str, ReportChecks]] = []
+    prefix_hyp, prefix_refs = {}, {}
+    # 1. the agent's own rollouts, reported step by step by the Explainer
+    if "follow" in agent.tasks:
+        ex = Explainer(agent, world, speaker=speaker, attention=False)
+        for i in tqdm(range(0, len(episodes), batch_size), desc="reports: own rollouts", disable=not progress,
+                      leave=False):
+            for ep in ex.run_batch(episodes[i:i + batch_size], batch_size=batch_size):
+                path = ep.path
+                for s in ep.steps:
+                    if s.stopped or s.report is None:
+                        continue
+                    so_far = path[: s.t + 2]
+                    checks.append(("own", report_checks(s.report.words, visited_regions(world, ep.episode.scan,
+                                                                                        so_far), lex)))
+                    if so_far == ep.episode.path[: len(so_far)]:
+                        refs = prefix_references(by_path[(ep.episode.scan, _path_id(ep, episodes))], len(so_far) - 1)
+                        if refs:
+                            prefix_hyp[f"own/{ep.instr_id}/{s.t}"] = s.report.text or "."
+                            prefix_refs[f"own/{ep.instr_id}/{s.t}"] = refs
+    # 2. reference paths: every proper prefix (no STOP) and the whole route (with STOP)
+    jobs, keys = [], []
+    for (scan, pid), eps in by_path.items():
+        path, heading = eps[0].path, eps[0].heading
+        for j in range(1, len(path) - 1):
+            jobs.append((scan, path[: j + 1], heading, False))
+            keys.append(("prefix", scan, pid, j))
+        jobs.append((scan, path, heading, True))
+        keys.append(("full", scan, pid, len(path) - 1))
+    full_hyp, full_refs = {}, {}
+    for i in tqdm(range(0, len(jobs), batch_size), desc="reports: reference paths", disable=not progress, leave=False):
+        descs = describe_routes(speaker, world, jobs[i:i + batch_size])
+        for (kind, scan, pid, j), d, job in zip(keys[i:i + batch_size], descs, jobs[i:i + batch_size]):
+            key = f"{kind}/{scan}/{pid}/{j}"
+            if kind == "full":
+                full_hyp[key] = d.text or "."
+                full_refs[key] = [e.instruction for e in by_path[(scan, pid)]]
+                continue
+            checks.append(("reference", report_checks(d.words, visited_regions(world, scan, job[1]), lex)))
+            refs = prefix_references(by_path[(scan, pid)], j)
+            if refs:
+                prefix_hyp[key] = d.text or "."
+                prefix_refs[key] = refs
+    pre = language_metrics(prefix_hyp, prefix_refs, spice=spice) if prefix_hyp else {}
+    full = language_metrics(full_hyp, full_refs, spice=spice) if full_hyp else {}
+
+    def rates(source=None):
+        cs = [c for s, c in checks if source is None or s == source]
+        if not cs:
+            return None, None
+        unvisited = float(np.mean([bool(c.unvisited_rooms) for c in cs])) if lex else None
+        return unvisited, float(np.mean([c.claims_stop for c in cs]))
+
+    u, st = rates()
+    out = {"agent": agent.name, "speaker": speaker.name, "episodes": len(episodes), "reports": len(checks),
+           "prefix_reports_scored": len(prefix_hyp), "prefix_bleu_4": pre.get("bleu_4"), "prefix_cider": pre.get("cider"),
+           "unvisited_region_rate": u, "stop_claim_rate": st,
+           "full_routes": len(full_hyp), "full_bleu_4": full.get("bleu_4"), "full_cider": full.get("cider")}
+    for source in ("own", "reference"):
+        u, st = rates(source)
+        out[f"{source}_reports"] = sum(1 for s, _ in checks if s == source)
+        out[f"{source}_unvisited_region_rate"], out[f"{source}_stop_claim_rate"] = u, st
+    return out
+
+
+def _path_id(ep, episodes) -> object:
+    for e in episodes:
+        if e.instr_id == ep.instr_id and e.scan == ep.episode.scan:
+            return e.path_id
+    raise KeyError(ep.instr_id)

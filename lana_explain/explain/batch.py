@@ -1,0 +1,134 @@
+"""Batch explanation of a split, append-only and resumable.
+
+`explain_split` writes one ExplainedEpisode per line to ``DIR/episodes.jsonl`` (arrays inline) as each
+batch of episodes finishes, then ``DIR/summary.json``. Episodes are processed in fixed chunks of the
+episode list, so a rerun after Ctrl-C or a crash recomputes an unfinished chunk exactly as the
+uninterrupted run would have, skips every (agent, instr_id) already on disk, drops a torn last line,
+and ends with the same files: nothing lost, nothing duplicated. ``DIR/run.json`` records the settings;
+a rerun with other settings into the same DIR is refused.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Mapping, Sequence
+
+from tqdm.auto import tqdm
+
+from ..data.episodes import Episode
+from ..errors import ConfigError, DataError
+from ..files import atomic_write_json
+from ..metrics.navigation import aggregate_navigation
+from .compare import split_comparison
+from .episode import ExplainedEpisode
+from .failures import histogram
+
+__all__ = ["explain_split", "read_episodes", "summarize", "EPISODES_FILE", "SUMMARY_FILE"]
+
+EPISODES_FILE = "episodes.jsonl"
+SUMMARY_FILE = "summary.json"
+RUN_FILE = "run.json"
+
+
+def read_episodes(out_dir: str | os.PathLike, repair: bool = False) -> list[dict]:
+    """The records of DIR/episodes.jsonl; a torn last line (interrupted write) is dropped (and cut off
+    the file with `repair=True`); any other malformed line is an error naming its line number."""
+    path = Path(out_dir) / EPISODES_FILE
+    if not path.exists():
+        return []
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    records, good = [], 0
+    for n, line in enumerate(lines):
+        if not line.strip():
+            good += len(line) + 1
+            continue
+        last = n == len(lines) - 1          # no newline after it: the write was interrupted
+        try:
+            rec = json.loads(line)
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
+            if last:
+                break
+            raise DataError(f"{path}: line {n + 1} is not a JSON record") from None
+        if last:
+            break
+        if not isinstance(rec, dict) or "instr_id" not in rec or "agent" not in rec:
+            raise DataError(f"{path}: line {n + 1} is not an explained-episode record (no instr_id/agent)")
+        records.append(rec)
+        good += len(line) + 1
+    if repair and good < len(data):
+        with open(path, "r+b") as f:
+            f.truncate(good)
+    return records
+
+
+def _append(path: Path, records: Sequence[dict]) -> None:
+    with open(path, "ab") as f:
+        for rec in records:
+            f.write((json.dumps(rec, allow_nan=False, separators=(",", ":")) + "\n").encode())
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode], out_dir: str | os.PathLike, *,
+                  batch_size: int = 16, progress: bool = True, run_info: dict | None = None) -> dict:
+    """Explain `episodes` with each named Explainer into `out_dir`; returns the summary."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: --out must be a directory, and this is a file")
+    out.mkdir(parents=True, exist_ok=True)
+    info = {"agents": {n: ex.agent.identity() | {"speaker": ex.speaker.name if ex.speaker else None}
+                       for n, ex in explainers.items()},
+            "episodes": [e.instr_id for e in episodes], "batch_size": batch_size,
+            "settings": {n: ex.settings.to_dict() for n, ex in explainers.items()}, **(run_info or {})}
+    run_path = out / RUN_FILE
+    if run_path.exists():
+        old = json.loads(run_path.read_text())
+        if old != json.loads(json.dumps(info)):
+            raise ConfigError(f"{out}: holds a run with other settings, agents or episodes ({run_path}); "
+                              "use another --out directory")
+    else:
+        atomic_write_json(run_path, info, indent=1)
+    done = {(r["agent"]["name"], r["instr_id"]) for r in read_episodes(out, repair=True)}
+    path = out / EPISODES_FILE
+    total = len(episodes) * len(explainers)
+    bar = tqdm(total=total, initial=len(done), desc="explain", unit="episode", disable=not progress)
+    try:
+        for i in range(0, len(episodes), batch_size):
+            chunk = list(episodes[i:i + batch_size])
+            for name, ex in explainers.items():
+                todo = [e for e in chunk if (ex.agent.name, e.instr_id) not in done]
+                if not todo:
+                    continue
+                results = ex.run_batch(chunk, batch_size=len(chunk))     # the whole chunk: same batch, same numbers
+                recs = [r.to_dict() for r in results if (ex.agent.name, r.instr_id) not in done]
+                _append(path, recs)
+                done.update((ex.agent.name, r["instr_id"]) for r in recs)
+                bar.update(len(recs))
+    finally:
+        bar.close()
+    summary = summarize(out, list(explainers))
+    atomic_write_json(out / SUMMARY_FILE, summary, indent=1)
+    return summary
+
+
+def summarize(out_dir: str | os.PathLike, agent_order: Sequence[str] | None = None) -> dict:
+    """summary.json's content from the records on disk."""
+    recs = read_episodes(out_dir)
+    by_agent: dict[str, list[dict]] = {}
+    for r in recs:
+        by_agent.setdefault(r["agent"]["name"], []).append(r)
+    if not by_agent:
+        raise DataError(f"{out_dir}: no explained episodes")
+    agents = {}
+    for name, rs in by_agent.items():
+        agents[name] = {"episodes": len(rs), "metrics": aggregate_navigation([r["metrics"] for r in rs]),
+                        "failure_modes": histogram([r["failure_tags"] for r in rs])}
+    first = next(iter(by_agent))
+    summary = {"episodes": agents[first]["episodes"], "agent": first, "metrics": agents[first]["metrics"],
+               "failure_modes": agents[first]["failure_modes"], "agents": agents}
+    if len(by_agent) > 1:
+        eps = {n: [ExplainedEpisode.from_dict(r) for r in rs] for n, rs in by_agent.items()}
+        summary["comparison"] = split_comparison(eps)
+    return summary
