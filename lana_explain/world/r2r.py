@@ -29,7 +29,7 @@ from .graph import NavGraph
 from .scene import Scene
 from .world import World
 
-__all__ = ["load_connectivity", "load_regions", "write_connectivity", "r2r_world", "export_world", "R4R_PREFIX"]
+__all__ = ["load_connectivity", "load_regions", "load_scene", "write_connectivity", "r2r_world", "export_world", "R4R_PREFIX"]
 
 R4R_PREFIX = "r4r_"
 _SPLIT_RE = re.compile(r"^R2R_(.+)\.json$")
@@ -117,6 +117,21 @@ def write_connectivity(path: str | os.PathLike, graph: NavGraph) -> Path:
     return atomic_write_json(path, out)
 
 
+def load_scene(path: str | os.PathLike, scan: str | None = None) -> Scene:
+    """Read `{scan}_scene.json` (rooms, doors, objects; see `Scene.to_dict`)."""
+    path = Path(path)
+    scan = scan or path.name.replace("_scene.json", "")
+    data = _read_json(path, f"scene of scan {scan}")
+    if not isinstance(data, dict):
+        raise WorldError(f"{path}: expected a scene object, found a {type(data).__name__}")
+    try:
+        return Scene.from_dict(data)
+    except WorldError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        raise WorldError(f"{path}: malformed scene ({type(exc).__name__}: {exc})") from None
+
+
 def _scan_list(root: Path) -> list[str]:
     conn = root / "connectivity"
     if not conn.is_dir():
@@ -176,19 +191,9 @@ def r2r_world(root: str | os.PathLike, features: str | os.PathLike | FeatureStor
             return None
         return load_regions(f, scan)
 
-    def load_scene(scan: str):
+    def scene_of(scan: str):
         f = scene_dir / f"{scan}_scene.json"
-        if not f.is_file():
-            return None
-        data = _read_json(f, f"scene of scan {scan}")
-        if not isinstance(data, dict):
-            raise WorldError(f"{f}: expected a scene object, found a {type(data).__name__}")
-        try:
-            return Scene.from_dict(data)
-        except WorldError:
-            raise
-        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
-            raise WorldError(f"{f}: malformed scene ({type(exc).__name__}: {exc})") from None
+        return load_scene(f, scan) if f.is_file() else None
 
     world_ref: list[World] = []
     splits = {}
@@ -212,7 +217,7 @@ def r2r_world(root: str | os.PathLike, features: str | os.PathLike | FeatureStor
         store = HDF5FeatureStore(features)
     world = World(name or f"r2r:{root}", scans, load_graph, splits, features=store,
                   region_loader=regions_of if region_dir.is_dir() else None,
-                  scene_loader=load_scene if scene_dir.is_dir() else None)
+                  scene_loader=scene_of if scene_dir.is_dir() else None)
     world_ref.append(world)
     return world
 
