@@ -138,6 +138,7 @@ class Report:
     steps: list[int]                         # [first, last] step described (0-based, inclusive)
     mode: str = "cumulative"                 # cumulative | segment | final
     speaker: str | None = None               # agent name when another agent speaks
+    guarded: bool = False                    # decoded under the mid-route guard (no stop claim, no unreached room)
     route_attention_heads: np.ndarray | None = None   # (L, layers, heads, T) where requested
 
 

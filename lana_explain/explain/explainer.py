@@ -30,7 +30,7 @@ from .attribution import SUBJECTS, attribute, get_method, route_problem, views_p
 from .context import candidate_token, step_context
 from .episode import (AgentInfo, Attribution, Candidate, EpisodeInfo, ExplainedEpisode, Report, StepRecord)
 from .failures import failure_tags
-from .reports import segment_starts, to_report, world_lexicon
+from .reports import guard_bans, segment_starts, to_report, visited_regions, world_lexicon
 
 __all__ = ["Explainer", "ExplanationRun", "ExplainSettings", "agent_info", "episode_info"]
 
@@ -51,6 +51,7 @@ class ExplainSettings:
     max_actions: int = 15
     beam_size: int = 1
     max_report_words: int | None = None
+    report_guard: bool = False                # decode a route that has not ended with no stop claim, no unreached room
     policy: str = "greedy"
     seed: int = 0
 
@@ -340,13 +341,19 @@ class ExplanationRun:
             routes = [path_observations(ex.world, self.episodes[i].scan, vps, h, stop=ended)
                       for i, (_, _, vps, h, ended) in zip(active, spans)]
             states = routes_states(speaker.model, routes)
+        bans = None
+        if s.report_guard:
+            bans = [guard_bans(speaker.vocab, ex.lexicon(self.episodes[i].scan),
+                               visited_regions(ex.world, self.episodes[i].scan, [p[0] for p in ro.trajectories[i]]),
+                               ended)
+                    for i, (_, _, _, _, ended) in zip(active, spans)]
         with _eval(speaker.model):
             descs = describe_states(speaker.model, speaker.vocab, states, beam_size=s.beam_size,
-                                    max_len=s.max_report_words)
+                                    max_len=s.max_report_words, bans=bans)
         name = None if speaker is ex.agent else speaker.name
         for i, (a, b, _, _, ended), d in zip(active, spans, descs):
             mode = "final" if ended and a == 0 else s.report_mode
-            self.records[i][-1].report = to_report(d, (a, b), mode, name)
+            self.records[i][-1].report = to_report(d, (a, b), mode, name, guarded=bool(bans and bans[active.index(i)]))
 
     def _attributions(self, i: int) -> None:
         ex, s = self.explainer, self.explainer.settings

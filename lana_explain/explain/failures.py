@@ -8,8 +8,9 @@ p_0..p_n the trajectory, R the reference path. Step t is the decision at p_t.
 - ``timeout``: the agent did not choose STOP within its action budget (known from the rollout; for a
   results file: n >= the budget).
 - ``overshoot`` (missed stop): not a success, but some p_i had d(p_i, g) < d_th; steps = the first such i.
-- ``early_stop``: the agent chose STOP, not a success, never within d_th of g, still near the route
-  (min_r d(p_n, r) < d_th) and short of the goal along it (the nearest reference viewpoint is not g).
+- ``early_stop``: the agent chose STOP, not a success, never within d_th of g, and it never left the
+  route: every p_i is a viewpoint of R (it stopped along the route, short of the goal). Leaving the
+  route is a ``wrong_turn`` instead, so the two never co-occur.
 - ``wrong_turn``: not a success, and the first move p_k -> p_{k+1} to a viewpoint off R made before the
   agent first came within d_th of g; step k; with the instruction words most attributed (or attended) at k.
 - ``loop``: a viewpoint visited twice; steps = the revisits.
@@ -36,7 +37,7 @@ from .attention import instruction_relevance
 from .episode import ExplainedEpisode, FailureTag
 from .reports import RoomLexicon
 
-__all__ = ["SUCCESS_DISTANCE", "TAG_KINDS", "tag_trajectory", "tag_steps", "failure_tags", "histogram",
+__all__ = ["SUCCESS_DISTANCE", "TAG_KINDS", "tag_trajectory", "tag_steps", "failure_tags", "histogram", "tag_results",
            "LANDMARK_WORDS"]
 
 SUCCESS_DISTANCE = 3.0
@@ -81,10 +82,10 @@ def tag_trajectory(trajectory: Sequence[str], reference: Sequence[str], graph: N
         tags.append(_tag("overshoot", [i], "major",
                          f"within {d_goal[i]:.2f} m of the goal at step {i}, stopped {ne:.2f} m away",
                          closest=round(min(d_goal), 3), nav_error=round(ne, 3), reached_at=i))
-    if stopped and not success and not near:
+    if stopped and not success and not near and set(traj) <= set(ref):
         to_ref = [graph.distance(traj[-1], r) for r in ref]
         j = int(np.argmin(to_ref))
-        if to_ref[j] < SUCCESS_DISTANCE and j < len(ref) - 1:
+        if j < len(ref) - 1:
             tags.append(_tag("early_stop", [n], "major",
                              f"stopped {ne:.2f} m from the goal, {to_ref[j]:.2f} m from reference viewpoint {j} "
                              f"of {len(ref) - 1}", nav_error=round(ne, 3), nearest_reference_index=j,
@@ -231,3 +232,29 @@ def histogram(tag_lists: Iterable[Iterable[FailureTag | dict]]) -> dict[str, int
         for kind in {t["kind"] if isinstance(t, dict) else t.kind for t in tags}:
             out[kind] = out.get(kind, 0) + 1
     return out
+
+
+def tag_results(results, episodes, graph_for_scan, max_actions: int = 15, allow_missing: bool = True) -> dict:
+    """Trajectory-level tags of an R2R results file (any agent, no model):
+    {"episodes": {instr_id: [tag, ...]}, "histogram": {kind: count}}.
+
+    The file is validated as the scorer does (unknown or duplicated instr_ids, trajectories that do not
+    start at the start or jump between unconnected viewpoints are errors naming the id)."""
+    from ..metrics.results import load_results_file, parse_results, score_results
+
+    if not isinstance(results, (list, tuple)):
+        results = load_results_file(results)
+    episodes = list(episodes)
+    score_results(results, episodes, graph_for_scan, allow_missing=allow_missing)
+    by_id = {e.instr_id: e for e in episodes}
+    get = graph_for_scan.__getitem__ if isinstance(graph_for_scan, dict) else graph_for_scan
+    out = {}
+    for iid, traj in parse_results(results):
+        e = by_id[iid]
+        out[iid] = [_plain(t) for t in tag_trajectory(traj, e.path, get(e.scan), max_actions=max_actions)]
+    return {"episodes": out, "histogram": histogram(out.values())}
+
+
+def _plain(t: FailureTag) -> dict:
+    return {"kind": t.kind, "step": t.step, "steps": t.steps, "severity": t.severity, "message": t.message,
+            "evidence": t.evidence}

@@ -24,7 +24,7 @@ from ..world.world import World
 from .episode import Report
 
 __all__ = ["STOP_WORDS", "ROOM_SYNONYMS", "RoomLexicon", "room_lexicon", "report_checks", "ReportChecks",
-           "describe_routes", "segment_starts", "to_report", "prefix_references", "report_quality", "world_lexicon"]
+           "describe_routes", "segment_starts", "to_report", "prefix_references", "report_quality", "world_lexicon", "guard_bans"]
 
 #: words that claim the agent has stopped / will stop
 STOP_WORDS = frozenset({"stop", "stops", "stopping", "stopped", "halt", "wait", "waiting"})
@@ -83,10 +83,11 @@ def room_lexicon(labels: Iterable[str]) -> RoomLexicon:
 
 
 def world_lexicon(world: World, scans: Iterable[str]) -> RoomLexicon | None:
+    """Every known room name plus the region labels of `scans`; None for a world without regions."""
     labels = set()
     for s in scans:
         labels.update((world.regions(s) or {}).values())
-    return room_lexicon(labels) if labels else None
+    return room_lexicon(labels | set(ROOM_SYNONYMS)) if labels else None
 
 
 @dataclass(frozen=True)
@@ -121,18 +122,36 @@ def segment_starts(regions: Sequence[str | None], moves: int, every: int | None)
     return starts
 
 
+def guard_bans(vocab, lexicon: RoomLexicon | None, visited: Iterable[str | None], ended: bool) -> list[tuple[int, ...]]:
+    """What a report may not say about a route that has not ended: a stop claim, or a room it has not
+    visited (as word-id phrases for `describe_states(bans=...)`). Nothing is banned once it has ended."""
+    if ended:
+        return []
+    seen = {MATTERPORT_REGIONS.get(r, r).replace("_", " ") for r in visited if r}
+    out = [(vocab.stoi[w],) for w in sorted(STOP_WORDS) if w in vocab.stoi]
+    for phrase, label in (lexicon.phrases if lexicon else ()):
+        if label not in seen and all(w in vocab.stoi for w in phrase):
+            out.append(tuple(vocab.stoi[w] for w in phrase))
+    return out
+
+
 def describe_routes(speaker, world: World, scan_paths: Sequence[tuple[str, Sequence[str], float, bool]],
-                    beam_size: int = 1, max_len: int | None = None) -> list[Description]:
-    """The speaker's descriptions of routes (scan, viewpoints, start heading, ended-with-STOP)."""
+                    beam_size: int = 1, max_len: int | None = None, lexicon: RoomLexicon | None = None,
+                    guard: bool = False) -> list[Description]:
+    """The speaker's descriptions of routes (scan, viewpoints, start heading, ended-with-STOP); with
+    `guard`, routes that have not ended are described under `guard_bans`."""
     routes = [path_observations(world, scan, path, heading, stop=stopped) for scan, path, heading, stopped in scan_paths]
     states = routes_states(speaker.model, routes)
-    return describe_states(speaker.model, speaker.vocab, states, beam_size=beam_size, max_len=max_len)
+    bans = [guard_bans(speaker.vocab, lexicon, visited_regions(world, scan, path), stopped)
+            for scan, path, _, stopped in scan_paths] if guard else None
+    return describe_states(speaker.model, speaker.vocab, states, beam_size=beam_size, max_len=max_len, bans=bans)
 
 
-def to_report(d: Description, steps: tuple[int, int], mode: str, speaker: str | None = None) -> Report:
+def to_report(d: Description, steps: tuple[int, int], mode: str, speaker: str | None = None,
+              guarded: bool = False) -> Report:
     return Report(text=d.text, words=list(d.words), log_probs=np.asarray(d.log_probs, np.float32),
                   route_attention=np.asarray(d.route_attention, np.float32), steps=[int(steps[0]), int(steps[1])],
-                  mode=mode, speaker=speaker)
+                  mode=mode, speaker=speaker, guarded=guarded)
 
 
 def prefix_references(episodes: Sequence, path_index: int) -> list[str]:
@@ -154,7 +173,7 @@ def visited_regions(world: World, scan: str, path: Sequence[str]) -> list[str | 
 
 
 def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, batch_size: int = 32,
-                   progress: bool = False, spice: bool = False) -> dict:
+                   progress: bool = False, spice: bool = False, guard: bool = False) -> dict:
     """The numbers of `lana-explain reports` over `episodes`.
 
     Mid-route reports come from two sources, both described by `speaker` (default: the agent): the
@@ -162,7 +181,8 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
     each reference path. For each: does it claim a stop, does it name a room the route has not visited
     (regions of the viewpoints so far). Prefixes that end at a sub-instruction boundary are scored with
     BLEU-4 / CIDEr against the sub-instructions they cover (`prefix_references`); whole reference routes
-    (ending with STOP) against their full instructions.
+    (ending with STOP) against their full instructions. `guard=True` measures guarded decoding
+    (`guard_bans`); the default measures what the decoder says unconstrained.
     """
     from ..metrics.language import language_metrics
     from .explainer import Explainer
@@ -177,7 +197,7 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
     prefix_hyp, prefix_refs = {}, {}
     # 1. the agent's own rollouts, reported step by step by the Explainer
     if "follow" in agent.tasks:
-        ex = Explainer(agent, world, speaker=speaker, attention=False)
+        ex = Explainer(agent, world, speaker=speaker, attention=False, report_guard=guard)
         for i in tqdm(range(0, len(episodes), batch_size), desc="reports: own rollouts", disable=not progress,
                       leave=False):
             for ep in ex.run_batch(episodes[i:i + batch_size], batch_size=batch_size):
@@ -204,7 +224,7 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
         keys.append(("full", scan, pid, len(path) - 1))
     full_hyp, full_refs = {}, {}
     for i in tqdm(range(0, len(jobs), batch_size), desc="reports: reference paths", disable=not progress, leave=False):
-        descs = describe_routes(speaker, world, jobs[i:i + batch_size])
+        descs = describe_routes(speaker, world, jobs[i:i + batch_size], lexicon=lex, guard=guard)
         for (kind, scan, pid, j), d, job in zip(keys[i:i + batch_size], descs, jobs[i:i + batch_size]):
             key = f"{kind}/{scan}/{pid}/{j}"
             if kind == "full":
@@ -227,7 +247,7 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
         return unvisited, float(np.mean([c.claims_stop for c in cs]))
 
     u, st = rates()
-    out = {"agent": agent.name, "speaker": speaker.name, "episodes": len(episodes), "reports": len(checks),
+    out = {"agent": agent.name, "speaker": speaker.name, "guard": guard, "episodes": len(episodes), "reports": len(checks),
            "prefix_reports_scored": len(prefix_hyp), "prefix_bleu_4": pre.get("bleu_4"), "prefix_cider": pre.get("cider"),
            "unvisited_region_rate": u, "stop_claim_rate": st,
            "full_routes": len(full_hyp), "full_bleu_4": full.get("bleu_4"), "full_cider": full.get("cider")}
