@@ -2,6 +2,7 @@
 reads with named errors."""
 from __future__ import annotations
 
+import gc
 import json
 import os
 import shutil
@@ -10,7 +11,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-__all__ = ["atomic_file", "atomic_dir", "atomic_write_json", "apply_umask", "read_json", "read_text", "umask"]
+__all__ = ["atomic_file", "atomic_dir", "atomic_write_json", "apply_umask", "read_json", "read_text", "umask",
+           "gc_paused"]
 
 
 def umask() -> int:
@@ -75,6 +77,22 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = No
     with atomic_file(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=indent))
     return Path(path)
+
+
+@contextmanager
+def gc_paused() -> Iterator[None]:
+    """Pause the cyclic garbage collector while a reader builds many objects (none of them cyclic).
+
+    Without it, the collector's passes over the growing heap dominate: a 200 MB annotation file took
+    ~13 s to load instead of ~3.5 s (benchmarks/bench_readers.py).
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def read_text(path: str | os.PathLike, what: str, error: type[Exception]) -> str:

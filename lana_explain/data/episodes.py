@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from ..files import atomic_write_json, read_json
+from ..files import atomic_write_json, gc_paused, read_json
 from ..errors import DataError
 
 __all__ = ["SubInstruction", "Episode", "load_r2r_annotations", "episodes_to_r2r", "write_r2r_annotations"]
@@ -114,19 +114,21 @@ def load_r2r_annotations(path: str | os.PathLike) -> list[Episode]:
     from ..schema import ANNOTATIONS, entry_label, validate
 
     path = Path(path)
-    data = read_json(path, "annotation file", DataError)
-    if not isinstance(data, list):
-        raise DataError(f"{path}: expected a list of path entries, found a {type(data).__name__}")
-    entries = validate(ANNOTATIONS, data, str(path), DataError, entry_label(data, "path_id"))
-    episodes: list[Episode] = []
-    seen: dict[str, int] = {}
-    for i, entry in enumerate(entries):
-        for ep in _entry_episodes(entry, i, str(path)):
-            first = seen.setdefault(ep.instr_id, i)
-            if first != i:
-                raise DataError(f"{path}: instr_id {ep.instr_id} occurs twice (path_id {entry['path_id']!r} "
-                                f"in entries {first} and {i})")
-            episodes.append(ep)
+    with gc_paused():
+        data = read_json(path, "annotation file", DataError)
+        if not isinstance(data, list):
+            raise DataError(f"{path}: expected a list of path entries, found a {type(data).__name__}")
+        entries = validate(ANNOTATIONS, data, str(path), DataError, entry_label(data, "path_id"))
+        del data
+        episodes: list[Episode] = []
+        seen: dict[str, int] = {}
+        for i, entry in enumerate(entries):
+            for ep in _entry_episodes(entry, i, str(path)):
+                first = seen.setdefault(ep.instr_id, i)
+                if first != i:
+                    raise DataError(f"{path}: instr_id {ep.instr_id} occurs twice (path_id {entry['path_id']!r} "
+                                    f"in entries {first} and {i})")
+                episodes.append(ep)
     return episodes
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence, Union
 
 from ..data.episodes import Episode
-from ..files import read_json
+from ..files import gc_paused, read_json
 from ..errors import DataError, LanaExplainError
 from .navigation import NavScores, aggregate_navigation, navigation_metrics
 
@@ -82,8 +82,9 @@ def parse_results(results: Iterable[Any], source: str = "results") -> list[tuple
 def load_results_file(path: str | os.PathLike) -> list[dict]:
     """Read and validate an R2R results JSON file; returns its entries (instr_id as a string)."""
     path = Path(path)
-    data = read_json(path, "results file", DataError)
-    parse_results(data, str(path))
+    with gc_paused():
+        data = read_json(path, "results file", DataError)
+        parse_results(data, str(path))
     for entry in data:
         entry["instr_id"] = str(entry["instr_id"])
     return data
