@@ -117,7 +117,7 @@ def test_landmark_neglect_only_when_failing_and_unattended():
     looked = _instruction_view([0.05, 0.05, 0.05, 0.6, 0.05, 0.2])
     ignored = _instruction_view([0.3, 0.3, 0.2, 0.0, 0.1, 0.1])
     report = Report("walk and stop", ["walk", "and", "stop"], np.zeros(3, np.float32), np.ones((3, 1), np.float32), [0, 0])
-    p = [0.3, 0.7]
+    p = [0.05, 0.95]
     fail_ignored = _episode([_step(0, "a0", p, report, ignored)], words, False, {}, ["a0"])
     fail_looked = _episode([_step(0, "a0", p, report, looked)], words, False, {}, ["a0"])
     ok_ignored = _episode([_step(0, "a0", p, report, ignored)], words, True, {}, ["a0"])
