@@ -1,0 +1,103 @@
+"""Benchmark: seconds per training step by kind (IF teacher-forced, IF student-forced, IG with prefixes)
+and per quick evaluation, for model sizes, and the wall time of `train --recipe all --jobs 2` they imply.
+
+Steps are the training code's own (`if_loss`, `ig_loss`, AdamW, batch 32) on the toy train split, from a
+fresh model (student-forced IF then wanders to its budget: an upper bound). The estimate adds, with
+the default schedule's exact task counts (`recipe_stages`): the shared pre-training alone, then the
+longer of mt and st-follower + st-speaker (two processes), plus their quick evaluations.
+
+Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_train.py [--sizes 128,192,256] [--steps 12]
+       [--world toy] [--out benchmarks/results/train.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lana_explain.agent import LanaAgent
+from lana_explain.agent.train import TrainConfig, _build_model, _eval_subset, if_loss, ig_loss, quick_eval, recipe_stages
+from lana_explain.data.vocab import Vocabulary
+from lana_explain.world import load_world
+
+
+def _time_steps(model, vocab, world, eps, kind: str, steps: int, cfg: TrainConfig) -> float:
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
+    times = []
+    for step in range(steps + 2):
+        rng = np.random.default_rng([0, step, 0])
+        batch = [eps[i] for i in rng.choice(len(eps), size=cfg.batch_size, replace=False)]
+        t0 = time.perf_counter()
+        if kind == "ig":
+            loss, _ = ig_loss(model, vocab, world, batch, cfg.label_smoothing, cfg.prefix_share,
+                              np.random.default_rng([0, step, 2]))
+        else:
+            gen = torch.Generator().manual_seed(step)
+            loss, _ = if_loss(model, vocab, world, batch, kind == "if_tf", gen, cfg.max_actions, cfg.extra_actions)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        times.append(time.perf_counter() - t0)
+    return float(np.mean(times[2:]))       # the first two steps warm caches up
+
+
+def _counts(seed: int = 0) -> dict:
+    mt = TrainConfig(recipe="mt", seed=seed)
+    n0 = mt.stages[0].steps
+    pre = [mt.task_at(i) for i in range(n0)]
+    fine = [mt.task_at(i) for i in range(n0, mt.total_steps)]
+    return {"pretrain": {"ig": pre.count("describe"), "if_tf": pre.count("follow")},
+            "finetune": {"ig": fine.count("describe"), "if": fine.count("follow")},
+            "st-follower": recipe_stages("st-follower", seed=seed)[1].steps,
+            "st-speaker": recipe_stages("st-speaker", seed=seed)[1].steps}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", default="128,192,256", help="d_model values (d_ff = 4 d, 4 heads)")
+    ap.add_argument("--steps", type=int, default=12, help="timed steps per kind")
+    ap.add_argument("--world", default="toy")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    world = load_world(args.world)
+    if hasattr(world.features, "cache_all"):
+        world.features.cache_all()
+    eps = world.episodes("train")
+    vocab = Vocabulary.build(e.instruction for e in eps)
+    c = _counts()
+    out = {"world": world.name, "torch_threads": 1, "task_counts": c, "sizes": {}}
+    for d in (int(x) for x in args.sizes.split(",")):
+        cfg = TrainConfig(recipe="mt", model_overrides={"dropout": 0.0, "d_model": d, "d_ff": 4 * d})
+        torch.manual_seed(0)
+        model = _build_model(cfg, vocab, world.features.dim).train()
+        s = {k: _time_steps(model, vocab, world, eps, k, args.steps, cfg) for k in ("if_tf", "if_sf", "ig")}
+        model.eval()
+        agent = LanaAgent(model, vocab, recipe="mt")
+        evals = {}
+        for task in ("follow", "describe"):
+            t0 = time.perf_counter()
+            for split in ("val_seen", "val_unseen"):
+                quick_eval(agent, world, split, _eval_subset(world, split, cfg), (task,))
+            evals[task] = time.perf_counter() - t0
+        if_ = 0.5 * (s["if_tf"] + s["if_sf"])           # the fine-tuning's teacher-forcing share is 0.5
+        pre = c["pretrain"]["ig"] * s["ig"] + c["pretrain"]["if_tf"] * s["if_tf"] + evals["follow"] + evals["describe"]
+        mt = c["finetune"]["ig"] * s["ig"] + c["finetune"]["if"] * if_ + 5 * (evals["follow"] + evals["describe"])
+        st = c["st-follower"] * if_ + 4 * evals["follow"] + c["st-speaker"] * s["ig"] + 2 * evals["describe"]
+        n_params = sum(p.numel() for p in model.parameters())
+        out["sizes"][str(d)] = {"parameters": n_params, "s_per_step": {k: round(v, 3) for k, v in s.items()},
+                                "quick_eval_s": {k: round(v, 1) for k, v in evals.items()},
+                                "estimate_all_jobs2_min": round((pre + max(mt, st)) / 60, 1),
+                                "estimate_parts_min": {"pretrain": round(pre / 60, 1), "mt": round(mt / 60, 1),
+                                                       "st_follower_then_speaker": round(st / 60, 1)}}
+        print(json.dumps({d: out["sizes"][str(d)]}), flush=True)
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
