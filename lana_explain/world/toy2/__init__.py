@@ -1,0 +1,28 @@
+"""Toy houses v2 (`load_world("toy2")`): houses whose language and views need real skill.
+
+One generation package holds everything a toy world v2 is made of, in import order:
+
+    catalog.py   room types, furniture with colours / materials / sizes, surfaces, clutter
+    houses.py    floor plans (straight, L, two corridors; open plan; landings and stairs), viewpoints,
+                 navigation graph, regions                      (uses world.graph, world.scene)
+    views.py     36-view features without a room-type direction (uses world.panorama)
+    language.py  paths and instructions, every phrase true of the house, with step alignment
+                 (uses data.episodes)
+    world.py     the World with its splits                      (uses world.world, data.r4r)
+
+Layering: house generation and instruction generation sit together here, inside `world/`, and depend
+only downwards (world.graph / scene / panorama / features / world, data.episodes / r4r, errors).
+Nothing in `data/` imports this package, so the v1 cycle (world/toy.py -> data/toy_instructions.py ->
+world/toyhouse.py) has no counterpart in v2. To make v2 the default, point the "toy" entry of
+`world.TOY_KINDS` at `lambda seed: toy2_world(seed, kind="toy")`; world/toy.py, world/toyhouse.py and
+data/toy_instructions.py can then be deleted.
+"""
+from __future__ import annotations
+
+from .houses import House, ViewpointInfo, generate_house
+from .language import analyse_route, describe_route, make_episodes, sample_paths
+from .views import compute_view_features, concept_vectors
+from .world import toy2_house, toy2_world
+
+__all__ = ["House", "ViewpointInfo", "generate_house", "analyse_route", "describe_route", "make_episodes",
+           "sample_paths", "compute_view_features", "concept_vectors", "toy2_house", "toy2_world"]

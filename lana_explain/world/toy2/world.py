@@ -1,0 +1,167 @@
+"""The toy2 World: toy houses v2 and their instructions, with R2R-like and R4R-style splits.
+
+    train       `n_train` houses, `train_paths` paths per house, 3 instructions each
+    val_seen    the train houses, `val_seen_paths` new paths per house
+    val_unseen  `n_val_unseen` new houses, `eval_paths` paths per house
+    test        `n_test` new houses, `eval_paths` paths per house
+    r4r_*       R4R-style joined paths of each split (data/r4r.py)
+
+Everything follows from `seed` (house i's seed is SeedSequence([seed, i])); scans are
+"{kind}house000", ... (seed 0) or "{kind}s{seed}house000", ...; path ids
+`10_000_000 * (split number + 1) + 1000 * house + j`. Houses, episodes and features are built lazily;
+features are kept for at most `max_cached_houses` houses (None keeps all).
+"""
+from __future__ import annotations
+
+import weakref
+from collections import OrderedDict
+from typing import Callable, Iterator
+
+import numpy as np
+
+from ...data.episodes import Episode
+from ...data.r4r import build_r4r
+from ...errors import ConfigError, UnknownScanError
+from ..features import FeatureStore
+from ..world import World
+from .houses import House, generate_house
+from .language import make_episodes, sample_paths
+from .views import CONCEPT_SEED, DEFAULT_FEATURE_DIM, compute_view_features
+
+__all__ = ["toy2_world", "toy2_house", "SPLITS", "Toy2FeatureStore"]
+
+SPLITS = ("train", "val_seen", "val_unseen", "test")
+R4R_PATHS = 100
+
+
+class _Houses:
+    def __init__(self, kind: str, seed: int, n_train: int, n_val_unseen: int, n_test: int) -> None:
+        prefix = f"{kind}house" if seed == 0 else f"{kind}s{seed}house"
+        self.seed, self.source = seed, kind if seed == 0 else f"{kind}:{seed}"
+        self.scans = [f"{prefix}{i:03d}" for i in range(n_train + n_val_unseen + n_test)]
+        self.index = {s: i for i, s in enumerate(self.scans)}
+        self.split_scans = {"train": self.scans[:n_train], "val_seen": self.scans[:n_train],
+                            "val_unseen": self.scans[n_train:n_train + n_val_unseen],
+                            "test": self.scans[n_train + n_val_unseen:]}
+        self._houses: dict[str, House] = {}
+
+    def __call__(self, scan: str) -> House:
+        if scan not in self._houses:
+            if scan not in self.index:
+                raise UnknownScanError(f"world {self.source}: unknown toy scan {scan!r}")
+            seed = int(np.random.SeedSequence([self.seed, self.index[scan]]).generate_state(1)[0])
+            self._houses[scan] = generate_house(scan, seed, source=self.source)
+        return self._houses[scan]
+
+
+class Toy2FeatureStore(FeatureStore):
+    """View features of toy houses v2, computed per house on first request (LRU of houses)."""
+
+    def __init__(self, houses: _Houses, dim: int, concept_seed: int, max_cached_houses: int | None,
+                 source: str) -> None:
+        self.dim, self.concept_seed, self.source = int(dim), int(concept_seed), source
+        self.max_cached_houses = max_cached_houses
+        self._houses = houses
+        self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
+
+    def house_features(self, scan: str) -> dict[str, np.ndarray]:
+        feats = self._cache.get(scan)
+        if feats is None:
+            house = self._houses(scan)
+            arr = compute_view_features(house, dim=self.dim, concept_seed=self.concept_seed)
+            feats = self._cache[scan] = dict(zip(house.graph.viewpoints, arr))
+            while self.max_cached_houses is not None and len(self._cache) > max(1, self.max_cached_houses):
+                self._cache.popitem(last=False)
+        self._cache.move_to_end(scan)
+        return feats
+
+    def get(self, scan: str, viewpoint: str) -> np.ndarray:
+        try:
+            return self.house_features(scan)[viewpoint]
+        except KeyError:             # unknown scan or viewpoint
+            raise self._missing(scan, viewpoint) from None
+
+    def keys(self) -> Iterator[tuple[str, str]]:
+        for scan in self._houses.scans:
+            for vp in self._houses(scan).graph.viewpoints:
+                yield scan, vp
+
+    def __contains__(self, key) -> bool:
+        try:
+            scan, vp = key
+        except (TypeError, ValueError):
+            return False
+        return scan in self._houses.index and self._houses(scan).graph.has_viewpoint(vp)
+
+    def cache_all(self) -> "Toy2FeatureStore":
+        """Compute and keep every house's features."""
+        self.max_cached_houses = None
+        for s in self._houses.scans:
+            self.house_features(s)
+        return self
+
+
+_REGISTRY: "weakref.WeakKeyDictionary[World, _Houses]" = weakref.WeakKeyDictionary()
+
+
+def toy2_house(world: World, scan: str) -> House:
+    """The `House` (scene, graph, regions, viewpoint info, appearance) behind a scan of a toy2 world."""
+    houses = _REGISTRY.get(world)
+    if houses is None:
+        raise ConfigError(f"world {world.name} is not a toy2 world")
+    return houses(scan)
+
+
+def toy2_world(seed: int = 0, kind: str = "toy2", n_train: int = 60, n_val_unseen: int = 10, n_test: int = 10,
+               train_paths: int = 58, val_seen_paths: int = 6, eval_paths: int = 40, instructions_per_path: int = 3,
+               feature_dim: int = DEFAULT_FEATURE_DIM, concept_seed: int = CONCEPT_SEED,
+               max_cached_houses: int | None = 16) -> World:
+    """The toy-houses-v2 World named `kind` (seed 0) or f"{kind}:{seed}" (defaults as the v1 toy world:
+    60 + 10 + 10 houses, 3,480 train paths)."""
+    if int(seed) != seed or seed < 0:
+        raise ConfigError(f"{kind} world seed must be a non-negative integer, got {seed!r}")
+    for name, v in (("n_train", n_train), ("n_val_unseen", n_val_unseen), ("n_test", n_test)):
+        if v < 1:
+            raise ConfigError(f"{kind} world {name} must be at least 1, got {v}")
+    if train_paths + val_seen_paths > 999 or eval_paths > 999:
+        raise ConfigError(f"{kind} world: at most 999 paths per house and split")
+    seed = int(seed)
+    houses = _Houses(kind, seed, n_train, n_val_unseen, n_test)
+    name = houses.source
+    per_house: dict[str, dict[str, list[Episode]]] = {}
+    train_set, unseen_set = set(houses.split_scans["train"]), set(houses.split_scans["val_unseen"])
+
+    def house_episodes(scan: str) -> dict[str, list[Episode]]:
+        if scan not in per_house:
+            h, i = houses(scan), houses.index[scan]
+            rng = f"{kind}/{seed}/paths/{i}"
+            if scan in train_set:
+                paths = sample_paths(h, train_paths + val_seen_paths, rng)
+                parts = (("train", paths[:train_paths]), ("val_seen", paths[train_paths:]))
+            else:
+                parts = (("val_unseen" if scan in unseen_set else "test", sample_paths(h, eval_paths, rng)),)
+            per_house[scan] = {
+                split: make_episodes(h, ps, [10_000_000 * (SPLITS.index(split) + 1) + 1000 * i + j
+                                             for j in range(len(ps))], seed=f"{kind}/{seed}",
+                                     n_instructions=instructions_per_path)
+                for split, ps in parts}
+        return per_house[scan]
+
+    def split_loader(split: str) -> Callable[[], list[Episode]]:
+        return lambda: [e for scan in houses.split_scans[split] for e in house_episodes(scan).get(split, [])]
+
+    world_ref: list[World] = []
+
+    def r4r_loader(split: str) -> Callable[[], list[Episode]]:
+        return lambda: build_r4r(world_ref[0].episodes(split), world_ref[0].graph, max_paths=R4R_PATHS, seed=seed)
+
+    splits: dict[str, Callable[[], list[Episode]]] = {s: split_loader(s) for s in SPLITS}
+    splits.update({f"r4r_{s}": r4r_loader(s) for s in SPLITS})
+    world = World(name=name, scans=houses.scans, graph_loader=lambda scan: houses(scan).graph, splits=splits,
+                  features=Toy2FeatureStore(houses, feature_dim, concept_seed, max_cached_houses,
+                                            source=f"world {name} features"),
+                  region_loader=lambda scan: dict(houses(scan).regions),
+                  scene_loader=lambda scan: houses(scan).scene, split_scans=houses.split_scans)
+    _REGISTRY[world] = houses
+    world_ref.append(world)
+    return world
