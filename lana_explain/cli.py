@@ -13,8 +13,8 @@ __all__ = ["main", "build_parser"]
 
 def _world_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", default="toy",
-                   help="'toy' (embedded default), 'toy:SEED', or 'r2r:DIR' (a directory laid out like "
-                        "../shared/data/r2r)")
+                   help="'toy' (embedded default), 'toy:SEED', 'toy2' / 'toy2:SEED' (toy houses v2), or "
+                        "'r2r:DIR' (a directory laid out like ../shared/data/r2r)")
     p.add_argument("--features", default=None, help="HDF5 view-feature file for an r2r world")
 
 
