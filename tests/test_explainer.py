@@ -1,0 +1,204 @@
+"""The Explainer on the shipped agents and the toy houses: steps, reports, attention views, Captum
+attributions (completeness, a hand-computed occlusion), the JSON round trip, speakers, the guard."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from lana_explain.agent import load_agent
+from lana_explain.errors import ConfigError, DataError
+from lana_explain.explain import Explainer, ExplainedEpisode, list_methods, register_method
+from lana_explain.explain.attention import attention_rollout
+from lana_explain.explain.context import candidate_token, step_context
+from lana_explain.explain.reports import STOP_WORDS, report_checks, room_lexicon, segment_starts, world_lexicon
+from lana_explain.world import load_world
+
+
+@pytest.fixture(scope="module")
+def world():
+    return load_world("toy")
+
+
+@pytest.fixture(scope="module")
+def mt():
+    return load_agent("mt")
+
+
+@pytest.fixture(scope="module")
+def explained(world, mt):
+    ex = Explainer(mt, world, attributions=("integrated_gradients",), subjects=("words", "views"), n_steps=64)
+    return ex, world.episodes("val_unseen")[3], ex.run(world.episodes("val_unseen")[3])
+
+
+def test_every_step_has_a_decision_a_report_and_labelled_views(explained):
+    _, episode, ep = explained
+    assert ep.steps and ep.path[0] == episode.path[0] and len(ep.trajectory) == len(ep.steps) + (0 if ep.stopped else 1)
+    n_words = len(ep.episode.words)
+    for t, s in enumerate(ep.steps):
+        assert s.t == t and s.viewpoint == ep.path[t]
+        assert sum(c.prob for c in s.candidates) + s.stop_prob == pytest.approx(1.0, abs=1e-5)
+        p = sorted(s.probs, reverse=True)
+        assert s.margin == pytest.approx(p[0] - p[1], abs=1e-6)
+        assert s.report is not None and s.report.words and s.report.text
+        assert s.report.route_attention.shape == (len(s.report.words), t + 1)
+        assert np.allclose(s.report.route_attention.sum(1), 1.0, atol=1e-4)
+        k = 36 + len(s.candidates)
+        ins = s.attention["instruction"]
+        assert ins.array.shape[2:] == (k + 1, n_words) and ins.labels["word"] == ep.episode.words
+        assert ins.labels["token"][-1] == "STOP" and len(ins.labels["token"]) == k + 1
+        seq = s.attention["route_decoder_self"]
+        assert seq.array.shape[2:] == (t + k + 1, t + k + 1) and seq.labels["query"][:t] == [f"r_{j + 1}" for j in range(t)]
+        assert np.allclose(seq.array.sum(-1), 1.0, atol=1e-4)
+        views = s.attention["views"]
+        assert views.array.shape[-1] == k and np.allclose(views.array.sum(-1), 1.0, atol=1e-4)
+        roll = attention_rollout(s.attention["route_encoder_self"])
+        assert roll.shape == (t + k + 1, t + k + 1) and np.allclose(roll.sum(-1), 1.0, atol=1e-4)
+    assert ep.steps[-1].stopped == ep.stopped and ep.final_report is ep.steps[-1].report
+    assert ep.final_report.mode == "final"
+
+
+def test_replayed_context_reproduces_the_rollout(explained, world, mt):
+    _, episode, ep = explained
+    for s in ep.steps:
+        ctx = step_context(mt.model, mt.vocab, world, episode, ep.trajectory, s.t)
+        with torch.no_grad():
+            logits = ctx.logits(mt.model)[0]
+        sel = torch.cat([logits[36:36 + len(s.candidates)], logits[-1:]])
+        assert np.allclose(torch.softmax(sel, -1).numpy(), s.probs, atol=1e-5)
+
+
+def test_integrated_gradients_is_complete(explained):
+    _, _, ep = explained
+    for s in ep.steps:
+        for subject in ("words", "views"):
+            a = s.attributions[f"integrated_gradients:{subject}"]
+            gap = a.target_value - a.baseline_value
+            assert a.scores.sum() - gap == pytest.approx(a.delta, abs=1e-3)      # Captum's delta is that gap
+            assert abs(a.delta) <= 0.05 * abs(gap) + 0.02                        # and it is small at 64 points
+            assert len(a.scores) == len(a.labels) == (len(ep.episode.words) if subject == "words" else 36)
+
+
+def test_word_occlusion_is_the_drop_when_the_word_becomes_pad(explained, world, mt):
+    ex, episode, ep = explained
+    s = ep.steps[1]
+    a = ex.attribute(ep, 1, "occlusion", "words")
+    ctx = step_context(mt.model, mt.vocab, world, episode, ep.trajectory, 1)
+    tok = candidate_token(ctx, s.chosen)
+    i = int(np.argmax(np.abs(a.scores)))
+    with torch.no_grad():
+        full = float(ctx.logits(mt.model)[0, tok])
+        ctx.tokens[0, i] = mt.model.config.pad_id
+        dropped = float(ctx.logits(mt.model)[0, tok])
+    assert a.scores[i] == pytest.approx(full - dropped, rel=1e-4, abs=1e-4)
+    fa = ex.attribute(ep, 1, "feature_ablation", "words")
+    assert np.allclose(fa.scores, a.scores, atol=1e-4)        # one word per feature: the same perturbation
+
+
+def test_other_targets_route_attributions_and_the_registry(explained):
+    ex, _, ep = explained
+    s = ep.steps[0]
+    a = ex.attribute(ep, 0, "integrated_gradients", "words", target="STOP")
+    assert a.target_label == "STOP" and a.target == 36 + len(s.candidates)
+    r = ex.attribute(ep, 0, "integrated_gradients", "route", word=0)
+    assert r.subject == "route" and len(r.scores) == 1 and r.target_label == s.report.words[0]
+    assert r.scores.sum() - (r.target_value - r.baseline_value) == pytest.approx(r.delta, abs=1e-3)
+    assert {"integrated_gradients", "saliency", "input_x_gradient", "occlusion", "feature_ablation"} <= set(list_methods())
+    from captum.attr import InputXGradient
+
+    register_method("ixg_again", InputXGradient, "gradient", layer_class=None)
+    try:
+        again = ex.attribute(ep, 0, "ixg_again", "views", store=False)
+        ixg = ex.attribute(ep, 0, "input_x_gradient", "views", store=False)
+        assert np.allclose(again.scores, ixg.scores, atol=1e-5)
+    finally:
+        from lana_explain.explain.attribution import _METHODS
+
+        _METHODS.pop("ixg_again")
+    with pytest.raises(ConfigError, match="unknown attribution method 'nope'"):
+        ex.attribute(ep, 0, "nope")
+    with pytest.raises(DataError, match="not a candidate"):
+        ex.attribute(ep, 0, target="v999")
+
+
+def test_json_round_trip_is_lossless(explained, tmp_path):
+    _, _, ep = explained
+    for arrays in ("inline", "npz"):
+        path = ep.save(tmp_path / f"ep_{arrays}.json", arrays=arrays)
+        back = ExplainedEpisode.load(path)
+        assert json.dumps(back.to_dict(), sort_keys=True) == json.dumps(ep.to_dict(), sort_keys=True)
+    a = ep.steps[0].attributions["integrated_gradients:words"].scores
+    b = ExplainedEpisode.from_json(ep.to_json()).steps[0].attributions["integrated_gradients:words"].scores
+    assert a.dtype == b.dtype == np.float32 and np.array_equal(a, b)
+    d = ep.to_dict()
+    d["schema_version"] = 99
+    with pytest.raises(DataError, match="schema_version 99 is not supported"):
+        ExplainedEpisode.from_dict(d)
+    d = ep.to_dict()
+    del d["steps"][0]["chosen"]
+    with pytest.raises(DataError, match="StepRecord"):
+        ExplainedEpisode.from_dict(d, source="x.json")
+
+
+def test_the_same_seed_gives_the_same_json(world, mt):
+    e = world.episodes("val_unseen")[5]
+    a = Explainer(mt, world, attention=False).run(e).to_json()
+    b = Explainer(mt, world, attention=False).run(e).to_json()
+    assert a == b
+
+
+def test_batched_run_equals_one_at_a_time(world, mt):
+    eps = world.episodes("val_unseen")[:4]
+    ex = Explainer(mt, world, attention=False)
+    batch = ex.run_batch(eps, batch_size=4)
+    for e, b in zip(eps, batch):
+        one = ex.run(e)
+        assert one.path == b.path
+        assert [s.report.words for s in one.steps] == [s.report.words for s in b.steps]
+
+
+def test_st_speaker_describes_the_route_st_follower_walked(world):
+    follower, speaker = load_agent("st-follower"), load_agent("st-speaker")
+    with pytest.raises(ConfigError, match="does not describe routes"):
+        Explainer(follower, world)
+    ep = Explainer(follower, world, speaker=speaker).run(world.episodes("val_unseen")[0])
+    assert all(s.report.words and s.report.speaker == "LANA_st-speaker" for s in ep.steps)
+    with pytest.raises(ConfigError, match="does not follow"):
+        Explainer(speaker, world)
+
+
+def test_segment_reports_restart_at_boundaries(world, mt):
+    assert segment_starts(["a", "a", "a", "a", "a", "a"], 5, 2) == [0, 0, 2, 2, 4]
+    assert segment_starts(["a", "b", "b", "b", "c"], 4, None) == [0, 1, 1, 1]
+    ep = Explainer(mt, world, report_mode="segment", segment_every=2, attention=False).run(world.episodes("val_unseen")[3])
+    regions = [ep.episode.regions.get(v) for v in ep.path]
+    starts = segment_starts(regions, len(ep.steps), 2)
+    for s, first in zip(ep.steps, starts):
+        assert s.report.steps == [first, s.t] and s.report.route_attention.shape[1] == s.t - first + 1
+
+
+def test_report_checks_and_the_guard(world, mt):
+    lex = room_lexicon(["bedroom", "living room", "hallway"])
+    c = report_checks("walk out of the living room and stop in the hall".split(), ["living room"], lex)
+    assert c.claims_stop and c.unvisited_rooms == ("hallway",) and c.rooms_named == ("living room", "hallway")
+    ex = Explainer(mt, world, attention=False, report_guard=True, max_report_words=30)
+    for e in world.episodes("val_unseen")[:3]:
+        ep = ex.run(e)
+        lexicon = world_lexicon(world, [e.scan])
+        for s in ep.steps[:-1]:
+            visited = [ep.episode.regions.get(v) for v in ep.path[: s.t + 2]]
+            chk = report_checks(s.report.words, visited, lexicon)
+            assert s.report.guarded and not chk.claims_stop and not chk.unvisited_rooms
+            assert not set(s.report.words) & STOP_WORDS
+
+
+def test_bad_arguments_are_named(world, mt):
+    with pytest.raises(ConfigError, match="report_mode"):
+        Explainer(mt, world, report_mode="poem")
+    with pytest.raises(ConfigError, match="agent must be a LanaAgent"):
+        Explainer("mt", world)
+    ep = Explainer(mt, world, attention=False).run(world.episodes("val_unseen")[0])
+    with pytest.raises(DataError, match="no step 99"):
+        Explainer(mt, world).attribute(ep, 99)
