@@ -1,7 +1,9 @@
 """The README's results table, in the layout of the paper's Tables 1-5: LANA_st vs LANA_mt.
 
-LANA_st is the pair of single-task agents: st-follower for navigation, st-speaker for generation.
-Every number is measured by running the agents (greedy decoding) when the table is built.
+LANA_st is the pair of single-task agents: st-follower for navigation, st-speaker for generation
+(recipe `all` fine-tunes both from the shared joint pre-training, as the paper's §4). Optional ablation
+rows (e.g. the scratch-* agents, one task from a fresh model) follow them. Every number is measured by
+running the agents (greedy decoding) when the table is built.
 """
 from __future__ import annotations
 
@@ -42,10 +44,16 @@ def paper_preset_parameters(vocab_size: int = 3000, view_dim: int = 768) -> dict
 
 
 def results_tables(mt: LanaAgent, st_follower: LanaAgent, st_speaker: LanaAgent, world: World,
-                   r4r_split: str = "r4r_val_unseen", progress: bool = False) -> dict:
-    """Run every evaluation of the table; returns plain numbers (fractions, metres, counts)."""
-    rows: dict = {"LANA_st": {}, "LANA_mt": {}}
-    for name, follower, speaker in (("LANA_st", st_follower, st_speaker), ("LANA_mt", mt, mt)):
+                   r4r_split: str = "r4r_val_unseen", progress: bool = False,
+                   ablations: dict[str, tuple[LanaAgent, LanaAgent]] | None = None) -> dict:
+    """Run every evaluation of the table; returns plain numbers (fractions, metres, counts).
+
+    `ablations`: more rows, {row name: (follower, speaker)}, after LANA_st and LANA_mt.
+    """
+    pairs = [("LANA_st", st_follower, st_speaker), ("LANA_mt", mt, mt)]
+    pairs += [(name, f, s) for name, (f, s) in (ablations or {}).items()]
+    rows: dict = {name: {} for name, _, _ in pairs}
+    for name, follower, speaker in pairs:
         for split in ("val_seen", "val_unseen"):
             rows[name][split] = evaluate_agent(follower, world, split, task="follow", progress=progress)
         rows[name]["r4r"] = evaluate_agent(follower, world, r4r_split, task="follow", progress=progress)
@@ -73,7 +81,7 @@ def format_tables(t: dict) -> str:
              f"{eps['val_unseen']} instructions. SR, SPL, OR, nDTW in %, TL and NE in metres.", "",
              "| agent | val_seen SR | SPL | OR | TL | NE | nDTW | val_unseen SR | SPL | OR | TL | NE | nDTW |",
              "| --- |" + " ---: |" * 12]
-    for name in ("LANA_st", "LANA_mt"):
+    for name in r:
         cells = []
         for s in ("val_seen", "val_unseen"):
             x = r[name][s]
@@ -83,14 +91,14 @@ def format_tables(t: dict) -> str:
     r4r_n = [k for k in eps if k.startswith("r4r_")][0]
     lines += ["", f"R4R-style ({r4r_n}, {eps[r4r_n]} instructions): CLS, nDTW, SDTW, SR in %, TL in metres.", "",
               "| agent | CLS | nDTW | SDTW | SR | TL |", "| --- |" + " ---: |" * 5]
-    for name in ("LANA_st", "LANA_mt"):
+    for name in r:
         x = r[name]["r4r"]
         lines.append(f"| {name} | {_pct(x['cls'])} | {_pct(x['ndtw'])} | {_pct(x['sdtw'])} | "
                      f"{_pct(x['success_rate'])} | {_m(x['trajectory_length'])} |")
     lines += ["", "Instruction generation (one description per path, greedy, against its 3 references; "
               "coco-caption scores in %; SPICE needs Stanford CoreNLP jars, n/a when absent).", "",
               "| agent | split | BLEU-1 | BLEU-4 | CIDEr | METEOR | ROUGE-L | SPICE |", "| --- | --- |" + " ---: |" * 6]
-    for name in ("LANA_st", "LANA_mt"):
+    for name in r:
         for s in ("val_seen", "val_unseen"):
             x = r[name]["generation"][s]
             lines.append(f"| {name} | {s} | {_pct(x['bleu_1'])} | {_pct(x['bleu_4'])} | {_pct(x['cider'])} | "
