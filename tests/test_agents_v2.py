@@ -14,12 +14,10 @@ from lana_explain.agent.train import ig_examples, ig_loss, prefix_reference
 from lana_explain.data.episodes import Episode, SubInstruction
 from lana_explain.data.vocab import Vocabulary
 from lana_explain.errors import RolloutError
-from lana_explain.model.lana import LanaConfig, LanaModel
-from lana_explain.world import InMemoryFeatureStore, NavGraph, World
+from lana_explain.world import World
+from test_agent import _model
+from test_agent import world as grid_world  # noqa: F401  (the fixture)
 
-# a 4 x 3 grid, 2 m apart: v0..v3 along +x at y=0, v4..v7 at y=2, v8..v11 at y=4
-POS = {f"v{i}": (2.0 * (i % 4), 2.0 * (i // 4), 1.5) for i in range(12)}
-EDGES = [(f"v{i}", f"v{i + 1}") for i in range(11) if i % 4 != 3] + [(f"v{i}", f"v{i + 4}") for i in range(8)]
 SUBS = [SubInstruction("Walk right.", 0, 1), SubInstruction("Go on and turn left.", 1, 3),
         SubInstruction("Walk up and stop.", 3, 4)]
 ALIGNED = Episode("1_0", 1, "grid", ["v0", "v1", "v2", "v6", "v10"], math.pi / 2,
@@ -28,23 +26,14 @@ PLAIN = Episode("2_0", 2, "grid", ["v5", "v9"], 0.0, "go up and stop")
 
 
 @pytest.fixture(scope="module")
-def world():
-    rng = np.random.default_rng(0)
-    g = NavGraph("grid", POS, EDGES)
-    fs = InMemoryFeatureStore(dim=16)
-    for v in POS:
-        fs.set("grid", v, rng.standard_normal((36, 16)).astype(np.float32))
-    return World("grid", ["grid"], lambda s: g, {"val": lambda: [ALIGNED, PLAIN]}, features=fs)
+def world(grid_world):
+    """test_agent's 4 x 3 grid (2 m apart, random features) with an aligned and a plain episode."""
+    return World("grid", ["grid"], grid_world.graph, {"val": lambda: [ALIGNED, PLAIN]}, features=grid_world.features)
 
 
 @pytest.fixture(scope="module")
 def vocab(world):
     return Vocabulary.build(e.instruction for e in world.episodes("val"))
-
-
-def _model(vocab, seed=0):
-    torch.manual_seed(seed)
-    return LanaModel(LanaConfig.tiny(len(vocab), view_dim=16)).eval()
 
 
 def test_prefix_reference_covers_completed_sub_instructions_only():
