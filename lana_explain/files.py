@@ -11,8 +11,18 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-__all__ = ["atomic_file", "atomic_dir", "atomic_write_json", "apply_umask", "read_json", "read_text", "umask",
+__all__ = ["as_path", "atomic_file", "atomic_dir", "atomic_write_json", "apply_umask", "read_json", "read_text", "umask",
            "gc_paused"]
+
+
+def as_path(path: object, what: str, error: type[Exception]) -> Path:
+    """`path` as a Path, or `error` naming `what` when it is not a str or os.PathLike (e.g. None, 3, bytes)."""
+    if isinstance(path, (str, os.PathLike)) and not isinstance(path, bytes):
+        try:
+            return Path(path)
+        except TypeError:  # an os.PathLike whose __fspath__ returns bytes
+            pass
+    raise error(f"{what}: expected a file path (str or os.PathLike), got {type(path).__name__} {path!r:.60}")
 
 
 def umask() -> int:
@@ -97,7 +107,7 @@ def gc_paused() -> Iterator[None]:
 
 def read_text(path: str | os.PathLike, what: str, error: type[Exception]) -> str:
     """A UTF-8 text file's contents; a missing or unreadable file or non-UTF-8 text raises `error`."""
-    path = Path(path)
+    path = as_path(path, what, error)
     if not path.is_file():
         raise error(f"{path}: {what} not found")
     try:
@@ -111,7 +121,7 @@ def read_text(path: str | os.PathLike, what: str, error: type[Exception]) -> str
 def read_json(path: str | os.PathLike, what: str, error: type[Exception]) -> Any:
     """Parse a JSON file; a missing file, malformed JSON, non-UTF-8 text or nesting too deep for the
     parser raises `error` naming the file."""
-    path = Path(path)
+    path = as_path(path, what, error)
     text = read_text(path, what, error)
     try:
         return json.loads(text)

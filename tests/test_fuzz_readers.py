@@ -348,6 +348,34 @@ def test_checkpoint(tally, work, checkpoint, data):
     tally.run("checkpoint", kind, lambda: load_checkpoint(path, require_metadata=("train_config",)))
 
 
+# ------------------------------------------------------------------------------------ wrong types
+WRONG = JSON | st.binary(max_size=8) | st.builds(object) | st.just(Path)
+
+
+def _api() -> dict:
+    from lana_explain.model import read_config
+
+    return {
+        "load_r2r_annotations": load_r2r_annotations, "load_connectivity": load_connectivity,
+        "load_regions": load_regions, "load_scene": load_scene, "load_results_file": load_results_file,
+        "Vocabulary.load": Vocabulary.load, "Vocabulary.from_dict": Vocabulary.from_dict,
+        "HDF5FeatureStore": HDF5FeatureStore, "load_checkpoint": load_checkpoint, "read_config": read_config,
+        "checkpoint_digest": checkpoint_digest, "r2r_world": r2r_world, "tokenize": tokenize,
+        "score_results(results)": lambda v: score_results(v, _EPISODES, {}),
+        "score_results(episodes)": lambda v: score_results(_results(), v, {}),
+        "score_results(graphs)": lambda v: score_results(_results(), _EPISODES, v, allow_missing=True),
+        "NavGraph(positions)": lambda v: NavGraph("s", v, []),
+        "NavGraph(edges)": lambda v: NavGraph("s", {"a": (0, 0, 0)}, v),
+    }
+
+
+@pytest.mark.parametrize("name", sorted(_api()))
+@settings(FAST, max_examples=30)
+@given(value=WRONG)
+def test_public_readers_given_wrong_types(tally, name, value):
+    tally.run("wrong_types", name, lambda: _api()[name](value))
+
+
 # ------------------------------------------------------------------------------------ tokenizer
 VOCAB = Vocabulary(["walk", "left", "right", "stop", "café"])
 

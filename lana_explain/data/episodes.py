@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from ..files import atomic_write_json, gc_paused, read_json
+from ..files import as_path, atomic_write_json, gc_paused, read_json
 from ..errors import DataError
 
 __all__ = ["SubInstruction", "Episode", "load_r2r_annotations", "episodes_to_r2r", "write_r2r_annotations"]
@@ -113,7 +113,7 @@ def load_r2r_annotations(path: str | os.PathLike) -> list[Episode]:
     """
     from ..schema import ANNOTATIONS, entry_label, validate
 
-    path = Path(path)
+    path = as_path(path, "annotation file", DataError)
     with gc_paused():
         data = read_json(path, "annotation file", DataError)
         if not isinstance(data, list):

@@ -15,11 +15,10 @@ from __future__ import annotations
 import math
 import os
 from numbers import Real
-from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence, Union
 
 from ..data.episodes import Episode
-from ..files import gc_paused, read_json
+from ..files import as_path, gc_paused, read_json
 from ..errors import DataError, LanaExplainError
 from .navigation import NavScores, aggregate_navigation, navigation_metrics
 
@@ -81,7 +80,7 @@ def parse_results(results: Iterable[Any], source: str = "results") -> list[tuple
 
 def load_results_file(path: str | os.PathLike) -> list[dict]:
     """Read and validate an R2R results JSON file; returns its entries (instr_id as a string)."""
-    path = Path(path)
+    path = as_path(path, "results file", DataError)
     with gc_paused():
         data = read_json(path, "results file", DataError)
         parse_results(data, str(path))
@@ -95,7 +94,8 @@ def _graph_getter(graph_for_scan: GraphSource) -> Callable[[str], Any]:
         return graph_for_scan.__getitem__
     if callable(graph_for_scan):
         return graph_for_scan
-    raise TypeError("graph_for_scan must be a callable scan -> NavGraph or a mapping scan -> NavGraph")
+    raise DataError(f"graph_for_scan must be a callable scan -> NavGraph or a mapping scan -> NavGraph, "
+                    f"got a {type(graph_for_scan).__name__}")
 
 
 def _check_trajectory(iid: str, traj: list[str], ep: Episode, graph: Any) -> None:
@@ -138,7 +138,11 @@ def score_results(
     parsed = parse_results(results, source)
     by_id: dict[str, Episode] = {}
     dup_eps = []
+    if isinstance(episodes, (str, bytes, Mapping)) or not isinstance(episodes, Iterable):
+        raise DataError(f"episodes must be a list of Episode objects, got a {type(episodes).__name__}")
     for ep in episodes:
+        if not isinstance(ep, Episode):
+            raise DataError(f"episodes must be Episode objects, got a {type(ep).__name__}")
         if ep.instr_id in by_id:
             dup_eps.append(ep.instr_id)
         by_id[ep.instr_id] = ep
@@ -171,9 +175,13 @@ def score_results(
         if ep.scan not in graphs:
             try:
                 graphs[ep.scan] = get_graph(ep.scan)
-            except (LanaExplainError, KeyError) as exc:
-                detail = f": {exc}" if isinstance(exc, LanaExplainError) else ""
+            except Exception as exc:  # the caller's lookup: whatever it raises, name the scan
+                detail = f": {exc}" if isinstance(exc, LanaExplainError) else \
+                    ("" if isinstance(exc, KeyError) else f" ({type(exc).__name__}: {exc})")
                 raise DataError(f"instr_id {iid}: no navigation graph for scan {ep.scan}{detail}") from exc
+            if not all(callable(getattr(graphs[ep.scan], m, None)) for m in ("has_viewpoint", "has_edge", "distance")):
+                raise DataError(f"instr_id {iid}: the graph given for scan {ep.scan} is a "
+                                f"{type(graphs[ep.scan]).__name__}, not a NavGraph")
         graph = graphs[ep.scan]
         _check_trajectory(iid, traj, ep, graph)
         for k, vp in enumerate(ep.path):

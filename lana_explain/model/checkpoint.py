@@ -22,7 +22,7 @@ from typing import Any, Mapping, Optional, Sequence
 import torch
 
 from ..errors import CheckpointError, ConfigError, DataError
-from ..files import apply_umask, atomic_dir, read_json
+from ..files import apply_umask, as_path, atomic_dir, read_json
 from ..schema import METADATA, validate
 from ..data.vocab import Vocabulary
 from .lana import LanaConfig, LanaModel
@@ -69,7 +69,7 @@ def save_checkpoint(path: str | os.PathLike, model: LanaModel, vocab: Vocabulary
     """
     from safetensors.torch import save_file
 
-    path = Path(path)
+    path = as_path(path, "checkpoint directory", CheckpointError)
     if not isinstance(model, LanaModel):
         raise CheckpointError(f"{path}: expected a LanaModel, got {type(model).__name__}")
     config = model.config
@@ -115,7 +115,7 @@ def _read_json(path: Path) -> Any:
 
 def read_config(path: str | os.PathLike) -> LanaConfig:
     """The LanaConfig of the checkpoint directory ``path`` (without loading weights)."""
-    path = Path(path)
+    path = as_path(path, "checkpoint directory", CheckpointError)
     if not path.is_dir():
         raise CheckpointError(f"{path}: checkpoint directory not found")
     file = path / CONFIG_FILE
@@ -127,7 +127,7 @@ def read_config(path: str | os.PathLike) -> LanaConfig:
 
 def checkpoint_digest(path: str | os.PathLike) -> str:
     """sha256 (hex) of the checkpoint's model.safetensors: identifies the weights."""
-    file = Path(path) / WEIGHTS_FILE
+    file = as_path(path, "checkpoint directory", CheckpointError) / WEIGHTS_FILE
     if not file.is_file():
         raise CheckpointError(f"{file}: missing file {WEIGHTS_FILE}")
     return _sha256(file)
@@ -149,7 +149,7 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
-    path = Path(path)
+    path = as_path(path, "checkpoint directory", CheckpointError)
     if not path.is_dir():
         raise CheckpointError(f"{path}: checkpoint directory not found")
     for name in _FILES:

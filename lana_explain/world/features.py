@@ -13,7 +13,7 @@ from typing import Iterable, Iterator, Mapping
 
 import numpy as np
 
-from ..files import atomic_file
+from ..files import as_path, atomic_file
 from ..errors import FeatureError
 from .panorama import N_VIEWS
 
@@ -123,7 +123,7 @@ class HDF5FeatureStore(FeatureStore):
     def __init__(self, path: str | os.PathLike, cache: bool = True) -> None:
         import h5py
 
-        self.path = Path(path)
+        self.path = as_path(path, "feature file", FeatureError)
         self.source = str(self.path)
         if not self.path.is_file():
             raise FeatureError(f"{self.path}: feature file not found")
@@ -196,7 +196,7 @@ def write_hdf5_features(path: str | os.PathLike,
     """Write (scan, viewpoint, (36, D) array) items to `path` atomically (temp file, then rename)."""
     import h5py
 
-    path = Path(path)
+    path = as_path(path, "feature file", FeatureError)
     if isinstance(items, FeatureStore):
         store = items
         items = ((s, v, store.get(s, v)) for s, v in store.keys())

@@ -34,6 +34,12 @@ class NavGraph:
     ) -> None:
         self.scan = scan
         self.source = source or scan
+        if not isinstance(positions, Mapping):
+            raise WorldError(f"{self.source}: scan {scan}: positions must be a mapping viewpoint -> (x, y, z), "
+                             f"got a {type(positions).__name__}")
+        if isinstance(edges, (str, bytes, Mapping)) or not isinstance(edges, Iterable):
+            raise WorldError(f"{self.source}: scan {scan}: edges must be a list of (u, v) pairs, "
+                             f"got a {type(edges).__name__}")
         self._ids: list[str] = list(positions)
         self._index: dict[str, int] = {vp: i for i, vp in enumerate(self._ids)}
         if len(self._index) != len(self._ids):

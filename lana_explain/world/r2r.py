@@ -20,7 +20,7 @@ import re
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from ..files import atomic_dir, atomic_write_json, read_json, read_text
+from ..files import as_path, atomic_dir, atomic_write_json, read_json, read_text
 from ..data.episodes import episodes_to_r2r, load_r2r_annotations
 from ..errors import WorldError
 from ..schema import SCAN_ID_PATTERN
@@ -48,7 +48,7 @@ def load_connectivity(path: str | os.PathLike, scan: str | None = None) -> NavGr
     """
     from ..schema import CONNECTIVITY, validate
 
-    path = Path(path)
+    path = as_path(path, "connectivity file", WorldError)
     scan = scan or path.name.replace("_connectivity.json", "")
     data = _read_json(path, f"connectivity file of scan {scan}")
     if not isinstance(data, list) or not data:
@@ -93,7 +93,7 @@ def load_regions(path: str | os.PathLike, scan: str | None = None) -> dict[str, 
     """Read `{scan}_regions.json`: an object {viewpoint id: room label}."""
     from ..schema import REGIONS, validate
 
-    path = Path(path)
+    path = as_path(path, "regions file", WorldError)
     scan = scan or path.name.replace("_regions.json", "")
     data = _read_json(path, f"regions of scan {scan}")
     if not isinstance(data, dict):
@@ -119,7 +119,7 @@ def write_connectivity(path: str | os.PathLike, graph: NavGraph) -> Path:
 
 def load_scene(path: str | os.PathLike, scan: str | None = None) -> Scene:
     """Read `{scan}_scene.json` (rooms, doors, objects; see `Scene.to_dict`)."""
-    path = Path(path)
+    path = as_path(path, "scene file", WorldError)
     scan = scan or path.name.replace("_scene.json", "")
     data = _read_json(path, f"scene of scan {scan}")
     if not isinstance(data, dict):
@@ -171,7 +171,7 @@ def r2r_world(root: str | os.PathLike, features: str | os.PathLike | FeatureStor
     """
     from ..data.r4r import build_r4r
 
-    root = Path(root)
+    root = as_path(root, "R2R directory", WorldError)
     if not root.is_dir():
         raise WorldError(f"{root}: R2R directory not found")
     scans = _scan_list(root)
@@ -228,7 +228,7 @@ def export_world(world: World, out_dir: str | os.PathLike, splits: Sequence[str]
 
     Written to a temporary sibling directory and renamed at the end: nothing half-written.
     """
-    out = Path(out_dir)
+    out = as_path(out_dir, "export directory", WorldError)
     if out.exists() and any(out.iterdir()):
         raise WorldError(f"{out}: export directory exists and is not empty")
     splits = [s for s in (splits or world.splits) if not s.startswith(R4R_PREFIX)]
