@@ -102,8 +102,10 @@ def compute_view_features(house: House, dim: int = DEFAULT_FEATURE_DIM, concept_
         if d.kind != "stairs":
             portals[d.rooms[0]].append((d, d.rooms[1]))
             portals[d.rooms[1]].append((d, d.rooms[0]))
-    occluded = rng.random((len(vps), n_obj)) < occlusion
-    occ = np.where(occluded, rng.uniform(0.1, 0.6, (len(vps), n_obj)), 1.0)
+    occ = np.ones((len(vps), n_obj))
+    for j, o in enumerate(objs):          # drawn per object, so removing one object changes only its views
+        orng = np.random.default_rng([int(house.seed), int(concept_seed), 8, int(o.id[1:])])
+        occ[:, j] = np.where(orng.random(len(vps)) < occlusion, orng.uniform(0.1, 0.6, len(vps)), 1.0)
 
     def see(i: int, p: np.ndarray, idx: np.ndarray, gain: float, lo: float | None = None, hi: float | None = None):
         if idx.size == 0:
