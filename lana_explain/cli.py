@@ -68,17 +68,24 @@ def _find_episode(world, instr_id: str, split: str | None, scan: str | None = No
 
 
 def cmd_demo(args) -> int:
-    """A toy episode, then LANA_mt following it step by step, describing its route so far at each step."""
+    """The main job: LANA_mt explains one toy episode step by step (actions, reports, attributions, tags)."""
     import math
 
     from .agent import load_agent
+    from .explain import Explainer
     from .viz.topdown import draw_topdown
     from .world import load_world
 
     world = load_world(args.world)
-    ep = world.episodes(args.split)[args.index]
+    eps = world.episodes(args.split)
+    if not 0 <= args.index < len(eps):
+        raise ConfigError(f"--index {args.index} is outside split {args.split} (0..{len(eps) - 1})")
+    ep = eps[args.index]
     regions = world.regions(ep.scan) or {}
     graph = world.graph(ep.scan)
+    out_dir = Path(args.out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"{out_dir}: --out must be a directory, and this is a file")
     print(f"world {world.name} · split {args.split} · episode {ep.instr_id} · scan {ep.scan}")
     print(f"instruction: {ep.instruction}")
     print(f"reference path ({len(ep.path)} viewpoints, {graph.path_length(ep.path):.2f} m): "
@@ -86,29 +93,39 @@ def cmd_demo(args) -> int:
     for sub in ep.sub_instructions or []:
         print(f"  steps {sub.start}-{sub.end}: {sub.text}")
     agent = load_agent(args.agent)
-    print(f"\n{agent.name} follows it (checkpoint {agent.digest[:12]}):")
-    rollout = agent.start(world, [ep])
-    while not rollout.finished:
-        rollout.step()
-        s = rollout.steps[0][-1]
-        where = f"{s.viewpoint} ({regions.get(s.viewpoint, '?')})"
-        if s.chosen_viewpoint is None:
+    explainer = Explainer(agent, world, attributions=("integrated_gradients",))
+    print(f"\n{agent.name} follows it (checkpoint {agent.digest[:12]}), explaining every step:")
+    run = explainer.start(ep)
+    while not run.finished:
+        s = run.step()
+        where = f"{s.viewpoint} ({s.region or '?'})"
+        if s.stopped:
             act = f"STOP (p = {s.stop_prob:.2f})"
         else:
-            rel = math.degrees(world.panorama(ep.scan, s.viewpoint, s.heading).candidate(s.chosen_viewpoint).rel_heading)
-            act = (f"→ {s.chosen_viewpoint} ({regions.get(s.chosen_viewpoint, '?')}, {rel:+.0f}°, "
-                   f"p = {s.probs[s.chosen]:.2f}; STOP p = {s.stop_prob:.2f})")
-        print(f"  step {s.t}: at {where} {act}; entropy {s.entropy:.2f} nats")
-        report = agent.describe_route_so_far(rollout, 0)
-        print(f"           route so far, in its own words: \"{report.text}\"")
-    result = rollout.results()[0]
-    d = graph.distance(result.path[-1], ep.goal)
-    print(f"\nstopped {d:.2f} m from the goal: {'success' if d < 3.0 else 'failure'} (success is < 3 m)")
-    out = Path(args.out) / f"demo_{ep.instr_id}_map.png"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    draw_topdown(graph, world.scene(ep.scan), path=ep.path, trajectory=result.path,
-                 title=f"{ep.scan} — {ep.instr_id}").savefig(out, dpi=120)
-    print(f"wrote {out}")
+            c = s.candidates[s.chosen]
+            act = (f"→ {c.viewpoint} ({c.region or '?'}, {math.degrees(c.rel_heading):+.0f}°, p = {c.prob:.2f}; "
+                   f"STOP p = {s.stop_prob:.2f})")
+        print(f"  step {s.t}: at {where} {act}; entropy {s.entropy:.2f} nats, margin {s.margin:.2f}")
+        ig = s.attributions.get("integrated_gradients:words")
+        if ig is not None:
+            top = sorted(range(len(ig.scores)), key=lambda i: -ig.scores[i])[:4]
+            print("           words behind it (IG): " + ", ".join(f"{ig.labels[i]!r} {ig.scores[i]:+.2f}" for i in top))
+        if s.report is not None:
+            print(f"           route so far, in its own words: \"{s.report.text}\"")
+    result = run.result()
+    print(f"\nstopped {result.metrics['nav_error']:.2f} m from the goal: "
+          f"{'success' if result.success else 'failure'} (success is < 3 m)")
+    print("failure tags: " + ("; ".join(f"{t.kind} — {t.message}" for t in result.failure_tags) or "none"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    saved = result.save(out_dir / f"demo_{ep.instr_id}.json")
+    from .files import atomic_file
+
+    fig = draw_topdown(graph, world.scene(ep.scan), path=ep.path, trajectory=result.path,
+                       title=f"{ep.scan} — {ep.instr_id}")
+    png = out_dir / f"demo_{ep.instr_id}_map.png"
+    with atomic_file(png) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    print(f"wrote {saved} (the ExplainedEpisode) and {png} in {out_dir}/")
     return 0
 
 
@@ -195,6 +212,111 @@ def cmd_table(args) -> int:
     return 0
 
 
+def _explainer(agent_spec: str, world, args, speaker_spec: str | None = None):
+    """An Explainer for 'mt', 'st' (st-follower with st-speaker's reports), a shipped name or a checkpoint."""
+    from .agent import load_agent
+    from .explain import ExplainSettings, Explainer
+
+    if agent_spec == "st":
+        agent_spec, speaker_spec = "st-follower", speaker_spec or "st-speaker"
+    agent = load_agent(agent_spec)
+    speaker = load_agent(speaker_spec) if speaker_spec else None
+    settings = ExplainSettings(report_mode=getattr(args, "report", "cumulative"),
+                               segment_every=getattr(args, "segment_every", 3),
+                               attention=getattr(args, "attention", True),
+                               attributions=tuple(getattr(args, "attribution", None) or ()),
+                               max_actions=getattr(args, "max_actions", 15))
+    return Explainer(agent, world, speaker=speaker, settings=settings)
+
+
+def _episodes(world, split: str, limit: int | None):
+    eps = world.episodes(split)
+    if limit is not None:
+        if limit < 1:
+            raise ConfigError(f"--limit must be a positive number of episodes, not {limit}")
+        eps = eps[:limit]
+    return eps
+
+
+def cmd_explain(args) -> int:
+    """Explain a split into DIR/episodes.jsonl + DIR/summary.json (resumable)."""
+    from .explain.batch import explain_split
+    from .world import load_world
+
+    world = load_world(args.world, features=args.features)
+    explainers = {}
+    for spec in [args.agent] + ([c for c in args.compare.split(",") if c] if args.compare else []):
+        ex = _explainer(spec, world, args, args.speaker if spec == args.agent else None)
+        explainers[ex.agent.name] = ex
+    episodes = _episodes(world, args.split, args.limit)
+    summary = explain_split(explainers, episodes, args.out, batch_size=args.batch_size, progress=not args.json,
+                            run_info={"world": world.name, "split": args.split})
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for name, a in summary["agents"].items():
+            m = a["metrics"]
+            print(f"{name}: {a['episodes']} episodes, SR {m['success_rate']:.3f}, SPL {m['spl']:.3f}, "
+                  f"nDTW {m['ndtw']:.3f}; tags " + ", ".join(f"{k} {v}" for k, v in a["failure_modes"].items() if v))
+        print(f"wrote {Path(args.out) / 'episodes.jsonl'} and {Path(args.out) / 'summary.json'}")
+    return 0
+
+
+def cmd_tags(args) -> int:
+    """Trajectory-level failure tags of any agent's R2R results file."""
+    from .explain.failures import tag_results
+    from .world import load_world
+
+    world = load_world(args.world, features=args.features)
+    out = tag_results(args.trajectories, world.episodes(args.split), world.graph, max_actions=args.max_actions)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{len(out['episodes'])} episodes tagged")
+        for k, v in out["histogram"].items():
+            print(f"  {k:18s} {v}")
+    return 0
+
+
+def cmd_faithfulness(args) -> int:
+    """The faithfulness / plausibility table (method x metric) on a split."""
+    from .explain.faithfulness import FAITHFULNESS_METHODS, faithfulness_table
+    from .world import load_world
+
+    world = load_world(args.world, features=args.features)
+    ex = _explainer(args.agent, world, args)
+    methods = args.methods.split(",") if args.methods else FAITHFULNESS_METHODS
+    table = faithfulness_table(ex, _episodes(world, args.split, args.limit), methods, k_max=args.k,
+                               seed=args.seed, progress=not args.json)
+    if args.json:
+        print(json.dumps(table))
+    else:
+        print(f"{'method':22s} {'AOPC':>7s} {'aligned mass':>13s} {'pointing game':>14s}  steps")
+        for m, v in table.items():
+            f = lambda x: "n/a" if x is None else f"{x:.3f}"  # noqa: E731
+            print(f"{m:22s} {f(v['aopc']):>7s} {f(v['aligned_mass']):>13s} {f(v['pointing_game']):>14s}  {v['steps']}")
+    return 0
+
+
+def cmd_reports(args) -> int:
+    """Quality of the route reports: prefix BLEU-4/CIDEr, unvisited-room and stop-claim rates, full routes."""
+    from .agent import load_agent
+    from .explain.reports import report_quality
+    from .world import load_world
+
+    world = load_world(args.world, features=args.features)
+    agent = load_agent(args.agent)
+    speaker = load_agent(args.speaker) if args.speaker else None
+    out = report_quality(agent, world, _episodes(world, args.split, args.limit), speaker=speaker,
+                         progress=not args.json)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"  {k:32s} {'n/a' if v is None else (round(v, 4) if isinstance(v, float) else v)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lana-explain", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -264,6 +386,52 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent", default="mt", help="mt | st-follower | st-speaker | checkpoint directory")
     p.add_argument("--out", default="out/demo", help="output directory")
     p.set_defaults(func=cmd_demo)
+    p = sub.add_parser("explain", help="explain a split: one ExplainedEpisode per line, a summary (resumable)")
+    _world_arg(p)
+    p.add_argument("--agent", default="mt", help="mt | st (st-follower, reported by st-speaker) | name | checkpoint")
+    p.add_argument("--speaker", default=None, help="another describing agent for the reports")
+    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--limit", type=int, default=None, help="first N episodes only")
+    p.add_argument("--compare", default=None, help="further agents to run on the same episodes, e.g. st")
+    p.add_argument("--report", default="cumulative", choices=("cumulative", "segment", "none"))
+    p.add_argument("--segment-every", type=int, default=3)
+    p.add_argument("--attribution", action="append", default=None, metavar="METHOD",
+                   help="attribution computed at every step (repeatable), e.g. integrated_gradients")
+    p.add_argument("--no-attention", dest="attention", action="store_false", help="do not record attention views")
+    p.add_argument("--max-actions", type=int, default=15)
+    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--out", required=True, help="output directory (episodes.jsonl, summary.json)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_explain)
+
+    p = sub.add_parser("tags", help="failure tags of an R2R results file (any agent, no model needed)")
+    _world_arg(p)
+    p.add_argument("--trajectories", required=True, help="R2R results file")
+    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--max-actions", type=int, default=15, help="the action budget (timeout)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_tags)
+
+    p = sub.add_parser("faithfulness", help="deletion AOPC and plausibility of attention and attributions")
+    _world_arg(p)
+    p.add_argument("--agent", default="mt")
+    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--limit", type=int, default=20)
+    p.add_argument("--methods", default=None, help="comma list (default: attention, integrated_gradients, "
+                                                    "saliency, input_x_gradient, occlusion, random)")
+    p.add_argument("--k", type=int, default=10, help="words removed in the deletion curve")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_faithfulness)
+
+    p = sub.add_parser("reports", help="quality of the route-so-far reports (prefix and full routes)")
+    _world_arg(p)
+    p.add_argument("--agent", default="mt")
+    p.add_argument("--speaker", default=None)
+    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--limit", type=int, default=None)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_reports)
     return parser
 
 

@@ -108,12 +108,31 @@ def _route_attention(attentions: dict, n_layers: int) -> torch.Tensor:
     return torch.stack(maps).mean(0)
 
 
+def _apply_bans(logp: torch.Tensor, histories: Sequence[Sequence[int]], bans) -> torch.Tensor:
+    """Word sequences a row may not produce (as Hugging Face's bad_words_ids): the last id of a banned
+    phrase is masked where the words so far end with the rest of it. Log-probs stay the model's own."""
+    if bans is None:
+        return logp
+    masked = logp.clone()
+    for r, (hist, phrases) in enumerate(zip(histories, bans)):
+        for ph in phrases or ():
+            if len(ph) == 1 or tuple(hist[len(hist) - len(ph) + 1:]) == tuple(ph[:-1]):
+                masked[r, ph[-1]] = float("-inf")
+    return masked
+
+
 @torch.no_grad()
 def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int = 1,
-                    max_len: int | None = None, length_penalty: float = 1.0) -> list[Description]:
-    """Describe B routes given as (T_i, d) route-state tensors (greedy when beam_size == 1)."""
+                    max_len: int | None = None, length_penalty: float = 1.0,
+                    bans: Sequence[Sequence[tuple[int, ...]]] | None = None) -> list[Description]:
+    """Describe B routes given as (T_i, d) route-state tensors (greedy when beam_size == 1).
+
+    `bans`: per route, word-id phrases it may not say (e.g. a stop claim on a route that has not ended)."""
+    if bans is not None and len(bans) != len(states):
+        raise ValueError(f"bans has {len(bans)} entries for {len(states)} routes")
     if beam_size > 1:
-        return [beam_search(model, vocab, s, beam_size, max_len, length_penalty) for s in states]
+        return [beam_search(model, vocab, s, beam_size, max_len, length_penalty, None if bans is None else bans[i])
+                for i, s in enumerate(states)]
     cfg = model.config
     max_len = min(max_len or cfg.max_words - 1, cfg.max_words - 1)
     route, mask = _pad_routes(states)
@@ -130,7 +149,7 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
         out = model.decode_words(inp, enc.hidden, enc.mask, cache=cache, return_attention=True)
         cache = out.cache
         logp = _word_log_probs(out.logits[:, -1], cfg)
-        nxt = logp.argmax(-1)
+        nxt = _apply_bans(logp, words, bans).argmax(-1)
         att = _route_attention(out.attentions, cfg.n_language_decoder_layers)
         for i in range(b):
             if finished[i]:
@@ -156,7 +175,7 @@ def _description(vocab, ids, lps, atts, t, eos_lp) -> Description:
 
 @torch.no_grad()
 def beam_search(model, vocab, states: torch.Tensor, beam_size: int = 3, max_len: int | None = None,
-                length_penalty: float = 1.0) -> Description:
+                length_penalty: float = 1.0, bans: Sequence[tuple[int, ...]] | None = None) -> Description:
     """Beam search for one route (T, d); hypotheses ranked by sum log q / length**length_penalty."""
     cfg = model.config
     max_len = min(max_len or cfg.max_words - 1, cfg.max_words - 1)
@@ -177,7 +196,8 @@ def beam_search(model, vocab, states: torch.Tensor, beam_size: int = 3, max_len:
         out = model.decode_words(inp, hidden, rmask, cache=cache, return_attention=True)
         logp = _word_log_probs(out.logits[:, -1], cfg)
         att = _route_attention(out.attentions, cfg.n_language_decoder_layers)
-        total = (scores[:, None] + logp).reshape(-1)
+        allowed = _apply_bans(logp, seqs, None if bans is None else [bans] * len(seqs))
+        total = (scores[:, None] + allowed).reshape(-1)
         top = torch.topk(total, 2 * k)
         new_rows, new_tok, new_scores = [], [], []
         for val, flat in zip(top.values.tolist(), top.indices.tolist()):

@@ -1,0 +1,134 @@
+"""explain / tags / faithfulness / reports / demo through the CLI, and batch runs that resume after a crash."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from lana_explain.cli import main
+from lana_explain.explain import Explainer, ExplainedEpisode
+from lana_explain.explain.batch import EPISODES_FILE, explain_split, read_episodes
+
+
+@pytest.fixture(scope="module")
+def world():
+    from lana_explain.world import load_world
+
+    return load_world("toy")
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_explain_writes_records_and_summary_with_comparison(tmp_path, capsys):
+    code, out, _ = run(capsys, "explain", "--agent", "mt", "--compare", "st", "--split", "val_unseen", "--limit", "3",
+                       "--batch-size", "2", "--no-attention", "--out", str(tmp_path / "run"), "--json")
+    assert code == 0
+    summary = json.loads(out)
+    lines = (tmp_path / "run" / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 6
+    for line in lines:
+        rec = json.loads(line)
+        assert {"instr_id", "scan", "agent", "trajectory", "metrics", "failure_tags", "steps"} <= set(rec)
+        for s in rec["steps"]:
+            assert {"viewpoint", "heading", "action", "candidates", "report"} <= set(s) and s["report"]["text"]
+        ExplainedEpisode.from_dict(rec)
+    assert summary["episodes"] == 3 and set(summary["metrics"]) >= {"success_rate", "spl", "ndtw", "nav_error"}
+    assert sum(summary["failure_modes"].values()) >= 3
+    assert set(summary["agents"]) == {"LANA_mt", "LANA_st-follower"}
+    table = summary["comparison"]["table"]
+    assert table["LANA_mt"]["episodes"] == table["LANA_st-follower"]["episodes"] == 3
+    assert json.loads((tmp_path / "run" / "summary.json").read_text()) == summary
+
+
+def test_batch_explain_resumes_to_the_uninterrupted_result(tmp_path, world, monkeypatch):
+    from lana_explain.agent import load_agent
+
+    mt = load_agent("mt")
+    eps = world.episodes("val_unseen")[:5]
+    explainers = {"LANA_mt": Explainer(mt, world, attention=False)}
+    full = explain_split(explainers, eps, tmp_path / "full", batch_size=2, progress=False)
+    reference = (tmp_path / "full" / EPISODES_FILE).read_bytes()
+
+    calls = {"n": 0}
+    real = Explainer.run_batch
+
+    def crashing(self, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Explainer, "run_batch", crashing)
+    with pytest.raises(KeyboardInterrupt):
+        explain_split(explainers, eps, tmp_path / "cut", batch_size=2, progress=False)
+    monkeypatch.setattr(Explainer, "run_batch", real)
+    assert len(read_episodes(tmp_path / "cut")) == 2
+    with open(tmp_path / "cut" / EPISODES_FILE, "ab") as f:      # a write torn by a crash
+        f.write(reference.splitlines(True)[2][:100])
+    again = explain_split(explainers, eps, tmp_path / "cut", batch_size=2, progress=False)
+    assert (tmp_path / "cut" / EPISODES_FILE).read_bytes() == reference
+    assert again == full
+    explain_split(explainers, eps, tmp_path / "cut", batch_size=2, progress=False)     # a finished run: nothing added
+    assert (tmp_path / "cut" / EPISODES_FILE).read_bytes() == reference
+    from lana_explain.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="holds a run with other settings"):
+        explain_split(explainers, eps[:3], tmp_path / "cut", batch_size=2, progress=False)
+
+
+def test_tags_on_a_results_file(tmp_path, world, capsys):
+    eps = world.episodes("val_unseen")[:3]
+    results = [{"instr_id": e.instr_id, "trajectory": [[v, 0.0, 0.0] for v in e.path]} for e in eps[:2]]
+    results.append({"instr_id": eps[2].instr_id, "trajectory": [[v, 0.0, 0.0] for v in eps[2].path[:2]]})
+    f = tmp_path / "results.json"
+    f.write_text(json.dumps(results))
+    code, out, _ = run(capsys, "tags", "--trajectories", str(f), "--world", "toy", "--split", "val_unseen", "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert [t["kind"] for t in d["episodes"][eps[0].instr_id]] == ["success"]
+    assert [t["kind"] for t in d["episodes"][eps[2].instr_id]] == ["early_stop"]
+    assert d["episodes"][eps[2].instr_id][0]["step"] == 1
+    assert d["histogram"]["success"] == 2 and d["histogram"]["early_stop"] == 1
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps([{"instr_id": "nope_0", "trajectory": [["v000", 0, 0]]}]))
+    code, _, err = run(capsys, "tags", "--trajectories", str(bad), "--world", "toy", "--split", "val_unseen")
+    assert code == 2 and "nope_0" in err
+
+
+def test_faithfulness_table_beats_random(capsys):
+    code, out, _ = run(capsys, "faithfulness", "--agent", "mt", "--split", "val_unseen", "--limit", "4", "--json")
+    assert code == 0
+    t = json.loads(out)
+    assert set(t) == {"attention", "integrated_gradients", "saliency", "input_x_gradient", "occlusion", "random"}
+    for m, v in t.items():
+        assert {"aopc", "aligned_mass", "pointing_game"} <= set(v) and v["steps"] > 0
+        assert 0 <= v["aligned_mass"] <= 1 and 0 <= v["pointing_game"] <= 1
+    assert t["integrated_gradients"]["aopc"] > t["random"]["aopc"]
+    assert t["occlusion"]["aopc"] > t["random"]["aopc"]
+
+
+def test_reports_command_keys(capsys):
+    code, out, _ = run(capsys, "reports", "--agent", "mt", "--split", "val_unseen", "--limit", "6", "--json")
+    assert code == 0
+    d = json.loads(out)
+    for k in ("prefix_bleu_4", "prefix_cider", "unvisited_region_rate", "stop_claim_rate", "full_bleu_4",
+              "full_cider", "reports"):
+        assert k in d and d[k] is not None
+    assert d["reports"] == d["own_reports"] + d["reference_reports"] > 0
+    assert 0 <= d["stop_claim_rate"] <= 1 and 0 <= d["unvisited_region_rate"] <= 1
+
+
+def test_demo_explains_and_writes_its_files(tmp_path, capsys):
+    code, out, _ = run(capsys, "demo", "--out", str(tmp_path / "demo"))
+    assert code == 0
+    assert "route so far, in its own words" in out and "words behind it (IG)" in out and "failure tags:" in out
+    (js,) = (tmp_path / "demo").glob("demo_*.json")
+    ep = ExplainedEpisode.load(js)
+    assert ep.steps and all(s.report.text for s in ep.steps)
+    assert list((tmp_path / "demo").glob("demo_*_map.png"))
+    code, _, err = run(capsys, "demo", "--index", "99999", "--out", str(tmp_path / "demo"))
+    assert code == 2 and "--index 99999" in err
