@@ -50,24 +50,33 @@ def _entry(**over) -> dict:
 
 
 # ------------------------------------------------------------------------ connectivity (silent wrong graphs)
-def test_unobstructed_flag_as_string_is_refused_not_an_edge(tmp_path):
-    items = _conn_items()
-    items[0]["unobstructed"] = [False, True, "false"]      # truthiness would make v0-v2 an edge
-    f = _write(tmp_path / "scanA_connectivity.json", items)
-    with pytest.raises(WorldError, match=r"scanA_connectivity\.json: entry 0, viewpoint v0 field "
-                                         r"'unobstructed'\[2\] must be a list of true/false flags"):
-        load_connectivity(f)
+def _set(i: int, field: str, value, index: int | None = None):
+    def edit(items: list[dict]) -> None:
+        if index is None:
+            items[i][field] = value
+        else:
+            items[i][field][index] = value
+    return edit
 
 
-def test_included_as_string_is_refused(tmp_path):
-    items = _conn_items()
-    items[2]["included"] = "false"
-    f = _write(tmp_path / "scanA_connectivity.json", items)
-    with pytest.raises(WorldError, match=r"entry 2, viewpoint v2 field 'included' must be true or false"):
-        load_connectivity(f)
-    items[2]["included"] = 0
-    with pytest.raises(WorldError, match=r"viewpoint v2 field 'included'"):
-        load_connectivity(_write(f, items))
+@pytest.mark.parametrize("edit,match", [
+    # truthiness would make v0-v2 an edge
+    (_set(0, "unobstructed", "false", 2),
+     r"scanA_connectivity\.json: entry 0, viewpoint v0 field 'unobstructed'\[2\] must be a list of true/false flags"),
+    (_set(2, "included", "false"), r"entry 2, viewpoint v2 field 'included' must be true or false"),
+    (_set(2, "included", 0), r"entry 2, viewpoint v2 field 'included' must be true or false"),
+    (_set(3, "image_id", "v1"), r"scanA_connectivity\.json: viewpoint v1 is listed twice \(entries 1 and 3\)"),
+    (_set(1, "height", "tall"), r"viewpoint v1 field 'height'"),
+    (_set(1, "pose", float("nan"), 7), r"viewpoint v1 field 'pose'\[7\] must be 16 numbers.*finite"),
+    (_set(1, "pose", "1.5", 3), r"viewpoint v1 field 'pose'\[3\] must be 16 numbers"),
+    (_set(0, "visible", [True]), r"viewpoint v0 field 'visible' has 1 flags, expected 4"),
+], ids=["unobstructed-string", "included-string", "included-int", "duplicate-image_id", "height-string",
+        "pose-nan", "pose-string", "visible-length"])
+def test_connectivity_refused_by_name(tmp_path, edit, match):
+    items = _conn_items(4)
+    edit(items)
+    with pytest.raises(WorldError, match=match):
+        load_connectivity(_write(tmp_path / "scanA_connectivity.json", items))
 
 
 def test_real_booleans_still_make_the_graph(tmp_path):
@@ -77,37 +86,12 @@ def test_real_booleans_still_make_the_graph(tmp_path):
     assert g.viewpoints == ["v0", "v1"] and g.edges() == [("v0", "v1")]
 
 
-def test_duplicated_image_id_is_refused_by_name(tmp_path):
-    items = _conn_items(4)
-    items[3]["image_id"] = "v1"
-    f = _write(tmp_path / "scanA_connectivity.json", items)
-    with pytest.raises(WorldError, match=r"scanA_connectivity\.json: viewpoint v1 is listed twice \(entries 1 and 3\)"):
-        load_connectivity(f)
-
-
-def test_non_number_height_and_pose_are_named(tmp_path):
-    items = _conn_items()
-    items[1]["height"] = "tall"
-    f = _write(tmp_path / "scanA_connectivity.json", items)
-    with pytest.raises(WorldError, match=r"viewpoint v1 field 'height'"):
-        load_connectivity(f)
-    items[1]["height"] = 1.5
-    items[1]["pose"][7] = float("nan")
-    with pytest.raises(WorldError, match=r"viewpoint v1 field 'pose'\[7\] must be 16 numbers.*finite"):
-        load_connectivity(_write(f, items))
-
-
-def test_no_included_viewpoint_and_visible_length_are_named(tmp_path):
+def test_no_included_viewpoint_is_named(tmp_path):
     items = _conn_items()
     for it in items:
         it["included"] = False
-    f = _write(tmp_path / "scanA_connectivity.json", items)
     with pytest.raises(WorldError, match="no viewpoint of scan scanA is included"):
-        load_connectivity(f)
-    items = _conn_items()
-    items[0]["visible"] = [True]
-    with pytest.raises(WorldError, match=r"viewpoint v0 field 'visible' has 1 flags, expected 3"):
-        load_connectivity(_write(f, items))
+        load_connectivity(_write(tmp_path / "scanA_connectivity.json", items))
 
 
 def test_deeply_nested_json_is_named_in_both_readers(tmp_path):
