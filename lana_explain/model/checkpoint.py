@@ -23,7 +23,6 @@ import torch
 
 from ..errors import CheckpointError, ConfigError, DataError
 from ..files import apply_umask, as_path, atomic_dir, read_json
-from ..schema import METADATA, validate
 from ..data.vocab import Vocabulary
 from .lana import LanaConfig, LanaModel
 
@@ -148,6 +147,8 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
     """
     from safetensors import SafetensorError
     from safetensors.torch import load_file
+
+    from ..schema import METADATA, validate
 
     path = as_path(path, "checkpoint directory", CheckpointError)
     if not path.is_dir():

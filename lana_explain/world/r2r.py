@@ -23,7 +23,6 @@ from typing import Iterable, Sequence
 from ..files import as_path, atomic_dir, atomic_write_json, read_json, read_text
 from ..data.episodes import episodes_to_r2r, load_r2r_annotations
 from ..errors import WorldError
-from ..schema import SCAN_ID_PATTERN
 from .features import FeatureStore, HDF5FeatureStore, write_hdf5_features
 from .graph import NavGraph
 from .scene import Scene
@@ -138,6 +137,8 @@ def _scan_list(root: Path) -> list[str]:
         raise WorldError(f"{root}: no connectivity/ directory (expected connectivity/{{scan}}_connectivity.json)")
     listed = conn / "scans.txt"
     if listed.is_file():
+        from ..schema import SCAN_ID_PATTERN
+
         scans = read_text(listed, "scan list", WorldError).split()
         pattern = re.compile(SCAN_ID_PATTERN)
         seen: set[str] = set()
