@@ -16,7 +16,7 @@ import torch
 from ..data.episodes import Episode
 from ..errors import RolloutError
 from ..world.world import World
-from .observation import N_VIEWS, Observation, ObservationBatch, action_features, collate, observe
+from .observation import N_VIEWS, Observation, action_features, collate, observe
 
 __all__ = ["StepOutput", "FollowResult", "FollowRollout", "STOP", "teacher_actions", "action_targets",
            "instruction_tensors"]
@@ -109,8 +109,6 @@ class FollowRollout:
         self.instruction_mask = enc.mask
         self.instruction_attentions = enc.attentions
         self._history = torch.zeros(b, 0, cfg.d_model, device=self.device)
-        self.last_logits: torch.Tensor | None = None
-        self.last_batch: ObservationBatch | None = None
 
     # ------------------------------------------------------------------ state
     @property
@@ -217,7 +215,6 @@ class FollowRollout:
                 self.elevations[i] = 0.0
                 self.trajectories[i].append([cand.viewpoint, cand.abs_heading, 0.0])
         self.t += 1
-        self.last_logits, self.last_batch = logits, batch
         return logits
 
     def _record(self, j: int, o: Observation, out, logits: torch.Tensor, c: int, k: int, forced: bool) -> StepOutput:

@@ -197,6 +197,8 @@ def if_loss(model, vocab, world: World, episodes: Sequence[Episode], teacher_for
     `extra_actions` caps each sampled episode at its reference length + that many actions (at most
     `max_actions`): a lost agent's later steps cost compute and teach little.
     """
+    from ..model.lana import action_loss
+
     targets_per_step: list[torch.Tensor] = []
 
     def policy(logits: torch.Tensor, rollout: FollowRollout) -> torch.Tensor:
@@ -217,7 +219,7 @@ def if_loss(model, vocab, world: World, episodes: Sequence[Episode], teacher_for
         free = ~r.forced                 # a forced STOP is no decision to learn from
         if bool(free.any()):
             lg, tg = logits[free], targets_per_step[-1][free]
-            total = total + torch.nn.functional.cross_entropy(lg, tg, reduction="sum")
+            total = total + action_loss(lg, tg, reduction="sum")
             count += len(tg)
             correct += int((lg.argmax(-1) == tg).sum())
     loss = total / max(count, 1)

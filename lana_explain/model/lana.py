@@ -730,7 +730,7 @@ def word_loss(logits: Tensor, targets: Tensor, pad_id: int = 0, label_smoothing:
                            label_smoothing=label_smoothing)
 
 
-def action_loss(logits: Tensor, targets: Tensor, ignore_index: int = -100) -> Tensor:
-    """Mean cross-entropy of p_t (B, K+1) against target indices (B,) (K = STOP); -100 = no target.
-    Targets must be candidates or STOP (masked logits are -inf)."""
-    return F.cross_entropy(logits, targets, ignore_index=ignore_index)
+def action_loss(logits: Tensor, targets: Tensor, ignore_index: int = -100, reduction: str = "mean") -> Tensor:
+    """Cross-entropy of p_t (B, K+1) against target indices (B,) (K = STOP); -100 = no target; mean or
+    sum over rows. Targets must be candidates or STOP (masked logits are -inf)."""
+    return F.cross_entropy(logits, targets, ignore_index=ignore_index, reduction=reduction)
