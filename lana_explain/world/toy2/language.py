@@ -333,7 +333,7 @@ _SYN = {
     "office": (("office", 5), ("home office", 1), ("workroom", 0.2)), "study": (("study", 5), ("reading room", 0.4)),
     "closet": (("closet", 5), ("storage closet", 0.5), ("walk in closet", 0.3)),
     "family room": (("family room", 4), ("den", 1), ("rec room", 0.3)), "kitchen": (("kitchen", 8), ("kitchen area", 0.5)),
-    "dining room": (("dining room", 6), ("dining area", 1)), "bedroom": (("bedroom", 8), ("bed room", 0.2)),
+    "dining room": (("dining room", 6), ("dining area", 1)), "bedroom": (("bedroom", 8), ("sleeping room", 0.1)),
     "washing machine": (("washing machine", 4), ("washer", 2)), "dryer": (("dryer", 4), ("tumble dryer", 0.5)),
     "laundry room": (("laundry room", 5), ("laundry", 1), ("utility room", 0.6)),
     "bathtub": (("bathtub", 4), ("tub", 2), ("bath", 1)), "island": (("kitchen island", 3), ("island", 2)),
@@ -663,7 +663,7 @@ def _geodesic_hops(house: House) -> tuple[np.ndarray, np.ndarray]:
 
 
 def sample_paths(house: House, n: int, rng: random.Random | int, min_edges: int = 4, max_edges: int = 6,
-                 min_length: float = 4.0, max_length: float = 20.0, cross_floor: float = 0.19,
+                 min_length: float = 4.0, max_length: float = 20.0, cross_floor: float = 0.22,
                  exclude: set = frozenset()) -> list[tuple[list[str], float]]:
     """Up to `n` distinct (shortest path, start heading) pairs like R2R's: 4-6 edges drawn uniformly,
     4-20 m, never starting or ending on the stairs, a share `cross_floor` of them between floors
