@@ -325,7 +325,7 @@ _SYN = {
     "counter": (("counter", 4), ("countertop", 1.5), ("kitchen counter", 1)),
     "bed": (("bed", 8), ("double bed", 0.3)), "table": (("table", 6), ("dining table", 2)),
     "bookshelf": (("bookshelf", 4), ("bookcase", 2), ("book shelf", 0.5)), "plant": (("plant", 5), ("potted plant", 2)),
-    "painting": (("painting", 4), ("picture", 3), ("artwork", 0.5), ("framed picture", 0.3)),
+    "painting": (("painting", 4), ("picture", 3), ("artwork", 0.5), ("wall picture", 0.1)),
     "armchair": (("armchair", 4), ("arm chair", 0.5), ("easy chair", 0.3)),
     "nightstand": (("nightstand", 4), ("bedside table", 2), ("night table", 0.5)),
     "living room": (("living room", 6), ("lounge", 1), ("sitting room", 0.5)),
@@ -491,7 +491,7 @@ def _leg_clauses(rng: random.Random, facts: RouteFacts, j: int) -> list[str]:
     name = _room_np(rng, leg)
     walk = _pick(rng, _WALK)
     if leg.first and not leg.last and not corridor:
-        main = _pick(rng, ((f"{_pick(rng, _EXIT)} {name}", 8), (f"starting in {name}, {walk} to the door", 0.6)))
+        main = _pick(rng, ((f"{_pick(rng, _EXIT)} {name}", 8), (f"starting in {name}, {walk} to the door", 0 if out else 0.6)))
     elif corridor:
         main = _pick(rng, ((f"{walk} down {name}", 5), (f"{walk} along {name}", 2), (f"follow {name}", 1),
                            (f"{walk} through {name}", 0.6), (f"{walk} up {name}", 0.4)))
@@ -555,13 +555,16 @@ def _stop_clause(rng: random.Random, facts: RouteFacts) -> str:
     return _pick(rng, opts)
 
 
+_DECLARATIVE = ("you ", "that", "this", "mission")
+
+
 def _join(rng: random.Random, clauses: list[str]) -> str:
     """Clauses in order, with varied connectives and sentence orders."""
     if len(clauses) == 1:
         return clauses[0]
     if len(clauses) == 2 and rng.random() < 0.25:
         a, b = clauses
-        if not a.startswith(("pass ", "with ", "starting")):
+        if not a.startswith(("pass ", "with ", "starting")) and not b.startswith(_DECLARATIVE):
             return _pick(rng, ((f"after you {a}, {b}", 2), (f"{b} after you {a}", 1), (f"once you {a}, {b}", 1.5),
                                (f"when you {a}, {b}", 0.8), (f"as soon as you {a}, {b}", 0.3)))
     out = clauses[0]
@@ -626,19 +629,18 @@ def describe_route(facts: RouteFacts, rng: random.Random | int | None = None
                 clauses.append(f"{verb} {_room_np(rng, a)} {_pick(rng, (('into', 3), ('and into', 1)))} {_room_np(rng, b)}")
         else:
             clauses = _leg_clauses(rng, facts, g[0])
-        if gi == 0 and rng.random() < 0.08:
-            clauses[0] = "first, " + clauses[0]
+        first = "first, " if gi == 0 and rng.random() < 0.08 else ""
         if legs[g[-1]].last:
             stop = _stop_clause(rng, facts)
             if len(groups) > 1 and rng.random() < 0.12:
                 stop = _pick(rng, (("finally, ", 3), ("lastly, ", 1.5), ("at last, ", 0.3))) + stop
-                text = _sentence(_join(rng, clauses)) + " " + _sentence(stop)
+                text = _sentence(first + _join(rng, clauses)) + " " + _sentence(stop)
             elif rng.random() < 0.2:
-                text = _sentence(_join(rng, clauses)) + " " + _sentence(stop)
+                text = _sentence(first + _join(rng, clauses)) + " " + _sentence(stop)
             else:
-                text = _sentence(_join(rng, clauses + [stop]))
+                text = _sentence(first + _join(rng, clauses + [stop]))
         else:
-            text = _sentence(_join(rng, clauses))
+            text = _sentence(first + _join(rng, clauses))
         subs.append(SubInstruction(_typos(rng, text), legs[g[0]].start, legs[g[-1]].end))
     return " ".join(s.text for s in subs), subs
 
