@@ -17,7 +17,7 @@ from typing import Annotated, Any, Callable, Optional, Union
 from pydantic import ConfigDict, Field, StrictBool, StrictInt, TypeAdapter, ValidationError
 from typing_extensions import NotRequired, TypedDict
 
-__all__ = ["validate", "ANNOTATIONS", "CONNECTIVITY", "REGIONS", "METADATA", "SCAN_ID_PATTERN"]
+__all__ = ["validate", "ANNOTATIONS", "EPISODE", "CONNECTIVITY", "REGIONS", "METADATA", "SCAN_ID_PATTERN"]
 
 _STRICT = ConfigDict(strict=True, allow_inf_nan=False)
 
@@ -52,6 +52,24 @@ class AnnotationEntry(TypedDict):
 
 
 ANNOTATIONS = TypeAdapter(list[AnnotationEntry])
+
+
+class EpisodeEntry(TypedDict):
+    """`Episode.to_dict()`: one instruction with its path (the toolkit's own episode record)."""
+
+    __pydantic_config__ = _STRICT  # type: ignore[misc]
+    instr_id: NonEmptyStr
+    path_id: Union[StrictInt, NonEmptyStr]
+    scan: ScanId
+    path: Annotated[list[NonEmptyStr], Field(min_length=1)]
+    heading: Finite
+    instruction: str
+    distance: NotRequired[Optional[NonNegative]]
+    sub_instructions: NotRequired[Optional[list[SubInstructionEntry]]]
+    extra: NotRequired[Optional[dict[str, Any]]]
+
+
+EPISODE = TypeAdapter(EpisodeEntry)
 
 
 # ---------------------------------------------------------------- connectivity (Matterport3D)

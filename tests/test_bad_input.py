@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from lana_explain.data.episodes import Episode, load_r2r_annotations, write_r2r_annotations
+from lana_explain.data.episodes import Episode, SubInstruction, load_r2r_annotations, write_r2r_annotations
 from lana_explain.data.vocab import TruncationWarning, Vocabulary, tokenize
 from lana_explain.errors import CheckpointError, ConfigError, DataError, FeatureError, WorldError
 from lana_explain.files import atomic_write_json, read_json
@@ -218,6 +218,17 @@ def test_valid_annotations_round_trip(tmp_path):
     back = load_r2r_annotations(write_r2r_annotations(tmp_path / "R2R_x.json", eps))
     assert [e.to_dict() for e in back] == [e.to_dict() for e in eps]
     assert isinstance(back[0].heading, float) and back[0].path_id == 7
+
+
+def test_episode_record_round_trip_and_refusals():
+    ep = Episode("7_0", 7, "scanA", ["v0", "v1"], 1.25, "walk", 2.0, [SubInstruction("walk", 0, 1)])
+    assert Episode.from_dict(ep.to_dict()) == ep
+    with pytest.raises(DataError, match=r"ep\.json: field 'heading': .*finite"):
+        Episode.from_dict({**ep.to_dict(), "heading": float("inf")}, source="ep.json")
+    with pytest.raises(DataError, match=r"episode: has no field 'path'"):
+        Episode.from_dict({k: v for k, v in ep.to_dict().items() if k != "path"})
+    with pytest.raises(DataError, match=r"sub-instruction .* must be"):
+        SubInstruction.from_dict({"text": "go", "steps": [0]})
 
 
 # ------------------------------------------------------------------------------------------ results

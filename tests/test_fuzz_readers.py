@@ -22,7 +22,7 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from lana_explain.data.episodes import Episode, load_r2r_annotations
+from lana_explain.data.episodes import Episode, SubInstruction, load_r2r_annotations
 from lana_explain.data.vocab import Vocabulary, detokenize, tokenize
 from lana_explain.errors import LanaExplainError
 from lana_explain.metrics.results import load_results_file, score_results
@@ -192,6 +192,14 @@ def test_valid_files_are_accepted(work):
         load(_write_json(work / name, valid()))
     g = load_connectivity(_write_json(work / "scanA_connectivity.json", _conn()))
     assert g.n_edges == 3
+
+
+@FAST
+@given(data=st.data())
+def test_episode_record_mutated(tally, data):
+    record = Episode("7_0", 7, "scanA", ["v0", "v1"], 0.5, "walk", 1.5,
+                     [SubInstruction("walk", 0, 1)], {"joined_from": [1, 2]}).to_dict()
+    tally.run("Episode.from_dict", "mutated", lambda: Episode.from_dict(mutate(data, record)))
 
 
 # ------------------------------------------------------------------------------------ results scoring
@@ -365,6 +373,7 @@ def _api() -> dict:
         "score_results(episodes)": lambda v: score_results(_results(), v, {}),
         "score_results(graphs)": lambda v: score_results(_results(), _EPISODES, v, allow_missing=True),
         "NavGraph(positions)": lambda v: NavGraph("s", v, []),
+        "Episode.from_dict": Episode.from_dict, "SubInstruction.from_dict": SubInstruction.from_dict,
         "NavGraph(edges)": lambda v: NavGraph("s", {"a": (0, 0, 0)}, v),
     }
 

@@ -32,8 +32,11 @@ class SubInstruction:
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "SubInstruction":
-        s, e = d["steps"]
-        return cls(text=str(d["text"]), start=int(s), end=int(e))
+        try:
+            s, e = d["steps"]
+            return cls(text=str(d["text"]), start=int(s), end=int(e))
+        except (KeyError, TypeError, ValueError, OverflowError):
+            raise DataError(f"sub-instruction {d!r:.80} must be {{'text': str, 'steps': [start, end]}}") from None
 
 
 @dataclass
@@ -66,12 +69,18 @@ class Episode:
         return d
 
     @classmethod
-    def from_dict(cls, d: Mapping) -> "Episode":
-        subs = d.get("sub_instructions")
-        return cls(instr_id=str(d["instr_id"]), path_id=d["path_id"], scan=str(d["scan"]), path=list(d["path"]),
-                   heading=float(d["heading"]), instruction=str(d["instruction"]), distance=d.get("distance"),
-                   sub_instructions=[SubInstruction.from_dict(s) for s in subs] if subs is not None else None,
-                   extra=dict(d.get("extra") or {}))
+    def from_dict(cls, d: Mapping, source: str = "episode") -> "Episode":
+        """Inverse of `to_dict`; a record of the wrong shape raises DataError naming `source` and the field."""
+        from ..schema import EPISODE, validate
+
+        if not isinstance(d, Mapping):
+            raise DataError(f"{source}: an episode is an object, got a {type(d).__name__}")
+        v = validate(EPISODE, dict(d), source, DataError)
+        subs = v.get("sub_instructions")
+        return cls(instr_id=v["instr_id"], path_id=v["path_id"], scan=v["scan"], path=list(v["path"]),
+                   heading=v["heading"], instruction=v["instruction"], distance=v.get("distance"),
+                   sub_instructions=[SubInstruction(s["text"], *s["steps"]) for s in subs] if subs is not None else None,
+                   extra=dict(v.get("extra") or {}))
 
 
 def _entry_episodes(entry: dict, i: int, source: str) -> list[Episode]:
@@ -132,6 +141,12 @@ def load_r2r_annotations(path: str | os.PathLike) -> list[Episode]:
     return episodes
 
 
+def _instruction_index(e: Episode) -> tuple[int, str]:
+    """k of instr_id "{path_id}_{k}" (instr_ids of another form sort after, by text)."""
+    k = str(e.instr_id).rsplit("_", 1)[-1]
+    return (int(k), "") if k.isascii() and k.isdigit() else (1 << 62, str(e.instr_id))
+
+
 def episodes_to_r2r(episodes: Iterable[Episode]) -> list[dict]:
     """Group episodes back into R2R path entries (one per path_id, instructions in k order)."""
     groups: dict[Any, list[Episode]] = {}
@@ -139,7 +154,7 @@ def episodes_to_r2r(episodes: Iterable[Episode]) -> list[dict]:
         groups.setdefault(e.path_id, []).append(e)
     out = []
     for pid, eps in groups.items():
-        eps = sorted(eps, key=lambda e: int(str(e.instr_id).rsplit("_", 1)[-1]))
+        eps = sorted(eps, key=_instruction_index)
         first = eps[0]
         entry = {"distance": first.distance, "scan": first.scan, "path_id": pid, "path": list(first.path),
                  "heading": first.heading, "instructions": [e.instruction for e in eps]}
