@@ -172,27 +172,26 @@ def _content(house: House, room: str) -> tuple[Mark | None, int]:
 
 
 def _passed(house: House, pos: np.ndarray, s: int, e: int, room: str) -> tuple[list[Mark], tuple | None]:
-    """Landmarks passed beside a leg's moves: 0.5-2.5 m to the side, alongside a move."""
-    out: dict[str, tuple[float, Mark]] = {}
-    for o in _landmark_objects(house, room):
-        q = np.asarray(o.position[:2])
-        for k in range(s, e):
-            a, b = pos[k][:2], pos[k + 1][:2]
-            u = b - a
-            L = float(np.linalg.norm(u))
-            if L < 0.5:
-                continue
-            u = u / L
-            t = float(np.dot(q - a, u))
-            lat = float(u[0] * (q - a)[1] - u[1] * (q - a)[0])     # > 0: left of the move
-            if 0.2 * L <= t <= 0.9 * L and 0.6 <= abs(lat) <= 2.5:
-                score = OBJECTS[o.type][4] / (0.5 + abs(lat))
-                if o.id not in out or out[o.id][0] < score:
-                    out[o.id] = (score, _mark(o, "left" if lat > 0 else "right"))
-    marks = [m for _, m in sorted(out.values(), key=lambda x: (-x[0], x[1].id))]
-    # one mark per type, so "the sofa" refers to one sofa
+    """Landmarks passed beside a leg's moves: 0.6-2.5 m to the side, alongside a move."""
+    objs = _landmark_objects(house, room)
+    if not objs or e <= s:
+        return [], None
+    q = np.array([o.position[:2] for o in objs])                       # (M, 2)
+    a, b = pos[s:e, :2], pos[s + 1:e + 1, :2]                           # (K, 2) move ends
+    L = np.linalg.norm(b - a, axis=1)
+    u = (b - a) / np.maximum(L, 1e-9)[:, None]
+    v = q[None, :, :] - a[:, None, :]                                   # (K, M, 2)
+    t = np.einsum("kmi,ki->km", v, u)
+    lat = u[:, None, 0] * v[..., 1] - u[:, None, 1] * v[..., 0]         # > 0: left of the move
+    ok = (L[:, None] >= 0.5) & (t >= 0.2 * L[:, None]) & (t <= 0.9 * L[:, None]) & (np.abs(lat) >= 0.6) & (np.abs(lat) <= 2.5)
+    sal = np.array([OBJECTS[o.type][4] for o in objs])
+    score = np.where(ok, sal[None, :] / (0.5 + np.abs(lat)), -1.0)
+    best = score.argmax(axis=0)
+    found = [(float(score[best[j], j]), _mark(o, "left" if lat[best[j], j] > 0 else "right"))
+             for j, o in enumerate(objs) if score[best[j], j] > 0]
+    marks = [m for _, m in sorted(found, key=lambda x: (-x[0], x[1].id))]
     types = [m.type for m in marks]
-    marks = [m for m in marks if types.count(m.type) == 1]
+    marks = [m for m in marks if types.count(m.type) == 1]           # one per type: "the sofa" is one sofa
     left = [m for m in marks if m.side == "left"]
     right = [m for m in marks if m.side == "right"]
     between = (left[0], right[0]) if left and right and left[0].type != right[0].type else None
@@ -377,7 +376,7 @@ _FLOOR_ADJ = {"wooden": "wood floored", "carpet": "carpeted", "tiled": "tiled", 
 
 
 def _pick(rng: random.Random, options) -> str:
-    r = rng.random() * sum(w for _, w in options)
+    r = rng.random() * math.fsum(w for _, w in options) if len(options) > 1 else 0.0
     for text, w in options:
         r -= w
         if r <= 0:
@@ -441,10 +440,10 @@ def _turn(rng: random.Random, a: float, at_start: bool = False) -> str | None:
 
 
 def _side_phrase(rng: random.Random, m: Mark) -> str:
-    on = _pick(rng, _ON)
-    return _pick(rng, ((f"with {_np(rng, m)} {on} {m.side}", 4), (f"keeping {_np(rng, m)} {on} {m.side}", 1.5),
-                       (f"passing {_np(rng, m)} {on} {m.side}", 2), (f"past {_np(rng, m)} {on} {m.side}", 1),
-                       (f"so that {_np(rng, m)} is {on} {m.side}", 0.4)))
+    on, it = _pick(rng, _ON), _np(rng, m)
+    return _pick(rng, ((f"with {it} {on} {m.side}", 4), (f"keeping {it} {on} {m.side}", 1.5),
+                       (f"passing {it} {on} {m.side}", 2), (f"past {it} {on} {m.side}", 1),
+                       (f"so that {it} is {on} {m.side}", 0.4)))
 
 
 def _stairs_clause(rng: random.Random, leg: LegFacts) -> str:
@@ -533,21 +532,19 @@ def _stop_clause(rng: random.Random, facts: RouteFacts) -> str:
         opts += [(f"{stop} in the doorway of the {room}", 3), (f"{stop} at the door to the {room}", 2),
                  (f"{stop} at the entrance to the {room}", 1), (f"{stop} just outside the {room}", 0.5)]
     if facts.goal_near:
-        m = facts.goal_near
-        opts += [(f"{stop} next to {_np(rng, m)}", 3), (f"{stop} by {_np(rng, m)}", 1.5),
-                 (f"{stop} beside {_np(rng, m)}", 1), (f"{stop} near {_np(rng, m)}", 1),
-                 (f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} {_np(rng, m)} and {stop}", 1.5)]
+        it = _np(rng, facts.goal_near)
+        opts += [(f"{stop} next to {it}", 3), (f"{stop} by {it}", 1.5), (f"{stop} beside {it}", 1), (f"{stop} near {it}", 1),
+                 (f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} {it} and {stop}", 1.5)]
     if facts.goal_facing:
-        m = facts.goal_facing
-        opts += [(f"{stop} facing {_np(rng, m)}", 3), (f"{stop} in front of {_np(rng, m)}", 1),
-                 (f"{stop} when {_np(rng, m)} is straight ahead", 0.8), (f"{stop} directly facing {_np(rng, m)}", 0.3),
-                 (f"{stop} when you see {_np(rng, m)} in front of you", 0.4), (f"{stop} opposite {_np(rng, m)}", 0.2),
-                 (f"{stop} looking at {_np(rng, m)}", 0.7)]
+        it = _np(rng, facts.goal_facing)
+        opts += [(f"{stop} facing {it}", 3), (f"{stop} in front of {it}", 1), (f"{stop} when {it} is straight ahead", 0.8),
+                 (f"{stop} directly facing {it}", 0.3), (f"{stop} when you see {it} in front of you", 0.4),
+                 (f"{stop} opposite {it}", 0.2), (f"{stop} looking at {it}", 0.7)]
     if facts.goal_side:
         m = facts.goal_side
-        on = _pick(rng, _ON)
-        opts += [(f"{stop} with {_np(rng, m)} {on} {m.side}", 3), (f"{stop} so that {_np(rng, m)} is {on} {m.side}", 0.8),
-                 (f"{stop} once {_np(rng, m)} is {on} {m.side}", 0.6)]
+        on, it = _pick(rng, _ON), _np(rng, m)
+        opts += [(f"{stop} with {it} {on} {m.side}", 3), (f"{stop} so that {it} is {on} {m.side}", 0.8),
+                 (f"{stop} once {it} is {on} {m.side}", 0.6)]
     opts.append((_pick(rng, ((f"{stop} there", 2), (stop, 2), (f"{stop} here", 0.5), (f"{stop} right there", 0.3),
                              ("you have arrived", 0.2), ("that is your goal", 0.1), ("you are done", 0.1),
                              ("this is your destination", 0.1), ("that's it", 0.05), ("you have reached your goal", 0.05),
@@ -658,9 +655,11 @@ def _geodesic_hops(house: House) -> tuple[np.ndarray, np.ndarray]:
     dist, pred = csgraph.shortest_path(csr_matrix((w, (rows, cols)), shape=(n, n)), directed=False,
                                        return_predecessors=True)
     hops = np.zeros((n, n), dtype=int)
-    for a in range(n):
-        for b in np.argsort(dist[a])[1:]:
-            hops[a, b] = hops[a, pred[a, b]] + 1
+    order, rows = np.argsort(dist, axis=1), np.arange(n)
+    for r in range(1, n):          # in order of distance: a viewpoint's predecessor is done before it
+        b = order[:, r]
+        ok = np.isfinite(dist[rows, b])
+        hops[rows[ok], b[ok]] = hops[rows[ok], pred[rows[ok], b[ok]]] + 1
     return dist, hops
 
 
