@@ -308,7 +308,7 @@ def cmd_reports(args) -> int:
     agent = load_agent(args.agent)
     speaker = load_agent(args.speaker) if args.speaker else None
     out = report_quality(agent, world, _episodes(world, args.split, args.limit), speaker=speaker,
-                         progress=not args.json)
+                         progress=not args.json, guard=args.guard)
     if args.json:
         print(json.dumps(out))
     else:
@@ -430,6 +430,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speaker", default=None)
     p.add_argument("--split", default="val_unseen")
     p.add_argument("--limit", type=int, default=None)
+    p.add_argument("--guard", action="store_true", help="measure guarded decoding (no stop claim or unreached "
+                                                        "room while the route has not ended)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_reports)
     return parser
