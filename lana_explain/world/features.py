@@ -1,24 +1,25 @@
 """View features: a (36, D) float32 array per (scan, viewpoint).
 
-Two backends behind one interface: `InMemoryFeatureStore` and `HDF5FeatureStore`, the latter in the
-layout of the public precomputed feature files (one dataset per viewpoint, key "{scan}_{viewpoint}",
-shape (36, D)), read lazily and checked on read.
+Backends behind one interface: `InMemoryFeatureStore`, `HDF5FeatureStore` (the layout of the public
+precomputed feature files: one dataset per viewpoint, key "{scan}_{viewpoint}", shape (36, D), read
+lazily and checked on read) and `LazyScanFeatureStore` (computed per scan on first use: toy houses).
 """
 from __future__ import annotations
 
 import os
 from abc import ABC, abstractmethod
 from pathlib import Path
-from typing import Iterable, Iterator, Mapping
+from collections import OrderedDict
+from typing import Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
 from ..files import as_path, atomic_file
-from ..errors import FeatureError
+from ..errors import FeatureError, UnknownScanError
 from .panorama import N_VIEWS
 
-__all__ = ["FeatureStore", "InMemoryFeatureStore", "HDF5FeatureStore", "write_hdf5_features", "feature_key",
-           "check_feature_dim"]
+__all__ = ["FeatureStore", "InMemoryFeatureStore", "HDF5FeatureStore", "LazyScanFeatureStore", "write_hdf5_features",
+           "feature_key", "check_feature_dim"]
 
 
 def feature_key(scan: str, viewpoint: str) -> str:
@@ -112,6 +113,73 @@ class InMemoryFeatureStore(FeatureStore):
 
     def __len__(self) -> int:
         return len(self._data)
+
+
+class LazyScanFeatureStore(FeatureStore):
+    """Features computed a scan at a time on first request and cached.
+
+    `viewpoints(scan)` lists a scan's viewpoints, `compute(scan)` returns their (N, 36, D) features in
+    that order. At most `max_cached_houses` scans are held (least recently used dropped first; None
+    keeps every scan).
+    """
+
+    def __init__(self, scans: Sequence[str], viewpoints: Callable[[str], Sequence[str]],
+                 compute: Callable[[str], np.ndarray], dim: int, max_cached_houses: int | None = 16,
+                 source: str = "features") -> None:
+        self.dim, self.source, self.max_cached_houses = int(dim), source, max_cached_houses
+        self._scans = list(scans)
+        self._scan_set = set(self._scans)
+        self._viewpoints, self._compute = viewpoints, compute
+        self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
+
+    def house_features(self, scan: str) -> dict[str, np.ndarray]:
+        """{viewpoint: (36, D)} of one scan (computed once, then cached)."""
+        if scan not in self._scan_set:
+            raise UnknownScanError(f"{self.source}: unknown scan {scan!r}")
+        feats = self._cache.get(scan)
+        if feats is None:
+            feats = self._cache[scan] = dict(zip(self._viewpoints(scan), self._compute(scan)))
+            while self.max_cached_houses is not None and len(self._cache) > max(1, self.max_cached_houses):
+                self._cache.popitem(last=False)
+        self._cache.move_to_end(scan)
+        return feats
+
+    def get(self, scan: str, viewpoint: str) -> np.ndarray:
+        if scan not in self._scan_set:
+            raise self._missing(scan, viewpoint)
+        try:
+            return self.house_features(scan)[viewpoint]
+        except KeyError:
+            raise self._missing(scan, viewpoint) from None
+
+    def keys(self) -> Iterator[tuple[str, str]]:
+        for scan in self._scans:
+            for vp in self._viewpoints(scan):
+                yield scan, vp
+
+    def __contains__(self, key) -> bool:
+        try:
+            scan, vp = key
+        except (TypeError, ValueError):
+            return False
+        return scan in self._scan_set and vp in self._viewpoints(scan)
+
+    def __len__(self) -> int:
+        return sum(len(self._viewpoints(s)) for s in self._scans)
+
+    def cache_all(self) -> "LazyScanFeatureStore":
+        """Compute and keep every scan's features in memory."""
+        self.max_cached_houses = None
+        for s in self._scans:
+            self.house_features(s)
+        return self
+
+    def clear_cache(self) -> None:
+        self._cache.clear()
+
+    @property
+    def cached_scans(self) -> list[str]:
+        return list(self._cache)
 
 
 class HDF5FeatureStore(FeatureStore):

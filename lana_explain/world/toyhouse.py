@@ -31,15 +31,14 @@ A house is generated from an integer seed, deterministically, in about 10 ms (fe
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Iterator, Sequence
+from typing import Sequence
 
 import numpy as np
 
-from ..errors import UnknownScanError, WorldError
-from .features import FeatureStore
+from ..errors import WorldError
+from .features import LazyScanFeatureStore
 from .graph import NavGraph
 from .panorama import N_VIEWS, view_angles
 from .scene import CAMERA_HEIGHT, FLOOR_HEIGHT, Door, Room, Scene, SceneObject
@@ -956,7 +955,7 @@ def compute_view_features(house: ToyHouse, dim: int = DEFAULT_FEATURE_DIM, conce
 
 
 # ----------------------------------------------------------------------------------- lazy store
-class ToyFeatureStore(FeatureStore):
+class ToyFeatureStore(LazyScanFeatureStore):
     """View features of toy houses, computed per house on first request and cached.
 
     `house_fn(scan) -> ToyHouse` supplies the houses (e.g. the world's house cache). At most
@@ -967,67 +966,7 @@ class ToyFeatureStore(FeatureStore):
     def __init__(self, scans: Sequence[str], house_fn, dim: int = DEFAULT_FEATURE_DIM,
                  concept_seed: int = CONCEPT_SEED, max_cached_houses: int | None = 16,
                  source: str = "toy features") -> None:
-        self.dim = int(dim)
         self.concept_seed = int(concept_seed)
-        self.source = source
-        self._scans = list(scans)
-        self._scan_set = set(self._scans)
-        self._house_fn = house_fn
-        self.max_cached_houses = max_cached_houses
-        self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
-
-    def house_features(self, scan: str) -> dict[str, np.ndarray]:
-        """{viewpoint: (36, D)} for one house (computed once, then cached)."""
-        if scan not in self._scan_set:
-            raise UnknownScanError(f"{self.source}: unknown scan {scan!r}")
-        feats = self._cache.get(scan)
-        if feats is None:
-            house = self._house_fn(scan)
-            arr = compute_view_features(house, dim=self.dim, concept_seed=self.concept_seed)
-            feats = dict(zip(house.graph.viewpoints, arr))
-            self._cache[scan] = feats
-            if self.max_cached_houses is not None:
-                while len(self._cache) > max(1, self.max_cached_houses):
-                    self._cache.popitem(last=False)
-        else:
-            self._cache.move_to_end(scan)
-        return feats
-
-    def get(self, scan: str, viewpoint: str) -> np.ndarray:
-        try:
-            feats = self.house_features(scan)
-        except UnknownScanError:
-            raise self._missing(scan, viewpoint) from None
-        try:
-            return feats[viewpoint]
-        except KeyError:
-            raise self._missing(scan, viewpoint) from None
-
-    def keys(self) -> Iterator[tuple[str, str]]:
-        for scan in self._scans:
-            for vp in self._house_fn(scan).graph.viewpoints:
-                yield scan, vp
-
-    def __contains__(self, key) -> bool:
-        try:
-            scan, vp = key
-        except (TypeError, ValueError):
-            return False
-        return scan in self._scan_set and self._house_fn(scan).graph.has_viewpoint(vp)
-
-    def __len__(self) -> int:
-        return sum(len(self._house_fn(s).graph) for s in self._scans)
-
-    def cache_all(self) -> "ToyFeatureStore":
-        """Compute and keep every house's features in memory."""
-        self.max_cached_houses = None
-        for s in self._scans:
-            self.house_features(s)
-        return self
-
-    def clear_cache(self) -> None:
-        self._cache.clear()
-
-    @property
-    def cached_scans(self) -> list[str]:
-        return list(self._cache)
+        super().__init__(scans, lambda scan: house_fn(scan).graph.viewpoints,
+                         lambda scan: compute_view_features(house_fn(scan), dim=int(dim), concept_seed=self.concept_seed),
+                         dim=dim, max_cached_houses=max_cached_houses, source=source)

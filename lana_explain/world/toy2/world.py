@@ -14,21 +14,20 @@ features are kept for at most `max_cached_houses` houses (None keeps all).
 from __future__ import annotations
 
 import weakref
-from collections import OrderedDict
-from typing import Callable, Iterator
+from typing import Callable
 
 import numpy as np
 
 from ...data.episodes import Episode
 from ...data.r4r import build_r4r
 from ...errors import ConfigError, UnknownScanError
-from ..features import FeatureStore
+from ..features import LazyScanFeatureStore
 from ..world import World
 from .houses import House, generate_house
 from .language import make_episodes, sample_paths
 from .views import CONCEPT_SEED, DEFAULT_FEATURE_DIM, compute_view_features
 
-__all__ = ["toy2_world", "toy2_house", "SPLITS", "Toy2FeatureStore"]
+__all__ = ["toy2_world", "toy2_house", "SPLITS"]
 
 SPLITS = ("train", "val_seen", "val_unseen", "test")
 R4R_PATHS = 100
@@ -52,53 +51,6 @@ class _Houses:
             seed = int(np.random.SeedSequence([self.seed, self.index[scan]]).generate_state(1)[0])
             self._houses[scan] = generate_house(scan, seed, source=self.source)
         return self._houses[scan]
-
-
-class Toy2FeatureStore(FeatureStore):
-    """View features of toy houses v2, computed per house on first request (LRU of houses)."""
-
-    def __init__(self, houses: _Houses, dim: int, concept_seed: int, max_cached_houses: int | None,
-                 source: str) -> None:
-        self.dim, self.concept_seed, self.source = int(dim), int(concept_seed), source
-        self.max_cached_houses = max_cached_houses
-        self._houses = houses
-        self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
-
-    def house_features(self, scan: str) -> dict[str, np.ndarray]:
-        feats = self._cache.get(scan)
-        if feats is None:
-            house = self._houses(scan)
-            arr = compute_view_features(house, dim=self.dim, concept_seed=self.concept_seed)
-            feats = self._cache[scan] = dict(zip(house.graph.viewpoints, arr))
-            while self.max_cached_houses is not None and len(self._cache) > max(1, self.max_cached_houses):
-                self._cache.popitem(last=False)
-        self._cache.move_to_end(scan)
-        return feats
-
-    def get(self, scan: str, viewpoint: str) -> np.ndarray:
-        try:
-            return self.house_features(scan)[viewpoint]
-        except KeyError:             # unknown scan or viewpoint
-            raise self._missing(scan, viewpoint) from None
-
-    def keys(self) -> Iterator[tuple[str, str]]:
-        for scan in self._houses.scans:
-            for vp in self._houses(scan).graph.viewpoints:
-                yield scan, vp
-
-    def __contains__(self, key) -> bool:
-        try:
-            scan, vp = key
-        except (TypeError, ValueError):
-            return False
-        return scan in self._houses.index and self._houses(scan).graph.has_viewpoint(vp)
-
-    def cache_all(self) -> "Toy2FeatureStore":
-        """Compute and keep every house's features."""
-        self.max_cached_houses = None
-        for s in self._houses.scans:
-            self.house_features(s)
-        return self
 
 
 _REGISTRY: "weakref.WeakKeyDictionary[World, _Houses]" = weakref.WeakKeyDictionary()
@@ -158,8 +110,10 @@ def toy2_world(seed: int = 0, kind: str = "toy2", n_train: int = 60, n_val_unsee
     splits: dict[str, Callable[[], list[Episode]]] = {s: split_loader(s) for s in SPLITS}
     splits.update({f"r4r_{s}": r4r_loader(s) for s in SPLITS})
     world = World(name=name, scans=houses.scans, graph_loader=lambda scan: houses(scan).graph, splits=splits,
-                  features=Toy2FeatureStore(houses, feature_dim, concept_seed, max_cached_houses,
-                                            source=f"world {name} features"),
+                  features=LazyScanFeatureStore(
+                      houses.scans, lambda scan: houses(scan).graph.viewpoints,
+                      lambda scan: compute_view_features(houses(scan), dim=feature_dim, concept_seed=concept_seed),
+                      dim=feature_dim, max_cached_houses=max_cached_houses, source=f"world {name} features"),
                   region_loader=lambda scan: dict(houses(scan).regions),
                   scene_loader=lambda scan: houses(scan).scene, split_scans=houses.split_scans)
     _REGISTRY[world] = houses
