@@ -42,6 +42,7 @@ from .features import LazyScanFeatureStore
 from .graph import NavGraph
 from .panorama import N_VIEWS, view_angles
 from .scene import CAMERA_HEIGHT, FLOOR_HEIGHT, Door, Room, Scene, SceneObject
+from .toy2.houses import ViewpointInfo   # v1 doorways: `room` is the door's first room, door.rooms[0]
 
 __all__ = [
     "ROOM_TYPES", "OBJECT_TYPES", "CONCEPTS", "CONCEPT_SEED", "DEFAULT_FEATURE_DIM", "OBJECT_SALIENCE",
@@ -163,19 +164,6 @@ STAIRWELL_WIDTH = 2.4
 
 
 # --------------------------------------------------------------------------------------------- data
-@dataclass(frozen=True)
-class ViewpointInfo:
-    """What a viewpoint is: `kind` "room", "door" or "stairs"; `room` its room id (for a door, the
-    room the door belongs to, `door.rooms[0]`); `rooms` all rooms it stands in (both rooms of a door,
-    both hallways for stairs); `door` the door id for doorway and stairs viewpoints."""
-
-    kind: str
-    room: str
-    rooms: tuple[str, ...]
-    floor: int
-    door: str | None = None
-
-
 @dataclass
 class ToyHouse:
     """One toy house: geometry (`scene`), navigation graph, regions and per-viewpoint information.

@@ -47,9 +47,9 @@ _WIDTH = {"bedroom": (3.2, 4.4), "bathroom": (2.2, 3.0), "kitchen": (3.4, 4.6), 
 
 @dataclass(frozen=True)
 class ViewpointInfo:
-    """`kind` "room", "door" or "stairs"; `room` the room it is in (a doorway: the room the door
-    leads into from a corridor); `rooms` every room it stands in; `door` the door id of a doorway or
-    staircase viewpoint."""
+    """`kind` "room", "door" or "stairs"; `room` the room it is in (a doorway: in v2 the room the door
+    leads into from a corridor; stairs: the lower floor's); `rooms` every room it stands in; `door` the
+    door id of a doorway or staircase viewpoint."""
 
     kind: str
     room: str
