@@ -404,7 +404,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         done = LanaAgent.load(final)
         if TrainConfig.from_dict(done.metadata.get("train_config", {})).to_dict() != cfg.to_dict():
             raise CheckpointError(f"{final}: a finished run with another training config; use another out_dir "
-                                  "or resume=False")
+                                  "or resume=False (train --restart)")
         done.model.to(device)
         return done
     world = world or load_world(cfg.world, features=cfg.features)
