@@ -210,3 +210,44 @@ def test_default_world_generates_in_seconds():
     dt = time.perf_counter() - t
     print(f"toy2:11 houses + {n} instructions in {dt:.1f} s")
     assert n == 3 * (3480 + 360 + 400 + 400) and dt < 30
+
+
+def test_degree_distribution_like_r2r(houses, r2r):
+    def hist(graphs):
+        d = np.array([len(g.neighbors(v)) for g in graphs for v in g.viewpoints])
+        return np.bincount(np.minimum(d, 12), minlength=13) / len(d)
+
+    toy = hist([h.graph for h in houses])
+    real = hist([r2r.graph(s) for s in r2r.split_scans("train")])
+    tv = 0.5 * float(np.abs(toy - real).sum())
+    print(f"degree histogram 1..8, toy2 {np.round(toy[1:9], 3)}, R2R {np.round(real[1:9], 3)}; TV {tv:.3f}")
+    assert tv <= 0.25
+
+
+def test_errors_are_named():
+    from lana_explain.errors import ConfigError, DataError, FeatureError, UnknownScanError, WorldError
+    from lana_explain.world.toy2 import analyse_route
+
+    w = toy2_world(2, n_train=1, n_val_unseen=1, n_test=1)
+    with pytest.raises(UnknownScanError, match="unknown toy scan 'nohouse'"):
+        toy2_house(w, "nohouse")
+    with pytest.raises(FeatureError, match=r"scan toy2s2house000 viewpoint v999"):
+        w.features.get("toy2s2house000", "v999")
+    with pytest.raises(DataError, match="scan toy2s2house000: a route needs at least two viewpoints"):
+        analyse_route(toy2_house(w, "toy2s2house000"), ["v000"], 0.0)
+    with pytest.raises(WorldError, match="must not contain '_'"):
+        generate_house("bad_scan", 1)
+    with pytest.raises(ConfigError, match="world 'toy2:x': the toy seed must be an integer"):
+        load_world("toy2:x")
+    with pytest.raises(ConfigError, match="toy2 world n_test must be at least 1"):
+        toy2_world(0, n_test=0)
+
+
+def test_r4r_splits():
+    w = toy2_world(4, n_train=2, n_val_unseen=2, n_test=1)
+    eps = w.episodes("r4r_val_unseen")
+    assert eps and all(len(e.path) > 7 for e in eps)
+    per_path = Counter(e.path_id for e in eps)
+    assert set(per_path.values()) == {9}
+    for e in eps:
+        w.graph(e.scan).check_path(e.path)
