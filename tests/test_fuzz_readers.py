@@ -28,7 +28,8 @@ from lana_explain.errors import LanaExplainError
 from lana_explain.metrics.results import load_results_file, score_results
 from lana_explain.model import LanaConfig, LanaModel, load_checkpoint, save_checkpoint
 from lana_explain.model.checkpoint import CONFIG_FILE, METADATA_FILE, VOCAB_FILE, WEIGHTS_FILE, checkpoint_digest
-from lana_explain.world import HDF5FeatureStore, NavGraph, load_connectivity, r2r_world
+from lana_explain.world import (HDF5FeatureStore, InMemoryFeatureStore, NavGraph, load_connectivity, r2r_world,
+                                write_hdf5_features)
 from lana_explain.world.r2r import load_regions, load_scene
 
 COUNTS_FILE = Path(__file__).resolve().parent / "out" / "fuzz_counts.json"
@@ -72,9 +73,14 @@ def tally():
     COUNTS_FILE.write_text(json.dumps(dict(sorted(old.items())), indent=2) + "\n")
 
 
+_FUZZ_DIR: list[Path] = []
+
+
 @pytest.fixture(scope="session")
 def work(tmp_path_factory) -> Path:
-    return tmp_path_factory.mktemp("fuzz")
+    if not _FUZZ_DIR:
+        _FUZZ_DIR.append(tmp_path_factory.mktemp("fuzz"))
+    return _FUZZ_DIR[0]
 
 
 # ------------------------------------------------------------------------------------ strategies
@@ -373,6 +379,8 @@ def _api() -> dict:
         "score_results(episodes)": lambda v: score_results(_results(), v, {}),
         "score_results(graphs)": lambda v: score_results(_results(), _EPISODES, v, allow_missing=True),
         "NavGraph(positions)": lambda v: NavGraph("s", v, []),
+        "InMemoryFeatureStore": InMemoryFeatureStore,
+        "write_hdf5_features(items)": lambda v: write_hdf5_features(_FUZZ_DIR[0] / "w.hdf5", v),
         "Episode.from_dict": Episode.from_dict, "SubInstruction.from_dict": SubInstruction.from_dict,
         "NavGraph(edges)": lambda v: NavGraph("s", {"a": (0, 0, 0)}, v),
     }
@@ -381,7 +389,7 @@ def _api() -> dict:
 @pytest.mark.parametrize("name", sorted(_api()))
 @settings(FAST, max_examples=30)
 @given(value=WRONG)
-def test_public_readers_given_wrong_types(tally, name, value):
+def test_public_readers_given_wrong_types(tally, work, name, value):
     tally.run("wrong_types", name, lambda: _api()[name](value))
 
 

@@ -90,7 +90,13 @@ class InMemoryFeatureStore(FeatureStore):
         self.source = source
         self._data: dict[tuple[str, str], np.ndarray] = {}
         self.dim = dim  # type: ignore[assignment]
-        for (scan, vp), arr in (features or {}).items():
+        if features is not None and not isinstance(features, Mapping):
+            raise FeatureError(f"{source}: features must be a mapping (scan, viewpoint) -> (36, D) array, "
+                               f"got a {type(features).__name__}")
+        for key, arr in (features or {}).items():
+            if not isinstance(key, tuple) or len(key) != 2:
+                raise FeatureError(f"{source}: key {key!r:.60} must be a (scan, viewpoint) pair")
+            scan, vp = key
             self.set(scan, vp, arr)
 
     def set(self, scan: str, viewpoint: str, arr: np.ndarray) -> None:
@@ -249,7 +255,10 @@ class HDF5FeatureStore(FeatureStore):
             yield scan, vp
 
     def __contains__(self, key) -> bool:
-        scan, vp = key
+        try:
+            scan, vp = key
+        except (TypeError, ValueError):
+            return False
         return feature_key(scan, vp) in self._keys
 
     def __len__(self) -> int:
@@ -268,11 +277,23 @@ def write_hdf5_features(path: str | os.PathLike,
     if isinstance(items, FeatureStore):
         store = items
         items = ((s, v, store.get(s, v)) for s, v in store.keys())
+    elif isinstance(items, (str, bytes, Mapping)) or not isinstance(items, Iterable):
+        raise FeatureError(f"{path}: items must be (scan, viewpoint, array) triples or a FeatureStore, "
+                           f"got a {type(items).__name__}")
     with atomic_file(path) as tmp:
         dim = None
+        written: set[str] = set()
         with h5py.File(tmp, "w") as f:
-            for scan, vp, arr in items:
+            for k, item in enumerate(items):
+                if not isinstance(item, (tuple, list)) or len(item) != 3 or \
+                        not all(isinstance(x, str) and x for x in item[:2]):
+                    raise FeatureError(f"{path}: item {k} must be (scan, viewpoint, array) with non-empty ids")
+                scan, vp, arr = item
+                key = feature_key(scan, vp)
+                if key in written:
+                    raise FeatureError(f"{path}: scan {scan} viewpoint {vp} (key {key!r}) given twice")
                 arr = _check(arr, dim, f"{path}: scan {scan} viewpoint {vp}")
                 dim = arr.shape[1]
-                f.create_dataset(feature_key(scan, vp), data=arr)
+                f.create_dataset(key, data=arr)
+                written.add(key)
     return path
