@@ -70,8 +70,10 @@ def _set(i: int, field: str, value, index: int | None = None):
     (_set(1, "pose", float("nan"), 7), r"viewpoint v1 field 'pose'\[7\] must be 16 numbers.*finite"),
     (_set(1, "pose", "1.5", 3), r"viewpoint v1 field 'pose'\[3\] must be 16 numbers"),
     (_set(0, "visible", [True]), r"viewpoint v0 field 'visible' has 1 flags, expected 4"),
+    (_set(0, "unobstructed", True, 3), r"viewpoint v0 field 'unobstructed' marks v3 navigable but viewpoint v3 "
+                                       r"does not mark v0"),
 ], ids=["unobstructed-string", "included-string", "included-int", "duplicate-image_id", "height-string",
-        "pose-nan", "pose-string", "visible-length"])
+        "pose-nan", "pose-string", "visible-length", "one-sided-edge"])
 def test_connectivity_refused_by_name(tmp_path, edit, match):
     items = _conn_items(4)
     edit(items)

@@ -20,6 +20,8 @@ import re
 from pathlib import Path
 from typing import Iterable, Sequence
 
+import numpy as np
+
 from ..files import as_path, atomic_dir, atomic_write_json, read_json, read_text
 from ..data.episodes import episodes_to_r2r, load_r2r_annotations
 from ..errors import WorldError
@@ -78,13 +80,16 @@ def load_connectivity(path: str | os.PathLike, scan: str | None = None) -> NavGr
         raise WorldError(f"{path}: no viewpoint of scan {scan} is included (every 'included' is false)")
     positions = {it["image_id"]: (it["pose"][3], it["pose"][7], it["pose"][11]) for it in entries if it["included"]}
     heights = {it["image_id"]: it["height"] for it in entries if it["included"] and "height" in it}
-    edges = []
-    for i, item in enumerate(entries):
-        if not included[i]:
-            continue
-        for j, flag in enumerate(item["unobstructed"]):
-            if flag and included[j] and j != i:
-                edges.append((item["image_id"], entries[j]["image_id"]))
+    keep = np.flatnonzero(included)
+    flags = np.array([entries[i]["unobstructed"] for i in keep], dtype=bool)[:, keep]
+    np.fill_diagonal(flags, False)
+    odd = np.argwhere(flags != flags.T)
+    if len(odd):  # the graph is undirected: a one-sided flag would silently become a two-way edge
+        a, b = (entries[keep[k]]["image_id"] for k in odd[0])
+        raise WorldError(f"{path}: viewpoint {a} field 'unobstructed' marks {b} navigable but viewpoint {b} "
+                         f"does not mark {a}: the flags must be symmetric")
+    ids = [entries[i]["image_id"] for i in keep]
+    edges = [(ids[i], ids[j]) for i, j in np.argwhere(np.triu(flags))]
     return NavGraph(scan, positions, edges, source=str(path), heights=heights)
 
 
