@@ -93,6 +93,8 @@ class LegFacts:
     direction: str | None = None      # "up" / "down" on stairs
     flooring: str | None = None       # the room's floor material
     walls: str | None = None          # the room's wall colour
+    corridor_shape: str | None = None  # "long" (>= 7 m), "short" (<= 3.5 m) or "narrow" (<= 1.7 m wide)
+    exit_kind: str | None = None      # "door" or "opening" of the exit door
     first: bool = False
     last: bool = False
 
@@ -274,10 +276,15 @@ def analyse_route(house: House, path: Sequence[str], heading: float) -> RouteFac
             leg.room_type = room.type
             leg.content, leg.content_count = _content(house, leg.room)
             leg.flooring, leg.walls = house.flooring[leg.room], house.wall_colour[leg.room]
+            if room.type in CORRIDORS:
+                long_side, short_side = sorted((room.x1 - room.x0, room.y1 - room.y0), reverse=True)
+                leg.corridor_shape = ("long" if long_side >= 7.0 else "short" if long_side <= 3.5 else
+                                      "narrow" if short_side <= 1.7 else None)
             leg.passed, leg.between = _passed(house, pos, s, e, leg.room)
             end_info = house.info[path[e]]
             if end_info.kind == "door" and not leg.last:
                 leg.exit_door = end_info.door
+                leg.exit_kind = next(d.kind for d in house.scene.doors if d.id == end_info.door)
                 others = [r for r in end_info.rooms if r != leg.room]
                 leg.exit_to = others[0] if others else None
                 if room.type in CORRIDORS:
@@ -369,6 +376,9 @@ _ENTER = (("enter", 4), ("walk into", 3), ("go into", 2), ("step into", 0.8), ("
           ("come into", 0.2))
 _EXIT = (("walk out of", 4), ("exit", 3), ("leave", 2), ("go out of", 1.2), ("step out of", 0.5), ("get out of", 0.3),
          ("head out of", 0.4))
+_MANNER = (("slowly", 2), ("carefully", 1), ("quickly", 1), ("a few steps", 1), ("briefly", 0.3))
+_OPENERS = (("from where you are, ", 2), ("from here, ", 2), ("okay, ", 1), ("alright, ", 1), ("please ", 2),
+            ("now ", 1), ("to begin, ", 1), ("from your starting point, ", 1), ("right away, ", 0.3))
 _ORD = {1: "first", 2: "second", 3: "third", 4: "fourth", 5: "fifth"}
 _NUM = {2: "two", 3: "three", 4: "four", 5: "five"}
 _FLOOR_ADJ = {"wooden": "wood floored", "carpet": "carpeted", "tiled": "tiled", "marble": "marble floored",
@@ -388,7 +398,7 @@ def _name(rng: random.Random, word: str) -> str:
     return _pick(rng, _SYN[word]) if word in _SYN else word
 
 
-def _np(rng: random.Random, m: Mark, attr_p: float = 0.6) -> str:
+def _np(rng: random.Random, m: Mark, attr_p: float = 0.45) -> str:
     """"the white sofa", "the large wooden table", "the couch"."""
     words = []
     if rng.random() < attr_p:
@@ -433,10 +443,13 @@ def _turn(rng: random.Random, a: float, at_start: bool = False) -> str | None:
         return None
     if d < 60 * _DEG:
         return _pick(rng, ((f"turn slightly {side}", 4), (f"bear {side}", 2), (f"veer {side}", 1),
-                           (f"turn a little to the {side}", 0.6), (f"angle {side}", 0.2)))
+                           (f"turn a little to the {side}", 0.6), (f"angle {side}", 0.2), (f"make a slight {side}", 0.8),
+                           (f"take a slight {side}", 0.4), (f"curve {side}", 0.2)))
+    sharp = (((f"turn sharply {side}", 1), (f"make a sharp {side}", 1), (f"take a hard {side}", 0.3),
+              (f"turn sharp {side}", 0.3)) if d >= 110 * _DEG else ())
     return _pick(rng, ((f"turn {side}", 8), (f"take a {side}", 1.5), (f"make a {side}", 1.5), (f"go {side}", 1),
                        (f"hang a {side}", 0.2), (f"make a {side} turn", 0.8), (f"turn to your {side}", 0.8),
-                       (f"turn to the {side}", 0.5), (f"swing {side}", 0.1), (f"pivot {side}", 0.1)))
+                       (f"turn to the {side}", 0.5), (f"swing {side}", 0.1), (f"pivot {side}", 0.1)) + sharp)
 
 
 def _side_phrase(rng: random.Random, m: Mark) -> str:
@@ -483,12 +496,14 @@ def _leg_clauses(rng: random.Random, facts: RouteFacts, j: int) -> list[str]:
         out.append(t)
     if leg.kind == "stairs":
         out.append(_stairs_clause(rng, leg))
-        if leg.last:
-            out.append(f"at the {'top' if leg.direction == 'up' else 'bottom'}")
+        if leg.last and rng.random() < 0.6:
+            out[-1] += f" {_pick(rng, (('to the', 2), ('all the way to the', 1)))} {'top' if leg.direction == 'up' else 'bottom'}"
         return out
     corridor = leg.room_type in CORRIDORS
     name = _room_np(rng, leg)
-    walk = _pick(rng, _WALK)
+    if corridor and leg.corridor_shape and name.count(" ") == 1 and rng.random() < 0.3:
+        name = f"the {leg.corridor_shape} {name[4:]}"          # "the long hallway", "the narrow corridor"
+    walk = _pick(rng, _WALK) + (" " + _pick(rng, _MANNER) if rng.random() < 0.04 else "")
     if leg.first and not leg.last and not corridor:
         main = _pick(rng, ((f"{_pick(rng, _EXIT)} {name}", 8), (f"starting in {name}, {walk} to the door", 0 if out else 0.6)))
     elif corridor:
@@ -518,7 +533,9 @@ def _leg_clauses(rng: random.Random, facts: RouteFacts, j: int) -> list[str]:
                        f"doors {_pick(rng, _ON)} {other}")
         out.append(door)
     elif leg.exit_to is not None and rng.random() < 0.12:
-        out.append(f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} the {_pick(rng, (('door', 3), ('doorway', 2)))}")
+        what = (("opening", 3), ("archway", 0.3), ("gap in the wall", 0.2)) if leg.exit_kind == "opening" else \
+            (("door", 3), ("doorway", 2), ("doorframe", 0.3), ("threshold", 0.2), ("door frame", 0.2))
+        out.append(f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} the {_pick(rng, what)}")
     if j + 1 < len(facts.legs) and facts.legs[j + 1].kind == "stairs" and rng.random() < 0.4:
         out.append(f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} the {_pick(rng, (('stairs', 4), ('staircase', 2), ('steps', 1)))}")
     return out
@@ -534,6 +551,8 @@ def _stop_clause(rng: random.Random, facts: RouteFacts) -> str:
     if facts.goal_near:
         it = _np(rng, facts.goal_near)
         opts += [(f"{stop} next to {it}", 3), (f"{stop} by {it}", 1.5), (f"{stop} beside {it}", 1), (f"{stop} near {it}", 1),
+                 (f"{stop} right next to {it}", 0.4), (f"{stop} close to {it}", 0.4), (f"{stop} just by {it}", 0.2),
+                 (f"{stop} adjacent to {it}", 0.1), (f"{stop} alongside {it}", 0.1),
                  (f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} {it} and {stop}", 1.5)]
     if facts.goal_facing:
         it = _np(rng, facts.goal_facing)
@@ -626,7 +645,7 @@ def describe_route(facts: RouteFacts, rng: random.Random | int | None = None
                 clauses.append(f"{verb} {_room_np(rng, a)} {_pick(rng, (('into', 3), ('and into', 1)))} {_room_np(rng, b)}")
         else:
             clauses = _leg_clauses(rng, facts, g[0])
-        first = "first, " if gi == 0 and rng.random() < 0.08 else ""
+        first = ("first, " if rng.random() < 0.6 else _pick(rng, _OPENERS)) if gi == 0 and rng.random() < 0.13 else ""
         if legs[g[-1]].last:
             stop = _stop_clause(rng, facts)
             if len(groups) > 1 and rng.random() < 0.12:
