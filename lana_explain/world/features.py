@@ -240,6 +240,9 @@ class HDF5FeatureStore(FeatureStore):
         if key not in self._keys:
             raise self._missing(scan, viewpoint)
         dataset = self._dataset(key)
+        if tuple(dataset.shape) != (N_VIEWS, self.dim):   # checked before reading: a huge dataset is never loaded
+            raise FeatureError(f"{self.path}: dataset {key!r}: features have shape {tuple(dataset.shape)}, "
+                               f"expected ({N_VIEWS}, {self.dim})")
         try:
             raw = dataset[()]
         except (OSError, RuntimeError, TypeError, ValueError) as exc:
