@@ -14,7 +14,8 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Callable, Optional, Union
 
-from pydantic import ConfigDict, Field, StrictBool, StrictInt, TypeAdapter, ValidationError
+from pydantic import ConfigDict, Field, PlainValidator, StrictBool, StrictInt, TypeAdapter, ValidationError
+from pydantic_core import PydanticCustomError
 from typing_extensions import NotRequired, TypedDict
 
 __all__ = ["validate", "ANNOTATIONS", "EPISODE", "CONNECTIVITY", "REGIONS", "METADATA", "SCAN_ID_PATTERN"]
@@ -30,6 +31,16 @@ SCAN_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$"
 ScanId = Annotated[str, Field(pattern=SCAN_ID_PATTERN)]
 
 
+def _path_id(value: Any) -> Union[int, str]:
+    if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, str) and value)):
+        raise PydanticCustomError("path_id_type", "Input should be an integer or a non-empty string")
+    return value
+
+
+# An integer or a non-empty string, one message for both (a Union would report each member's error).
+PathId = Annotated[Any, PlainValidator(_path_id)]
+
+
 # ---------------------------------------------------------------- annotations (R2R / R4R)
 class SubInstructionEntry(TypedDict):
     __pydantic_config__ = _STRICT  # type: ignore[misc]
@@ -42,7 +53,7 @@ class AnnotationEntry(TypedDict):
 
     __pydantic_config__ = _STRICT  # type: ignore[misc]
     scan: ScanId
-    path_id: Union[StrictInt, NonEmptyStr]
+    path_id: PathId
     path: Annotated[list[NonEmptyStr], Field(min_length=1)]
     heading: Finite
     instructions: Annotated[list[str], Field(min_length=1)]
@@ -59,7 +70,7 @@ class EpisodeEntry(TypedDict):
 
     __pydantic_config__ = _STRICT  # type: ignore[misc]
     instr_id: NonEmptyStr
-    path_id: Union[StrictInt, NonEmptyStr]
+    path_id: PathId
     scan: ScanId
     path: Annotated[list[NonEmptyStr], Field(min_length=1)]
     heading: Finite
