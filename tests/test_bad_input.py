@@ -191,6 +191,13 @@ def test_non_number_distance_is_named(tmp_path):
         load_r2r_annotations(_write(f, [_entry(path_id=4, distance=-1.0)]))
 
 
+def test_path_id_of_the_wrong_type(tmp_path):
+    f = _write(tmp_path / "R2R_val.json", [_entry(path_id=1.5)])
+    with pytest.raises(DataError, match=r"entry 0 \(path_id 1\.5\) field 'path_id': Input should be an integer "
+                                        r"or a non-empty string"):
+        load_r2r_annotations(f)
+
+
 def test_duplicate_instr_id_names_both_entries(tmp_path):
     f = _write(tmp_path / "R2R_val.json", [_entry(path_id=1), _entry(path_id=2), _entry(path_id="1")])
     with pytest.raises(DataError, match=r"instr_id 1_0 occurs twice \(path_id '1' in entries 0 and 2\)"):
@@ -321,6 +328,33 @@ def test_nan_weights_are_refused_at_load(tmp_path, with_digest):
     (path / METADATA_FILE).write_text(json.dumps(meta))
     with pytest.raises(CheckpointError, match=rf"{WEIGHTS_FILE}: tensor '{tensor}' holds NaN or inf"):
         load_checkpoint(path)
+
+
+class _Payload:
+    """Unpickling this creates the file `marker`: proof that a pickle ran."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (str(self.marker), "w"))
+
+
+@pytest.mark.parametrize("how", ["torch.save", "pickle"])
+def test_pickled_weights_are_refused_never_run(tmp_path, how):
+    import pickle
+
+    path = _small(tmp_path)
+    marker = tmp_path / "pwned"
+    if how == "torch.save":
+        torch.save({"x": _Payload(marker)}, path / WEIGHTS_FILE)
+    else:
+        (path / WEIGHTS_FILE).write_bytes(pickle.dumps(_Payload(marker)))
+    torch.save({"x": _Payload(marker)}, path / "model.pt")            # a pickle beside it is never read
+    with pytest.raises(CheckpointError, match=rf"{WEIGHTS_FILE}: this is a pickle \(torch\.save\) file, not "
+                                              r"safetensors; it was not loaded"):
+        load_checkpoint(path, verify_digest=False)
+    assert not marker.exists()
 
 
 def test_digest_is_always_written_and_checked(tmp_path):
