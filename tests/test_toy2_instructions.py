@@ -191,42 +191,91 @@ def test_sides_and_facings_are_true(world, episodes):
     assert n_side >= 300 and n_face >= 50
 
 
-def test_door_ordinals_are_true(world, episodes):
-    """"the third door on the left": counted here along the wall the door is on, from the corridor
-    viewpoint where the span starts, in the direction of travel."""
-    ord_re = re.compile(r"\b(first|second|third|fourth|fifth|last) (?:door|doorway|room)s? (?:on|to) (?:the|your) (left|right)")
-    checked = 0
+def _corridor_count(h, e, s) -> tuple[str, int, int, int]:
+    """For the corridor door a span leaves by: its side of the travel direction, the doors before it on
+    its wall, after it on its wall, and before it on the other wall (doors, not openings), counted
+    along the corridor from the viewpoint where the span starts."""
+    k_exit = max(k for k in range(s.start, s.end + 1) if h.info[e.path[k]].kind == "door")
+    door = next(d for d in h.scene.doors if d.id == h.info[e.path[k_exit]].door)
+    hall = next(h.scene.room(r) for r in door.rooms if h.scene.room(r).type in ("hallway", "landing"))
+    axis = 0 if hall.x1 - hall.x0 >= hall.y1 - hall.y0 else 1
+    start = h.graph.position(e.path[s.start])[axis]
+    sgn = 1.0 if door.position[axis] > start else -1.0
+    wall = door.position[1 - axis]
+    doors = [d for d in h.scene.doors if hall.id in d.rooms and d.kind == "door" and d.id != door.id
+             and d.id != h.info[e.path[s.start]].door]
+    along = [(sgn * (d.position[axis] - start), abs(d.position[1 - axis] - wall) < 1e-6) for d in doors]
+    te = sgn * (door.position[axis] - start)
+    before = sum(1 for t, same in along if same and 0 < t < te)
+    after = sum(1 for t, same in along if same and t > te)
+    other = sum(1 for t, same in along if not same and 0 < t < te)
+    # left of the travel direction: +y when walking +x, -x when walking +y
+    centre = (hall.y0 + hall.y1) / 2 if axis == 0 else (hall.x0 + hall.x1) / 2
+    left = (wall > centre) if axis == 0 else (wall < centre)
+    left = left if sgn > 0 else not left
+    return ("left" if left else "right"), before, after, other
+
+
+def test_door_ordinals_and_counts_are_true(world, episodes):
+    """"the third door on the left", "the last door on the right", "pass two doors on your right",
+    "pass the first two doors on the left and take the third": counted again here along the walls."""
+    what = r"(?:door|doorway|room)s?"
+    ord_re = re.compile(rf"\b(first|second|third|fourth|fifth|last) {what} (?:on|to) (?:the|your) (left|right)")
+    first_n = re.compile(rf"pass the first (two|three|four) {what} (?:on|to) (?:the|your) (left|right) and \w+(?: \w+)? the "
+                         r"(third|fourth|fifth)")
+    pass_re = re.compile(r"(?:pass|walk past|go past) (two|three|four|five) doors (?:on|to|at|off to|just to) your (left|right)")
+    num = {"two": 2, "three": 3, "four": 4, "five": 5}
+    n = {"ordinal": 0, "first_n": 0, "pass": 0}
     for e in episodes:
         h = toy2_house(world, e.scan)
         for s in e.sub_instructions:
-            for m in ord_re.finditer(s.text.lower()):
-                word, side = m.groups()
-                if word == "first" and re.search(r"pass the first \w+ doors", s.text.lower()):
+            t = s.text.lower()
+            for m in first_n.finditer(t):
+                side, before, _after, _other = _corridor_count(h, e, s)
+                assert side == m.group(2) and before == num[m.group(1)] and ORD[m.group(3)] == before + 1, (e.instr_id, t)
+                n["first_n"] += 1
+            for m in ord_re.finditer(t):
+                word, said = m.groups()
+                if first_n.search(t) and word == "first":
                     continue
-                k_exit = max(k for k in range(s.start, s.end + 1) if h.info[e.path[k]].kind == "door")
-                door = next(d for d in h.scene.doors if d.id == h.info[e.path[k_exit]].door)
-                hall = next(h.scene.room(r) for r in door.rooms if h.scene.room(r).type in ("hallway", "landing"))
-                axis = 0 if hall.x1 - hall.x0 >= hall.y1 - hall.y0 else 1
-                start = h.graph.position(e.path[s.start])[axis]
-                sgn = 1.0 if door.position[axis] > start else -1.0
-                wall = door.position[1 - axis]
-                same_wall = [d for d in h.scene.doors if hall.id in d.rooms and d.kind == "door"
-                             and abs(d.position[1 - axis] - wall) < 1e-6]
-                before = [d for d in same_wall if d.id != door.id and 0 < sgn * (d.position[axis] - start)
-                          < sgn * (door.position[axis] - start) and d.id != h.info[e.path[s.start]].door]
-                after = [d for d in same_wall if sgn * (d.position[axis] - door.position[axis]) > 0]
-                # left of the travel direction: +y when walking +x, -x when walking +y
-                centre = (hall.y0 + hall.y1) / 2 if axis == 0 else (hall.x0 + hall.x1) / 2
-                left = (wall > centre) if axis == 0 else (wall < centre)
-                left = left if sgn > 0 else not left
-                assert side == ("left" if left else "right"), (e.instr_id, s.text)
+                side, before, after, _other = _corridor_count(h, e, s)
+                assert said == side, (e.instr_id, t)
                 if word == "last":
-                    assert not after, (e.instr_id, s.text)
+                    assert after == 0, (e.instr_id, t)
                 else:
-                    want = 1 if word == "first" else ORD[word]
-                    assert len(before) + 1 == want, (e.instr_id, s.text, len(before))
-                checked += 1
-    assert checked >= 40
+                    assert before + 1 == (1 if word == "first" else ORD[word]), (e.instr_id, t, before)
+                n["ordinal"] += 1
+            for m in pass_re.finditer(t):
+                side, _before, _after, other = _corridor_count(h, e, s)
+                assert m.group(2) != side and other == num[m.group(1)], (e.instr_id, t, other)
+                n["pass"] += 1
+    print(n)
+    assert n["ordinal"] >= 40 and n["first_n"] >= 3 and n["pass"] >= 5
+
+
+def test_counted_doorways_and_contents_are_true(world, episodes):
+    """"walk through two doorways into the kitchen": two doorway viewpoints inside the span; "the room
+    with the two armchairs": a room of the span holds exactly two."""
+    through = re.compile(r"through (two|three|four|five) (?:doorways|doors) (?:into|to)")
+    contents = re.compile(rf"with the (two|three|four|five) ({_OBJ_RE})(?:s|es)?\b")
+    num = {"two": 2, "three": 3, "four": 4, "five": 5}
+    n = [0, 0]
+    for e in episodes + world.episodes("train")[:4000]:
+        h = toy2_house(world, e.scan)
+        for s in e.sub_instructions:
+            t = s.text.lower()
+            for m in through.finditer(t):
+                inside = sum(h.info[v].kind == "door" for v in e.path[s.start + 1:s.end])
+                assert inside == num[m.group(1)], (e.instr_id, t)
+                n[0] += 1
+            for m in contents.finditer(t):
+                types = OBJECT_FORMS[m.group(2)]
+                rooms = _span_rooms(h, e.path, s.start, s.end)
+                counts = [sum(o.room == r and o.type in types for o in h.scene.objects) for r in rooms]
+                assert num[m.group(1)] in counts, (e.instr_id, t)
+                n[1] += 1
+    print(n)
+    assert n[0] >= 5 and n[1] >= 5
 
 
 def test_stairs_rooms_and_doorways_are_true(world, episodes):

@@ -163,14 +163,16 @@ def _leg_room(house: House, path: Sequence[str], s: int, e: int, last: bool) -> 
 
 
 def _content(house: House, room: str) -> tuple[Mark | None, int]:
-    """An object type found in this room and in no other room of the house, most salient first."""
+    """What names the room: an object type found in no other room of the house (most salient first),
+    else a type the room holds several of ("the room with the two armchairs"); with its count."""
     objs = _landmark_objects(house, room)
     elsewhere = {o.type for o in house.scene.objects if o.room != room}
-    own = sorted({o.type for o in objs if o.type not in elsewhere}, key=lambda t: (-OBJECTS[t][4], t))
+    count = {t: sum(o.type == t for o in objs) for t in {o.type for o in objs}}
+    own = sorted((t for t in count if t not in elsewhere), key=lambda t: (-OBJECTS[t][4], t))
+    own = own or sorted((t for t in count if count[t] >= 2), key=lambda t: (-OBJECTS[t][4], t))
     if not own:
         return None, 0
-    same = [o for o in objs if o.type == own[0]]
-    return _mark(same[0]), len(same)
+    return _mark(next(o for o in objs if o.type == own[0])), count[own[0]]
 
 
 def _passed(house: House, pos: np.ndarray, s: int, e: int, room: str) -> tuple[list[Mark], tuple | None]:
@@ -422,7 +424,7 @@ def _room_np(rng: random.Random, leg: LegFacts) -> str:
     head = _pick(rng, (("room", 3), (rt, 2))) if rt not in CORRIDORS else _name(rng, rt)
     if leg.content is not None and rt not in CORRIDORS and r < 0.3:
         c = leg.content
-        if leg.content_count in _NUM and rng.random() < 0.5:
+        if leg.content_count in _NUM:           # several: always counted
             return f"the {head} with the {_NUM[leg.content_count]} {_plural(_name(rng, c.type))}"
         return f"the {head} with {_np(rng, c, 0.5)}" + (" in it" if rng.random() < 0.15 else "")
     if r < 0.4 and leg.flooring:
@@ -613,9 +615,13 @@ def describe_route(facts: RouteFacts, rng: random.Random | int | None = None
         rng = random.Random(rng)
     legs = facts.legs
     n = len(facts.path) - 1
-    if rng.random() < 0.06 and legs[-1].kind == "room":         # terse: the goal only
-        text = _sentence(f"{_pick(rng, (('go to', 3), ('find', 1), ('head to', 1), ('get to', 0.5)))} "
-                         f"{_room_np(rng, legs[-1])} and {_stop_clause(rng, facts)}")
+    if rng.random() < 0.07 and legs[-1].kind == "room":         # terse: the goal only
+        doorways = facts.kinds[1:n].count("door")
+        go = _pick(rng, (("go to", 3), ("find", 1), ("head to", 1), ("get to", 0.5)))
+        if doorways in _NUM and rng.random() < 0.5:
+            go = (f"{_pick(rng, _WALK)} through {_NUM[doorways]} {_pick(rng, (('doorways', 2), ('doors', 1)))} "
+                  f"{_pick(rng, (('into', 2), ('to', 1)))}")
+        text = _sentence(f"{go} {_room_np(rng, legs[-1])} and {_stop_clause(rng, facts)}")
         return text, [SubInstruction(text, 0, n)]
     groups: list[list[int]] = []
     j = 0
@@ -633,12 +639,7 @@ def describe_route(facts: RouteFacts, rng: random.Random | int | None = None
         if len(g) == 2:
             a, b = legs[g[0]], legs[g[1]]
             clauses = [t] if (t := _turn(rng, a.turn, at_start=g[0] == 0)) else []
-            doorways = sum(1 for k in range(a.start + 1, b.end) if facts.kinds[k] == "door")
-            if doorways in _NUM and rng.random() < 0.5:
-                clauses.append(f"{_pick(rng, _WALK)} through {_NUM[doorways]} "
-                               f"{_pick(rng, (('doorways', 2), ('doors', 1)))} {_pick(rng, (('into', 2), ('to', 1)))} "
-                               f"{_room_np(rng, b)}")
-            elif a.room_type in CORRIDORS:
+            if a.room_type in CORRIDORS:
                 clauses.append(f"{_pick(rng, _WALK)} to {_room_np(rng, b)}")
             else:
                 verb = _pick(rng, _EXIT) if a.first else _pick(rng, (("go through", 2), ("cross", 1), ("pass through", 1)))
