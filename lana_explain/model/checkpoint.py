@@ -183,15 +183,16 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
         if actual != expected:
             raise CheckpointError(f"{weights_file}: sha256 {actual} differs from {METADATA_FILE} field "
                                   f"'weights_sha256' ({expected})")
-    with open(weights_file, "rb") as f:
-        head = f.read(4)
-    if head[:2] == b"PK" or head[:1] == b"\x80":   # torch.save's zip archive, or a bare pickle
-        raise CheckpointError(f"{weights_file}: this is a pickle (torch.save) file, not safetensors; it was not "
-                              "loaded, since unpickling can run arbitrary code. Convert it where you trust it: "
-                              "safetensors.torch.save_file(torch.load(f, weights_only=True), 'model.safetensors')")
     try:
-        state = load_file(str(weights_file), device="cpu")
+        state = load_file(str(weights_file), device="cpu")   # safetensors never unpickles
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        with open(weights_file, "rb") as f:
+            head = f.read(2)
+        if head == b"PK" or head[:1] == b"\x80":   # torch.save's zip archive, or a bare pickle
+            raise CheckpointError(
+                f"{weights_file}: this is a pickle (torch.save) file, not safetensors; it was not loaded, since "
+                "unpickling can run arbitrary code. Convert it where you trust it: "
+                "safetensors.torch.save_file(torch.load(f, weights_only=True), 'model.safetensors')") from None
         raise CheckpointError(f"{weights_file}: unreadable safetensors file: {exc}") from None
 
     with torch.device("meta"):

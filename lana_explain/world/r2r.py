@@ -30,7 +30,8 @@ from .graph import NavGraph
 from .scene import Scene
 from .world import World
 
-__all__ = ["load_connectivity", "load_regions", "load_scene", "write_connectivity", "r2r_world", "export_world", "R4R_PREFIX"]
+__all__ = ["load_connectivity", "load_regions", "load_scene", "write_connectivity", "r2r_world", "export_world",
+           "R4R_PREFIX"]
 
 R4R_PREFIX = "r4r_"
 _SPLIT_RE = re.compile(r"^R2R_(.+)\.json$")
@@ -45,7 +46,8 @@ def load_connectivity(path: str | os.PathLike, scan: str | None = None) -> NavGr
 
     Validated first as a whole (`schema.CONNECTIVITY`: flags are JSON booleans, poses 16 finite numbers,
     heights finite), then: one `unobstructed` flag per entry, each `image_id` once, at least one
-    included viewpoint. Errors name the file, the entry, the viewpoint and the field.
+    included viewpoint, symmetric flags among the included ones (the graph is undirected). Errors name
+    the file, the entry, the viewpoint and the field.
     """
     from ..schema import CONNECTIVITY, validate
 
