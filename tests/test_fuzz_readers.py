@@ -417,3 +417,16 @@ def test_tokenizer(tally, text, max_len, bos, eos):
 @given(ids=st.lists(JSON | st.integers(-5, 50), max_size=10))
 def test_decode(tally, ids):
     tally.run("tokenizer", "decode", lambda: VOCAB.decode(ids))
+
+
+_ASCII_TOKENS = __import__("re").compile(r"[a-z0-9]+(?:'[a-z]+)?|[^\sa-z0-9]")   # the tokenizer before any-script words
+
+
+@FAST
+@given(text=st.text(alphabet=st.characters(min_codepoint=0, max_codepoint=127), max_size=80))
+def test_tokenizer_unchanged_on_ascii(tally, text):
+    """Shipped vocabularies were built on ASCII text: there, words in any script tokenize exactly as before."""
+    def same():
+        assert tokenize(text) == _ASCII_TOKENS.findall(text.lower())
+
+    tally.run("tokenizer", "ascii-equivalence", same)
