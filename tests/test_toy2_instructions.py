@@ -305,3 +305,19 @@ def test_stairs_rooms_and_doorways_are_true(world, episodes):
             n["doorway"] += 1
     print(n)
     assert n["stairs"] >= 30 and n["content"] >= 50 and n["doorway"] >= 20
+
+
+def test_stops_just_inside_are_true(world, episodes):
+    """"stop just inside the kitchen": the goal is the first viewpoint of the kitchen past its doorway."""
+    inside = re.compile(r"(?:just inside|as soon as you enter|right after you enter|one step into) the ("
+                        + "|".join(sorted(map(re.escape, _ROOM_FORMS), key=len, reverse=True)) + r")\b")
+    n = 0
+    for e in episodes:
+        h = toy2_house(world, e.scan)
+        for m in inside.finditer(e.sub_instructions[-1].text.lower()):
+            goal, before = h.info[e.path[-1]], h.info[e.path[-2]]
+            names = {t for t, opts in _SYN.items() for f, _ in opts if f == m.group(1)} | {m.group(1)}
+            assert before.kind == "door" and goal.kind == "room" and goal.room in before.rooms, (e.instr_id, m.group(0))
+            assert h.scene.room(goal.room).type in names, (e.instr_id, m.group(0))
+            n += 1
+    assert n >= 10

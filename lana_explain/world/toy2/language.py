@@ -18,7 +18,7 @@ and "stop facing the fridge" has the fridge within 30 deg of the last move's hea
   to an object, facing an object, with an object on one side, in a doorway).
 - Language. Several sentence orders ("A, then B", "after A, B", "B once A"), merged legs, terse
   one-sentence instructions and long ones (5-100 words), synonyms, rare paraphrases and rare typos
-  (adjacent letters swapped in 0.3% of long words), so the vocabulary and 3-grams look like R2R's.
+  (0.5% of words of 4+ letters), so the vocabulary and 3-grams look like R2R's.
 """
 from __future__ import annotations
 
@@ -110,6 +110,7 @@ class RouteFacts:
     goal_facing: Mark | None = None   # a landmark within 30 deg of the last heading, < 4 m
     goal_side: Mark | None = None     # a landmark 60-120 deg to one side, < 3 m
     goal_door_to: str | None = None   # goal on a doorway: the room type on its other side
+    goal_entered: str | None = None   # goal one step past a doorway into its room: that room's type
     final_heading: float = 0.0
     kinds: list[str] = field(default_factory=list)   # "room" / "door" / "stairs" per path index
 
@@ -302,6 +303,9 @@ def analyse_route(house: House, path: Sequence[str], heading: float) -> RouteFac
         other = [r for r in gi.rooms if r != last_room]
         facts.goal_door_to = house.scene.room(other[0] if other else gi.room).type
     else:
+        before = house.info[path[-2]]
+        if before.kind == "door" and gi.room in before.rooms:
+            facts.goal_entered = house.scene.room(gi.room).type
         objs = [o for o in _landmark_objects(house, gi.room)]
         types = [o.type for o in objs]
         objs = [o for o in objs if types.count(o.type) == 1]   # unambiguous in the goal room
@@ -546,6 +550,10 @@ def _leg_clauses(rng: random.Random, facts: RouteFacts, j: int) -> list[str]:
 def _stop_clause(rng: random.Random, facts: RouteFacts) -> str:
     stop = _pick(rng, _STOP)
     opts = []
+    if facts.goal_entered:
+        room = _name(rng, facts.goal_entered)
+        opts += [(f"{stop} just inside the {room}", 1), (f"{stop} as soon as you enter the {room}", 1),
+                 (f"{stop} right after you enter the {room}", 0.6), (f"{stop} one step into the {room}", 0.3)]
     if facts.goal_door_to:
         room = _name(rng, facts.goal_door_to)
         opts += [(f"{stop} in the doorway of the {room}", 3), (f"{stop} at the door to the {room}", 2),
