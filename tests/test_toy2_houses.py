@@ -251,3 +251,12 @@ def test_r4r_splits():
     assert set(per_path.values()) == {9}
     for e in eps:
         w.graph(e.scan).check_path(e.path)
+
+
+def test_map_of_a_toy2_house_through_the_cli(tmp_path):
+    from lana_explain.cli import main
+
+    ep = load_world("toy2").episodes("val_unseen")[0]
+    out = tmp_path / "m.png"
+    assert main(["map", "--world", "toy2", "--scan", ep.scan, "--episode", ep.instr_id, "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
