@@ -132,6 +132,29 @@ def checkpoint_digest(path: str | os.PathLike) -> str:
     return _sha256(file)
 
 
+_FLOAT_DTYPES = {"F16", "BF16", "F32", "F64"}
+
+
+def _check_header(header: Mapping[str, tuple[tuple, str]], reference: Mapping[str, torch.Tensor],
+                  weights_file: Path) -> None:
+    """The safetensors header's tensors against the configured model's: the same names, shapes, float dtypes."""
+    missing = sorted(set(reference) - set(header))
+    unexpected = sorted(set(header) - set(reference))
+    if missing:
+        raise CheckpointError(f"{weights_file}: missing tensor(s) {', '.join(missing[:5])}"
+                              + (f" and {len(missing) - 5} more" if len(missing) > 5 else ""))
+    if unexpected:
+        raise CheckpointError(f"{weights_file}: unexpected tensor(s) {', '.join(unexpected[:5])}"
+                              + (f" and {len(unexpected) - 5} more" if len(unexpected) > 5 else ""))
+    for name, ref in reference.items():
+        shape, dtype = header[name]
+        if shape != tuple(ref.shape):
+            raise CheckpointError(f"{weights_file}: tensor {name!r} has shape {shape}, "
+                                  f"but the model of {CONFIG_FILE} expects {tuple(ref.shape)}")
+        if dtype not in _FLOAT_DTYPES:
+            raise CheckpointError(f"{weights_file}: tensor {name!r} has dtype {dtype}, expected {ref.dtype}")
+
+
 def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
                     verify_digest: bool = True,
                     require_metadata: Sequence[str] = ()) -> tuple[LanaModel, Vocabulary, dict]:
@@ -145,8 +168,7 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
     "weights_sha256" (checked whenever present, unless ``verify_digest=False``; `save_checkpoint` always
     writes it). The config's sizes are bounded (`LanaConfig`) before the model is built.
     """
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
+    from safetensors import SafetensorError, safe_open
 
     from ..schema import METADATA, validate
 
@@ -183,8 +205,17 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
         if actual != expected:
             raise CheckpointError(f"{weights_file}: sha256 {actual} differs from {METADATA_FILE} field "
                                   f"'weights_sha256' ({expected})")
+    with torch.device("meta"):
+        model = LanaModel(config)
+    reference = model.state_dict()
     try:
-        state = load_file(str(weights_file), device="cpu")   # safetensors never unpickles
+        with safe_open(str(weights_file), framework="pt", device="cpu") as f:   # safetensors never unpickles
+            header = {}
+            for name in f.keys():
+                sl = f.get_slice(name)
+                header[name] = (tuple(sl.get_shape()), sl.get_dtype())
+            _check_header(header, reference, weights_file)   # names, shapes, dtypes: before any data is read
+            state = {name: f.get_tensor(name) for name in reference}
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
         with open(weights_file, "rb") as f:
             head = f.read(2)
@@ -194,25 +225,8 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
                 "unpickling can run arbitrary code. Convert it where you trust it: "
                 "safetensors.torch.save_file(torch.load(f, weights_only=True), 'model.safetensors')") from None
         raise CheckpointError(f"{weights_file}: unreadable safetensors file: {exc}") from None
-
-    with torch.device("meta"):
-        model = LanaModel(config)
-    reference = model.state_dict()
-    missing = sorted(set(reference) - set(state))
-    unexpected = sorted(set(state) - set(reference))
-    if missing:
-        raise CheckpointError(f"{weights_file}: missing tensor(s) {', '.join(missing[:5])}"
-                              + (f" and {len(missing) - 5} more" if len(missing) > 5 else ""))
-    if unexpected:
-        raise CheckpointError(f"{weights_file}: unexpected tensor(s) {', '.join(unexpected[:5])}"
-                              + (f" and {len(unexpected) - 5} more" if len(unexpected) > 5 else ""))
     for name, ref in reference.items():
         tensor = state[name]
-        if tuple(tensor.shape) != tuple(ref.shape):
-            raise CheckpointError(f"{weights_file}: tensor {name!r} has shape {tuple(tensor.shape)}, "
-                                  f"but the model of {CONFIG_FILE} expects {tuple(ref.shape)}")
-        if not tensor.dtype.is_floating_point:
-            raise CheckpointError(f"{weights_file}: tensor {name!r} has dtype {tensor.dtype}, expected {ref.dtype}")
         if tensor.dtype != ref.dtype:
             state[name] = tensor = tensor.to(ref.dtype)
         if not torch.isfinite(tensor).all():
