@@ -20,7 +20,6 @@ A house is generated from an integer seed, deterministically, in tens of millise
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -512,11 +511,3 @@ def generate_house(scan: str, seed: int, source: str | None = None) -> House:
     return House(scan=scan, seed=int(seed), layout=layout, scene=scene, graph=graph, regions=regions, info=info,
                  flooring=flooring, wall_colour=walls)
 
-
-def stairs_viewpoints(house: House) -> list[str]:
-    return [vp for vp, vi in house.info.items() if vi.kind == "stairs"]
-
-
-def heading_between(a: np.ndarray, b: np.ndarray) -> float:
-    """Heading (clockwise from +y) of the move from a to b."""
-    return math.atan2(float(b[0] - a[0]), float(b[1] - a[1])) % (2 * math.pi)

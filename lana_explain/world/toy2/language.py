@@ -36,7 +36,7 @@ from .catalog import CLUTTER, LANDMARK_MIN_SALIENCE, OBJECTS, size_word
 from .houses import CORRIDORS, House
 
 __all__ = ["LegFacts", "RouteFacts", "analyse_route", "describe_route", "sample_paths", "make_episodes",
-           "relative_bearing", "side_of"]
+           "relative_bearing"]
 
 _DEG = math.pi / 180
 
@@ -52,10 +52,6 @@ def _heading(a, b) -> float:
 def relative_bearing(pos, heading: float, target) -> float:
     """Bearing of `target` seen from `pos` facing `heading`, in [-pi, pi): > 0 right, < 0 left."""
     return _wrap(_heading(pos, target) - heading)
-
-
-def side_of(pos, heading: float, target) -> str:
-    return "right" if relative_bearing(pos, heading, target) > 0 else "left"
 
 
 # ------------------------------------------------------------------------------------------ facts
