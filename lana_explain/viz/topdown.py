@@ -1,20 +1,24 @@
 """Top-down maps: rooms, doors, objects, viewpoints, navigable edges and paths.
 
 matplotlib's object-oriented API only: functions take an optional `ax`, return the Figure and never
-call `plt.show()`. Input is plain data (a NavGraph, an optional Scene, viewpoint lists): no model here.
+call `plt.show()`. Input is plain data (a NavGraph, an optional Scene, viewpoint lists, an ExplainedEpisode): no model here.
 """
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from ..errors import DataError
+from ..explain.episode import ExplainedEpisode
 from ..world.graph import NavGraph
 from ..world.scene import FLOOR_HEIGHT, Scene
+from .style import ROLE, agent_color, styled
 
-__all__ = ["ROOM_COLORS", "room_color", "draw_topdown", "floor_of", "viewpoint_floors"]
+__all__ = ["ROOM_COLORS", "room_color", "draw_topdown", "draw_episode_map", "floor_of", "viewpoint_floors"]
 
 ROOM_COLORS = {
     "bedroom": "#c6dbef", "bathroom": "#b3e2cd", "kitchen": "#fdcdac", "dining room": "#f4cae4",
@@ -47,78 +51,212 @@ def viewpoint_floors(graph: NavGraph, scene: Scene | None = None) -> dict[str, i
 
 
 def _new_axes(n: int, size: float = 6.0):
-    fig = Figure(figsize=(size * n, size), constrained_layout=True)
+    fig = Figure(figsize=(size * n, size), layout="constrained")
     axes = [fig.add_subplot(1, n, i + 1) for i in range(n)]
     return fig, axes
 
 
+def _panels(graph: NavGraph, scene: Scene | None, floor: int | None, ax, first: str | None,
+            size: float = 6.0, visited: Sequence[str] = ()) -> tuple[Figure, list[tuple[object, int]], dict[str, int]]:
+    """(figure, [(axes, floor)], viewpoint -> floor): one panel per floor (per floor of the `visited`
+    viewpoints, where given), or the one `ax` with `floor` (default: the floor of viewpoint `first`,
+    else the lowest)."""
+    vp_floor = viewpoint_floors(graph, scene)
+    floors = sorted(set(vp_floor.values()) | (set(scene.floors) if scene else set()))
+    if visited:
+        floors = sorted({vp_floor[v] for v in visited})
+    if floor is not None:
+        floors = [floor]
+    if ax is not None:
+        fl = floor if floor is not None else (vp_floor[first] if first in vp_floor else floors[0])
+        return ax.figure, [(ax, fl)], vp_floor
+    fig, axes = _new_axes(len(floors), size)
+    return fig, list(zip(axes, floors)), vp_floor
+
+
+def _draw_base(a, fl: int, graph: NavGraph, scene: Scene | None, pos, vp_floor, label_objects: bool) -> set[str]:
+    """Rooms, doors, objects (where the scene exists), edges and viewpoints of floor `fl`; returns the
+    viewpoints on it."""
+    if scene is not None:
+        for r in scene.rooms:
+            if r.floor != fl:
+                continue
+            a.add_patch(Rectangle((r.x0, r.y0), r.x1 - r.x0, r.y1 - r.y0, facecolor=room_color(r.type),
+                                  edgecolor="#555555", lw=1.0, zorder=0))
+            a.text((r.x0 + r.x1) / 2, r.y1 - 0.25, r.type, ha="center", va="top", fontsize=6, color="#333333")
+        for d in scene.doors:
+            if floor_of(d.position[2]) != fl:
+                continue
+            a.plot(d.position[0], d.position[1], marker="s" if d.kind != "stairs" else "^", ms=5,
+                   color="#8c510a", zorder=2)
+        for o in scene.objects:
+            if floor_of(o.position[2]) != fl:
+                continue
+            a.plot(o.position[0], o.position[1], marker="o", ms=3, color="#6a51a3", zorder=2)
+            if label_objects:
+                a.annotate(o.type, (o.position[0], o.position[1]), fontsize=5, color="#54278f",
+                           xytext=(2, 2), textcoords="offset points")
+    on_floor = {vp for vp in pos if vp_floor[vp] == fl}
+    for u, v in graph.edges():
+        if u in on_floor or v in on_floor:
+            a.plot([pos[u][0], pos[v][0]], [pos[u][1], pos[v][1]], color=ROLE["graph"], lw=0.6, zorder=1)
+    xs = np.array([pos[v][:2] for v in sorted(on_floor)]) if on_floor else np.zeros((0, 2))
+    if len(xs):
+        a.scatter(xs[:, 0], xs[:, 1], s=8, color=ROLE["viewpoint"], zorder=3)
+    return on_floor
+
+
+def _draw_route(a, seq: Sequence[str], on_floor: set[str], pos, color: str, lw: float, label: str,
+                gid: str | None = None, offset: float = 0.0, upto: int | None = None) -> None:
+    """A viewpoint sequence as one line per move (gid `{gid}-move-{i}`), start dot and end star; moves
+    after `upto` (exclusive) are drawn faint and dashed. `offset` shifts the line sideways (metres)."""
+    labelled = False
+    for i, (u, v) in enumerate(zip(seq[:-1], seq[1:])):
+        if u not in on_floor and v not in on_floor:
+            continue
+        p, q = np.asarray(pos[u][:2], float), np.asarray(pos[v][:2], float)
+        if offset:
+            d = q - p
+            n = np.array([-d[1], d[0]]) / (np.hypot(*d) or 1.0)
+            p, q = p + offset * n, q + offset * n
+        future = upto is not None and i >= upto
+        (line,) = a.plot([p[0], q[0]], [p[1], q[1]], color=color, lw=lw, zorder=4, alpha=0.35 if future else 0.9,
+                         ls="--" if future else "-", label=None if labelled else label, solid_capstyle="round")
+        if gid:
+            line.set_gid(f"{gid}-move-{i}")
+        labelled = True
+    for vp, marker, size in ((seq[0], "o", 40), (seq[-1], "*", 70)):
+        if vp in on_floor:
+            a.scatter([pos[vp][0]], [pos[vp][1]], s=size, marker=marker, color=color, zorder=5,
+                      edgecolor="k", linewidths=0.5, label=None if labelled else label)
+            labelled = True
+
+
+def _finish(a, title: str, fl: int, several: bool) -> None:
+    a.set_aspect("equal")
+    a.set_xlabel("x (m)")
+    a.set_ylabel("y (m)")
+    a.set_title(title + (f" — floor {fl}" if several else ""))
+    if a.get_legend_handles_labels()[0]:
+        a.legend(loc="best", fontsize=6, frameon=True, framealpha=0.8)
+
+
+@styled
 def draw_topdown(graph: NavGraph, scene: Scene | None = None, path: Sequence[str] | None = None,
                  trajectory: Sequence[str] | None = None, floor: int | None = None, ax=None,
                  title: str | None = None, label_objects: bool = True, highlight: str | None = None) -> Figure:
     """Draw a scan from above; one panel per floor unless `floor` or `ax` picks one.
 
-    `path` (reference, green) and `trajectory` (agent, orange) are viewpoint lists; `highlight`
-    marks one viewpoint (e.g. the agent's current position).
+    `path` (reference) and `trajectory` (agent) are viewpoint lists; `highlight` marks one viewpoint
+    (e.g. the agent's current position). A scan without a Scene (real R2R) is drawn as its graph alone.
     """
     pos = {vp: graph.position(vp) for vp in graph.viewpoints}
-    vp_floor = viewpoint_floors(graph, scene)
-    floors = sorted(set(vp_floor.values()) | (set(scene.floors) if scene else set()))
-    if floor is not None:
-        floors = [floor]
-    if ax is not None:
-        fig, axes = ax.figure, [ax]
-        floors = floors[:1] if floor is None and path is None else (
-            [vp_floor[path[0]]] if floor is None else [floor])
-    else:
-        fig, axes = _new_axes(len(floors))
-    for a, fl in zip(axes, floors):
-        if scene is not None:
-            for r in scene.rooms:
-                if r.floor != fl:
-                    continue
-                a.add_patch(Rectangle((r.x0, r.y0), r.x1 - r.x0, r.y1 - r.y0, facecolor=room_color(r.type),
-                                      edgecolor="#555555", lw=1.2, zorder=0))
-                a.text((r.x0 + r.x1) / 2, r.y1 - 0.25, r.type, ha="center", va="top", fontsize=7, color="#333333")
-            for d in scene.doors:
-                if floor_of(d.position[2]) != fl:
-                    continue
-                a.plot(d.position[0], d.position[1], marker="s" if d.kind != "stairs" else "^", ms=7,
-                       color="#8c510a", zorder=2)
-            for o in scene.objects:
-                if floor_of(o.position[2]) != fl:
-                    continue
-                a.plot(o.position[0], o.position[1], marker="o", ms=4, color="#6a51a3", zorder=2)
-                if label_objects:
-                    a.annotate(o.type, (o.position[0], o.position[1]), fontsize=6, color="#54278f",
-                               xytext=(2, 2), textcoords="offset points")
-        on_floor = {vp for vp in pos if vp_floor[vp] == fl}
-        for u, v in graph.edges():
-            if u in on_floor or v in on_floor:
-                a.plot([pos[u][0], pos[v][0]], [pos[u][1], pos[v][1]], color="#9e9e9e", lw=0.7, zorder=1)
-        xs = np.array([pos[v][:2] for v in on_floor]) if on_floor else np.zeros((0, 2))
-        if len(xs):
-            a.scatter(xs[:, 0], xs[:, 1], s=12, color="#424242", zorder=3)
-        for seq, color, lw, lab in ((path, "#1b9e77", 3.0, "reference"), (trajectory, "#d95f02", 2.0, "agent")):
-            if not seq:
-                continue
-            labelled = False
-            for u, v in zip(seq[:-1], seq[1:]):
-                if u in on_floor or v in on_floor:
-                    a.plot([pos[u][0], pos[v][0]], [pos[u][1], pos[v][1]], color=color, lw=lw, zorder=4,
-                           alpha=0.9, label=None if labelled else lab)
-                    labelled = True
-            for vp, marker, size in ((seq[0], "o", 60), (seq[-1], "*", 90)):
-                if vp in on_floor:
-                    a.scatter([pos[vp][0]], [pos[vp][1]], s=size, marker=marker, color=color, zorder=5,
-                              edgecolor="k", label=None if labelled else lab)
-                    labelled = True
-        if highlight is not None and highlight in pos:
+    fig, panels, vp_floor = _panels(graph, scene, floor, ax, path[0] if path else None)
+    for a, fl in panels:
+        on_floor = _draw_base(a, fl, graph, scene, pos, vp_floor, label_objects)
+        for seq, color, lw, lab in ((path, ROLE["reference"], 3.0, "reference"), (trajectory, ROLE["agent"], 2.0, "agent")):
+            if seq:
+                _draw_route(a, seq, on_floor, pos, color, lw, lab)
+        if highlight is not None and highlight in on_floor:
             a.scatter([pos[highlight][0]], [pos[highlight][1]], s=140, facecolor="none", edgecolor="red",
                       lw=2, zorder=6)
-        a.set_aspect("equal")
-        a.set_xlabel("x (m)")
-        a.set_ylabel("y (m)")
-        a.set_title((title or graph.scan) + (f" — floor {fl}" if len(floors) > 1 else ""), fontsize=9)
-        if a.get_legend_handles_labels()[0]:
-            a.legend(loc="lower right", fontsize=7)
+        _finish(a, title or graph.scan, fl, len(panels) > 1)
+    return fig
+
+
+def _step_labels(a, traj: Sequence[str], on_floor: set[str], pos, color: str, dy: float = 0.0) -> None:
+    """Step numbers at the trajectory's viewpoints ("1,4" where a viewpoint is visited twice)."""
+    at: dict[str, list[int]] = {}
+    for i, vp in enumerate(traj):
+        at.setdefault(vp, []).append(i)
+    for vp, idx in at.items():
+        if vp in on_floor:
+            txt = a.annotate(",".join(str(i) for i in idx), (pos[vp][0], pos[vp][1]), xytext=(4, 4 + dy),
+                             textcoords="offset points", fontsize=6, color=color, fontweight="bold", zorder=7)
+            txt.set_gid("step-label")
+
+
+def _failure_markers(a, ep: ExplainedEpisode, on_floor: set[str], pos) -> None:
+    """Wrong-turn step, loop revisits, overshoot (where the goal area was reached) and the stop position."""
+    traj = ep.path
+    marks = []
+    for tag in ep.failure_tags:
+        if tag.kind == "wrong_turn" and tag.steps:
+            k = tag.steps[0]
+            marks.append((traj[k], "X", 70, f"wrong turn (step {k})", "failure-wrong_turn"))
+            nxt = tag.evidence.get("reference_next")
+            if nxt in pos and traj[k] in on_floor:
+                a.annotate("", xy=pos[nxt][:2], xytext=pos[traj[k]][:2], zorder=6,
+                           arrowprops=dict(arrowstyle="->", color=ROLE["reference"], lw=1.0, ls=":"))
+        elif tag.kind == "loop":
+            for r in tag.evidence.get("revisits", []):
+                marks.append((r["viewpoint"], "o", 110, "loop revisit", "failure-loop"))
+        elif tag.kind == "overshoot":
+            i = tag.evidence.get("reached_at", tag.step)
+            marks.append((traj[i], "D", 45, f"near the goal (step {i})", "failure-overshoot"))
+    end = traj[-1]
+    marks.append((end, "s", 55, "stop" if ep.stopped else "no STOP (budget)", "stop" if ep.stopped else "timeout"))
+    seen = set()
+    for vp, marker, size, label, gid in marks:
+        if vp not in on_floor:
+            continue
+        hollow = marker == "o"
+        sc = a.scatter([pos[vp][0]], [pos[vp][1]], s=size, marker=marker, zorder=8, linewidths=1.2,
+                       facecolor="none" if hollow else ROLE["failure"], edgecolor=ROLE["failure"] if hollow else "white",
+                       label=None if label in seen else label)
+        sc.set_gid(gid)
+        seen.add(label)
+
+
+def _heading_arrow(a, xy, heading: float, color: str, length: float = 0.9) -> None:
+    """The agent at `xy` facing `heading` (radians, clockwise from +y)."""
+    dx, dy = length * math.sin(heading), length * math.cos(heading)
+    a.annotate("", xy=(xy[0] + dx, xy[1] + dy), xytext=(xy[0], xy[1]), zorder=9,
+               arrowprops=dict(arrowstyle="-|>", color=color, lw=1.6, mutation_scale=9))
+    sc = a.scatter([xy[0]], [xy[1]], s=90, facecolor="none", edgecolor=color, lw=1.6, zorder=9)
+    sc.set_gid("current")
+
+
+@styled
+def draw_episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None = None, t: int | None = None, *,
+                     ax=None, floor: int | None = None, others: Sequence[ExplainedEpisode] = (),
+                     failures: bool = True, step_numbers: bool = True, label_objects: bool = False,
+                     title: str | None = None) -> Figure:
+    """Top-down map of an explained episode.
+
+    Rooms, doors and objects (where `scene` exists; real R2R scans: the graph alone), viewpoints,
+    navigable edges, the reference path, the agent's trajectory (one line per move, gid
+    ``agent0-move-i``) with step numbers, and at step `t` the agent's position and heading (moves from t
+    on are drawn dashed). `failures` marks the wrong-turn step, loop revisits, an overshoot and the stop
+    position (gids ``failure-wrong_turn``, ``failure-loop``, ``failure-overshoot``, ``stop``/``timeout``).
+    `others`: more agents on the same episode, drawn beside the first (``agent1-move-i``, ...).
+    One panel per floor the episode touches, or the floor of the position at `t` (else the start) on a
+    given `ax` (or `floor`).
+    """
+    if t is not None and not 0 <= t < len(ep.steps):
+        raise DataError(f"{ep.instr_id}: no step {t} (the episode has {len(ep.steps)})")
+    pos = {vp: graph.position(vp) for vp in graph.viewpoints}
+    for e in (ep, *others):
+        missing = [v for v in e.path + e.episode.path if v not in pos]
+        if missing:
+            raise DataError(f"{e.instr_id}: viewpoint {missing[0]!r} is not in scan {graph.scan}")
+    current = ep.steps[t].viewpoint if t is not None else ep.episode.path[0]
+    agents = [ep, *others]
+    fig, panels, vp_floor = _panels(graph, scene, floor, ax, current, size=4.0,
+                                    visited=[v for e in agents for v in e.path + e.episode.path])
+    for a, fl in panels:
+        on_floor = _draw_base(a, fl, graph, scene, pos, vp_floor, label_objects)
+        _draw_route(a, ep.episode.path, on_floor, pos, ROLE["reference"], 3.2, "reference", gid="reference")
+        for k, e in enumerate(agents):
+            color = ROLE["agent"] if k == 0 else agent_color(k)
+            _draw_route(a, e.path, on_floor, pos, color, 1.6, e.agent.name, gid=f"agent{k}",
+                        offset=0.12 * k, upto=t if k == 0 else None)
+            if step_numbers:
+                _step_labels(a, e.path, on_floor, pos, color, dy=-10 * k)
+        if failures:
+            _failure_markers(a, ep, on_floor, pos)
+        if t is not None and current in on_floor:
+            _heading_arrow(a, pos[current][:2], ep.steps[t].heading, ROLE["agent"])
+        head = title if title is not None else (f"{ep.instr_id} — {ep.agent.name}" + (f", step {t}" if t is not None else ""))
+        _finish(a, head, fl, len(panels) > 1)
     return fig
