@@ -276,6 +276,16 @@ def test_hdf5_integer_features_and_float32_overflow(tmp_path):
         InMemoryFeatureStore({("scanA", "v0"): big})
 
 
+def test_feature_membership_takes_only_pairs(tmp_path):
+    arr = np.zeros((36, 4), np.float32)
+    mem = InMemoryFeatureStore({("a", "b"): arr})
+    h5 = HDF5FeatureStore(write_hdf5_features(tmp_path / "f.hdf5", [("a", "b", arr)]))
+    for store in (mem, h5):
+        assert ("a", "b") in store and store.holds("a", "b")
+        assert "ab" not in store and ("a", "c") not in store and (["a"], "b") not in store and 3 not in store
+    h5.close()
+
+
 def test_feature_dimension_must_match_the_model():
     store = InMemoryFeatureStore({("s", "a"): np.zeros((36, 64), np.float32)}, source="feats.hdf5")
     with pytest.raises(FeatureError, match=r"feats\.hdf5: view features have dimension 64, but agent X "

@@ -60,7 +60,8 @@ def check_feature_dim(features: "FeatureStore | None", view_dim: int, who: str =
 
 
 class FeatureStore(ABC):
-    """Interface: `get(scan, viewpoint) -> (36, D) float32`, `dim`, `in`, `keys()`."""
+    """Interface: `get(scan, viewpoint) -> (36, D) float32`, `dim`, `holds(scan, viewpoint)` (`in` with a
+    (scan, viewpoint) tuple), `keys()`."""
 
     dim: int
     source: str = "features"
@@ -73,9 +74,15 @@ class FeatureStore(ABC):
     def keys(self) -> Iterator[tuple[str, str]]:
         """Every (scan, viewpoint) the store holds."""
 
+    def __contains__(self, key: object) -> bool:
+        """Whether the store holds (scan, viewpoint); anything that is not such a pair is not held."""
+        if not isinstance(key, tuple) or len(key) != 2:
+            return False
+        return self.holds(*key)
+
     @abstractmethod
-    def __contains__(self, key: tuple[str, str]) -> bool:
-        """Whether the store holds (scan, viewpoint)."""
+    def holds(self, scan: str, viewpoint: str) -> bool:
+        """Whether the store holds features for (scan, viewpoint)."""
 
     def _missing(self, scan: str, viewpoint: str) -> FeatureError:
         return FeatureError(f"{self.source}: no features for scan {scan} viewpoint {viewpoint} "
@@ -114,8 +121,11 @@ class InMemoryFeatureStore(FeatureStore):
     def keys(self) -> Iterator[tuple[str, str]]:
         return iter(self._data)
 
-    def __contains__(self, key) -> bool:
-        return key in self._data
+    def holds(self, scan: str, viewpoint: str) -> bool:
+        try:
+            return (scan, viewpoint) in self._data
+        except TypeError:  # unhashable ids
+            return False
 
     def __len__(self) -> int:
         return len(self._data)
@@ -163,12 +173,11 @@ class LazyScanFeatureStore(FeatureStore):
             for vp in self._viewpoints(scan):
                 yield scan, vp
 
-    def __contains__(self, key) -> bool:
+    def holds(self, scan: str, viewpoint: str) -> bool:
         try:
-            scan, vp = key
-        except (TypeError, ValueError):
+            return scan in self._scan_set and viewpoint in self._viewpoints(scan)
+        except TypeError:  # unhashable ids
             return False
-        return scan in self._scan_set and vp in self._viewpoints(scan)
 
     def __len__(self) -> int:
         return sum(len(self._viewpoints(s)) for s in self._scans)
@@ -257,12 +266,8 @@ class HDF5FeatureStore(FeatureStore):
             scan, _, vp = k.partition("_")
             yield scan, vp
 
-    def __contains__(self, key) -> bool:
-        try:
-            scan, vp = key
-        except (TypeError, ValueError):
-            return False
-        return feature_key(scan, vp) in self._keys
+    def holds(self, scan: str, viewpoint: str) -> bool:
+        return feature_key(scan, viewpoint) in self._keys
 
     def __len__(self) -> int:
         return len(self._keys)
