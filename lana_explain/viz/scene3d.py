@@ -1,0 +1,247 @@
+"""The house in 3D with meshcat: rooms as translucent boxes, doors, stairs and objects, viewpoints as
+spheres, navigable edges, the reference path and the agent's trajectory as lines, the agent at step t.
+A real R2R scan (no Scene) is its graph in 3D.
+
+    s = scene3d(graph, scene, ep, t=3)      # -> Scene3D
+    s.save("episode_3d.html")               # one file, meshcat's viewer inlined: opens with no server
+    s                                       # in a notebook: the same page in an iframe (srcdoc)
+
+Drawing goes through a `meshcat.Visualizer`. By default its window is `SceneRecorder`, an in-process
+stand-in for meshcat's server that keeps the scene tree the way the server does and writes the same
+static page as ``Visualizer.static_html()`` (the viewer's JavaScript inlined, no script fetched from
+anywhere); object ids are renumbered so the same episode gives the same file. Pass
+``vis=meshcat.Visualizer()`` to draw into a live meshcat server instead.
+"""
+from __future__ import annotations
+
+import base64
+import html as _html
+import math
+import os
+import re
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import ConfigError, DataError
+from ..explain.episode import ExplainedEpisode
+from ..files import atomic_file
+from ..world.graph import NavGraph
+from ..world.scene import FLOOR_HEIGHT, Scene
+from .style import ROLE, agent_color
+from .topdown import room_color
+
+__all__ = ["Scene3D", "SceneRecorder", "scene3d", "external_scripts"]
+
+ROOM_HEIGHT = 2.6
+
+
+def _hex(color: str) -> int:
+    return int(color.lstrip("#"), 16)
+
+
+class SceneRecorder:
+    """A meshcat window that records commands into a scene tree (as meshcat's zmq server does) and
+    renders the standalone page; no server, no port, no network."""
+
+    def __init__(self) -> None:
+        self.nodes: dict[str, dict] = {}
+        self.commands = 0
+        self._uuids: dict[str, str] = {}
+
+    def send(self, command) -> None:
+        import umsgpack
+
+        data = command.lower()
+        self._renumber(data)
+        path = data["path"]
+        kind = data["type"]
+        self.commands += 1
+        if kind == "delete":
+            for p in [p for p in self.nodes if p == path or p.startswith(path.rstrip("/") + "/")]:
+                del self.nodes[p]
+            return
+        node = self.nodes.setdefault(path, {"object": None, "transform": None, "properties": [], "animation": None})
+        blob = umsgpack.packb(data)
+        if kind == "set_object":
+            node["object"], node["properties"] = blob, []
+        elif kind == "set_transform":
+            node["transform"] = blob
+        elif kind == "set_property":
+            node["properties"].append(blob)
+        elif kind == "set_animation":
+            node["animation"] = blob
+
+    def _renumber(self, x) -> None:
+        """Replace meshcat's time-based uuids by a counter (deterministic pages)."""
+        if isinstance(x, dict):
+            for k, v in x.items():
+                if isinstance(v, str) and (k in ("uuid", "geometry", "material") or v in self._uuids):
+                    if k == "uuid" and v not in self._uuids:
+                        self._uuids[v] = f"00000000-0000-4000-8000-{len(self._uuids):012d}"
+                    x[k] = self._uuids.get(v, v)
+                else:
+                    self._renumber(v)
+        elif isinstance(x, list):
+            for v in x:
+                self._renumber(v)
+
+    def count(self, prefix: str = "") -> int:
+        """Objects in the scene whose path starts with /meshcat/`prefix`."""
+        p = "/meshcat/" + prefix.strip("/")
+        return sum(1 for k, n in self.nodes.items() if n["object"] is not None and k.startswith(p))
+
+    def get_scene(self, title: str = "lana_explain 3D scene") -> str:
+        from meshcat.servers.zmqserver import VIEWER_ROOT
+
+        js = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
+        cmds = []
+        for n in self.nodes.values():
+            for blob in ([n["object"]] + n["properties"] + [n["transform"], n["animation"]]):
+                if blob is not None:
+                    cmds.append('fetch("data:application/octet-binary;base64,%s").then(r => r.arrayBuffer())'
+                                '.then(b => viewer.handle_command_bytearray(new Uint8Array(b)));'
+                                % base64.b64encode(blob).decode("ascii"))
+        return ("<!DOCTYPE html>\n<html>\n<head><meta charset=\"utf-8\"><title>" + _html.escape(title)
+                + "</title>\n<style>body{margin:0}#meshcat-pane{width:100vw;height:100vh;overflow:hidden}</style>"
+                "</head>\n<body>\n<div id=\"meshcat-pane\"></div>\n<script>\n" + js + "\n</script>\n<script>\n"
+                "var viewer = new MeshCat.Viewer(document.getElementById(\"meshcat-pane\"));\n"
+                + "\n".join(cmds) + "\n</script>\n</body>\n</html>\n")
+
+
+def external_scripts(page: str) -> list[str]:
+    """The src of every <script src=...> in an HTML page (a standalone page has none)."""
+    return re.findall(r"<script[^>]*\bsrc\s*=\s*[\"']?([^\"'\s>]+)", page, flags=re.I)
+
+
+class Scene3D:
+    """A drawn 3D scene: `vis` (the meshcat Visualizer), `html()`, `save(path)`, notebook display."""
+
+    def __init__(self, vis, title: str) -> None:
+        self.vis = vis
+        self.title = title
+
+    @property
+    def recorder(self) -> SceneRecorder | None:
+        w = self.vis.window
+        return w if isinstance(w, SceneRecorder) else None
+
+    def html(self) -> str:
+        """The standalone page (meshcat's viewer inlined)."""
+        if self.recorder is not None:
+            return self.recorder.get_scene(self.title)
+        return self.vis.static_html()
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the standalone HTML page atomically."""
+        path = Path(path)
+        with atomic_file(path) as tmp:
+            tmp.write_text(self.html(), encoding="utf-8")
+        return path
+
+    def _repr_html_(self) -> str:
+        doc = self.html().replace("&", "&amp;").replace('"', "&quot;")
+        return (f'<div style="height:480px;width:100%;resize:both;overflow:hidden">'
+                f'<iframe srcdoc="{doc}" style="width:100%;height:100%;border:none"></iframe></div>')
+
+
+def _line(vis, points: np.ndarray, color: str, width: float = 2.0, segments: bool = False) -> None:
+    import meshcat.geometry as g
+
+    geom = g.PointsGeometry(np.asarray(points, np.float32).T)
+    mat = g.LineBasicMaterial(color=_hex(color), linewidth=width)
+    vis.set_object((g.LineSegments if segments else g.Line)(geom, mat))
+
+
+def _at(vis, xyz) -> None:
+    import meshcat.transformations as tf
+
+    vis.set_transform(tf.translation_matrix([float(v) for v in xyz]))
+
+
+def _draw_house(vis, scene: Scene) -> None:
+    import meshcat.geometry as g
+
+    for r in scene.rooms:
+        w, d = r.x1 - r.x0, r.y1 - r.y0
+        z0 = r.floor * FLOOR_HEIGHT
+        node = vis["house"][f"floor{r.floor}"]["rooms"][r.id]
+        node.set_object(g.Box([w, d, ROOM_HEIGHT]),
+                        g.MeshLambertMaterial(color=_hex(room_color(r.type)), opacity=0.18, transparent=True))
+        _at(node, ((r.x0 + r.x1) / 2, (r.y0 + r.y1) / 2, z0 + ROOM_HEIGHT / 2))
+        slab = vis["house"][f"floor{r.floor}"]["floors"][r.id]
+        slab.set_object(g.Box([w, d, 0.04]), g.MeshLambertMaterial(color=_hex(room_color(r.type))))
+        _at(slab, ((r.x0 + r.x1) / 2, (r.y0 + r.y1) / 2, z0 - 0.02))
+    for d in scene.doors:
+        node = vis["house"]["doors"][d.id]
+        if d.kind == "stairs":
+            node.set_object(g.Box([1.0, 1.0, FLOOR_HEIGHT]), g.MeshLambertMaterial(color=0x8c8c8c, opacity=0.6))
+            _at(node, (d.position[0], d.position[1], d.position[2] + FLOOR_HEIGHT / 2))
+        else:
+            node.set_object(g.Box([max(d.width, 0.3), max(d.width, 0.3), 2.1]),
+                            g.MeshLambertMaterial(color=0x8c510a, opacity=0.35))
+            _at(node, (d.position[0], d.position[1], d.position[2] + 1.05))
+    for o in scene.objects:
+        node = vis["house"]["objects"][o.id]
+        node.set_object(g.Box([max(float(s), 0.05) for s in o.size]), g.MeshLambertMaterial(color=0x6a51a3))
+        _at(node, o.position)
+
+
+def scene3d(graph: NavGraph, scene: Scene | None = None, ep: ExplainedEpisode | None = None, t: int | None = None, *,
+            others: Sequence[ExplainedEpisode] = (), vis=None, title: str | None = None) -> Scene3D:
+    """Draw the scan (the house where `scene` exists, else the graph alone), its viewpoints (spheres)
+    and navigable edges, and with `ep` the reference path, the trajectory (and those of `others`) and
+    the agent at step `t` (default: the last step) with its heading. Returns a Scene3D."""
+    import meshcat
+    import meshcat.geometry as g
+
+    if ep is not None and t is not None and not 0 <= t < len(ep.steps):
+        raise DataError(f"{ep.instr_id}: no step {t} (the episode has {len(ep.steps)})")
+    if vis is None:
+        vis = meshcat.Visualizer(window=SceneRecorder())
+    elif not isinstance(vis, meshcat.Visualizer):
+        raise ConfigError(f"vis must be a meshcat.Visualizer, not {type(vis).__name__}")
+    pos = {vp: np.asarray(graph.position(vp), np.float64) for vp in graph.viewpoints}
+    if scene is not None:
+        _draw_house(vis, scene)
+    sphere = g.Sphere(0.12)
+    grey = g.MeshLambertMaterial(color=0x424242)
+    for vp in graph.viewpoints:
+        node = vis["graph"]["viewpoints"][vp]
+        node.set_object(sphere, grey)
+        _at(node, pos[vp])
+    edges = [pos[u] for e in graph.edges() for u in e]
+    if edges:
+        _line(vis["graph"]["edges"], np.array(edges), "#9e9e9e", 1.0, segments=True)
+    if ep is not None:
+        for e in (ep, *others):
+            missing = [v for v in e.path + e.episode.path if v not in pos]
+            if missing:
+                raise DataError(f"{e.instr_id}: viewpoint {missing[0]!r} is not in scan {graph.scan}")
+        lift = np.array([0.0, 0.0, 0.05])
+        _line(vis["paths"]["reference"], np.array([pos[v] + lift for v in ep.episode.path]), ROLE["reference"], 4.0)
+        for k, e in enumerate((ep, *others)):
+            color = ROLE["agent"] if k == 0 else agent_color(k)
+            off = np.array([0.1 * k, 0.1 * k, 0.12 + 0.05 * k])
+            _line(vis["paths"][f"agent{k}"], np.array([pos[v] + off for v in e.path]), color, 3.0)
+        step = ep.steps[-1 if t is None else t]
+        here = pos[step.viewpoint]
+        agent = vis["agent"]
+        agent["body"].set_object(g.Sphere(0.25), g.MeshLambertMaterial(color=_hex(ROLE["agent"])))
+        _at(agent["body"], here)
+        h = step.heading
+        tip = here + 0.9 * np.array([math.sin(h), math.cos(h), 0.0])
+        _line(agent["heading"], np.array([here, tip]), ROLE["agent"], 5.0)
+        goal = vis["paths"]["goal"]
+        goal.set_object(g.Sphere(0.2), g.MeshLambertMaterial(color=_hex(ROLE["reference"])))
+        _at(goal, pos[ep.episode.path[-1]])
+    xs = np.array(list(pos.values()))
+    centre = xs.mean(0) if len(xs) else np.zeros(3)
+    span = float(np.ptp(xs[:, :2], axis=0).max()) if len(xs) else 10.0
+    import meshcat.transformations as tf
+
+    vis["/Cameras/default"].set_transform(tf.translation_matrix([float(c) for c in centre]))
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 1.1 * span, 0.9 * span])
+    name = title or (f"{ep.instr_id} — {ep.agent.name}" if ep is not None else f"scan {graph.scan}")
+    return Scene3D(vis, name)
