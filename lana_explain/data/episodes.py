@@ -130,14 +130,15 @@ def load_r2r_annotations(path: str | os.PathLike) -> list[Episode]:
         entries = validate(ANNOTATIONS, data, str(path), DataError, entry_label(data, "path_id"))
         del data
         episodes: list[Episode] = []
+        # instr_id = f"{path_id}_{k}" with k = 0, 1, ...: two instr_ids clash exactly when str(path_id) does
         seen: dict[str, int] = {}
         for i, entry in enumerate(entries):
-            for ep in _entry_episodes(entry, i, str(path)):
-                first = seen.setdefault(ep.instr_id, i)
-                if first != i:
-                    raise DataError(f"{path}: instr_id {ep.instr_id} occurs twice (path_id {entry['path_id']!r} "
-                                    f"in entries {first} and {i})")
-                episodes.append(ep)
+            pid = str(entry["path_id"])
+            first = seen.setdefault(pid, i)
+            if first != i:
+                raise DataError(f"{path}: instr_id {pid}_0 occurs twice (path_id {entry['path_id']!r} "
+                                f"in entries {first} and {i})")
+            episodes.extend(_entry_episodes(entry, i, str(path)))
     return episodes
 
 
