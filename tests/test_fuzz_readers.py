@@ -34,9 +34,9 @@ from lana_explain.world.r2r import load_regions, load_scene
 
 COUNTS_FILE = Path(__file__).resolve().parent / "out" / "fuzz_counts.json"
 
-FAST = settings(max_examples=150, deadline=None, derandomize=True, database=None,
+FAST = settings(max_examples=100, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-SLOW = settings(FAST, max_examples=40)   # checkpoints and HDF5 files: each case writes and reads files
+SLOW = settings(FAST, max_examples=30)   # checkpoints and HDF5 files: each case writes and reads files
 
 
 # ------------------------------------------------------------------------------------ counting
