@@ -125,7 +125,20 @@ def cmd_demo(args) -> int:
     png = out_dir / f"demo_{ep.instr_id}_map.png"
     with atomic_file(png) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
-    print(f"wrote {saved} (the ExplainedEpisode) and {png} in {out_dir}/")
+    from .viz import draw_step_strip, save_figure, scene3d
+
+    strip = save_figure(draw_step_strip(result), out_dir / f"demo_{ep.instr_id}_strip.png", dpi=150)
+    page = scene3d(graph, world.scene(ep.scan), result).save(out_dir / f"demo_{ep.instr_id}_3d.html")
+    print(f"wrote {saved} (the ExplainedEpisode), {png}, {strip} (step strip) and {page} "
+          f"(3D scene, opens in a browser with no server) in {out_dir}/")
+    return 0
+
+
+def cmd_figures(args) -> int:
+    """The committed paper-figure set from the shipped agents on the toy world (PDF, SVG, PNG)."""
+    from .paper_figures import make_figures
+
+    make_figures(args.out, world_spec=args.world, split=args.split, batch=args.batch, faith=args.faith)
     return 0
 
 
@@ -386,6 +399,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent", default="mt", help="mt | st-follower | st-speaker | checkpoint directory")
     p.add_argument("--out", default="out/demo", help="output directory")
     p.set_defaults(func=cmd_demo)
+    p = sub.add_parser("figures", help="regenerate the paper-figure set (PDF, SVG, PNG) from the shipped agents")
+    p.add_argument("--out", default="figures", help="output directory")
+    p.add_argument("--world", default="toy")
+    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--batch", type=int, default=30, help="episodes for the failure-tag histogram")
+    p.add_argument("--faith", type=int, default=10, help="episodes for the faithfulness chart")
+    p.set_defaults(func=cmd_figures)
     p = sub.add_parser("explain", help="explain a split: one ExplainedEpisode per line, a summary (resumable)")
     _world_arg(p)
     p.add_argument("--agent", default="mt", help="mt | st (st-follower, reported by st-speaker) | name | checkpoint")

@@ -44,7 +44,7 @@ def draw_faithfulness(table: Mapping[str, Mapping], ax=None,
         if not isinstance(table[m], Mapping):
             raise DataError(f"faithfulness table: method {m!r} has no metrics dict")
     if ax is None:
-        fig = new_figure(COLUMN_WIDTH, 2.2)
+        fig = new_figure(COLUMN_WIDTH, 2.5)
         ax = fig.add_subplot()
     width = 0.8 / len(methods)
     missing = []
@@ -61,7 +61,7 @@ def draw_faithfulness(table: Mapping[str, Mapping], ax=None,
     seen = {}
     for h, lab in zip(handles, labels):
         seen.setdefault(lab, h)
-    ax.legend(seen.values(), seen.keys(), fontsize=6, ncol=2, loc="upper right")
+    ax.legend(seen.values(), seen.keys(), fontsize=6, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.12))
     ax.set_xticks(range(len(metrics)))
     ax.set_xticklabels([FAITHFULNESS_METRICS.get(k, k) for k in metrics])
     ax.axhline(0, color="k", lw=0.5)

@@ -139,8 +139,10 @@ def draw_candidates(step: StepRecord, ax=None, labels: bool = True) -> Figure:
                         zorder=3)
         bar.set_gid(f"candidate-{k}")
         if labels and (chosen or c.prob >= 0.05):
-            ax.text(c.rel_heading, min(c.prob, 1.0) + 0.12, f"{c.viewpoint}\n{c.prob:.2f}", ha="center",
-                    va="center", fontsize=5.5, fontweight="bold" if chosen else "normal")
+            inside = c.prob > 0.75                     # near the rim: write inside the bar
+            ax.text(c.rel_heading, c.prob - 0.2 if inside else c.prob + 0.13, f"{c.viewpoint}\n{c.prob:.2f}",
+                    ha="center", va="center", fontsize=5.5, fontweight="bold" if chosen else "normal",
+                    color="white" if inside else "black")
     stop = ax.scatter([0.0], [0.0], s=60 + 300 * step.stop_prob, color=ROLE["stop"], zorder=4,
                       edgecolor="k" if step.stopped else "none", linewidths=1.2)
     stop.set_gid("stop")
@@ -151,6 +153,7 @@ def draw_candidates(step: StepRecord, ax=None, labels: bool = True) -> Figure:
     ax.set_yticklabels(["0.5", "1"], fontsize=5)
     ax.set_xticks(np.radians([0, 90, 180, 270]))
     ax.set_xticklabels(["ahead", "right", "behind", "left"], fontsize=6)
+    ax.tick_params(axis="x", pad=1)
     ax.set_title(f"step {step.t}: p(action)")
     return fig
 
