@@ -125,6 +125,10 @@ class Explainer:
             raise ConfigError(f"{agent.name} does not describe routes: pass speaker= (e.g. load_agent('st-speaker')) "
                               "or report_mode='none'")
         self.speaker = speaker
+        if speaker is not None and speaker is not agent:
+            from ..world.features import check_feature_dim
+
+            check_feature_dim(world.features, speaker.model.config.view_dim, f"speaker {speaker.name}")
         self._lexicons: dict[str, object] = {}
 
     # ------------------------------------------------------------------ runs
