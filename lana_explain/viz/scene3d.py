@@ -93,9 +93,9 @@ class SceneRecorder:
         return sum(1 for k, n in self.nodes.items() if n["object"] is not None and k.startswith(p))
 
     def get_scene(self, title: str = "lana_explain 3D scene") -> str:
-        from meshcat.servers.zmqserver import VIEWER_ROOT
+        import meshcat
 
-        js = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
+        js = (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
         cmds = []
         for n in self.nodes.values():
             for blob in ([n["object"]] + n["properties"] + [n["transform"], n["animation"]]):
@@ -188,13 +188,25 @@ def _draw_house(vis, scene: Scene) -> None:
         _at(node, o.position)
 
 
+def _meshcat():
+    """meshcat, imported without its pyzmq deprecation warning (its server module loads on import)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        import meshcat
+        import meshcat.geometry
+        import meshcat.transformations
+    return meshcat
+
+
 def scene3d(graph: NavGraph, scene: Scene | None = None, ep: ExplainedEpisode | None = None, t: int | None = None, *,
             others: Sequence[ExplainedEpisode] = (), vis=None, title: str | None = None) -> Scene3D:
     """Draw the scan (the house where `scene` exists, else the graph alone), its viewpoints (spheres)
     and navigable edges, and with `ep` the reference path, the trajectory (and those of `others`) and
     the agent at step `t` (default: the last step) with its heading. Returns a Scene3D."""
-    import meshcat
-    import meshcat.geometry as g
+    meshcat = _meshcat()
+    g = meshcat.geometry
 
     if ep is not None and t is not None and not 0 <= t < len(ep.steps):
         raise DataError(f"{ep.instr_id}: no step {t} (the episode has {len(ep.steps)})")
@@ -239,8 +251,7 @@ def scene3d(graph: NavGraph, scene: Scene | None = None, ep: ExplainedEpisode | 
     xs = np.array(list(pos.values()))
     centre = xs.mean(0) if len(xs) else np.zeros(3)
     span = float(np.ptp(xs[:, :2], axis=0).max()) if len(xs) else 10.0
-    import meshcat.transformations as tf
-
+    tf = meshcat.transformations
     vis["/Cameras/default"].set_transform(tf.translation_matrix([float(c) for c in centre]))
     vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 1.1 * span, 0.9 * span])
     name = title or (f"{ep.instr_id} — {ep.agent.name}" if ep is not None else f"scan {graph.scan}")

@@ -1,0 +1,288 @@
+"""viz: figures drawn from an ExplainedEpisode (map, step panel, strip, attention, attribution, charts,
+mt vs st), deterministic export, and the standalone meshcat 3D page."""
+from __future__ import annotations
+
+import re
+from dataclasses import replace
+
+import matplotlib.colors as mcolors
+import numpy as np
+import pytest
+
+from lana_explain.errors import ConfigError, DataError
+from lana_explain.explain.episode import AgentInfo
+from lana_explain.explain.failures import tag_trajectory
+from lana_explain.explain.reports import segment_starts
+from lana_explain import viz
+from lana_explain.viz.strip import detokenize
+from lana_explain.viz.style import ROLE, new_figure
+
+
+@pytest.fixture(scope="module")
+def world():
+    from lana_explain.world import load_world
+
+    return load_world("toy")
+
+
+@pytest.fixture(scope="module")
+def explained(world):
+    from lana_explain.agent import load_agent
+    from lana_explain.explain import Explainer
+
+    ep = world.episodes("val_unseen")[0]
+    return Explainer(load_agent("mt"), world, attributions=("integrated_gradients",)).run(ep)
+
+
+@pytest.fixture(scope="module")
+def graph(world, explained):
+    return world.graph(explained.episode.scan)
+
+
+@pytest.fixture(scope="module")
+def scene(world, explained):
+    return world.scene(explained.episode.scan)
+
+
+@pytest.fixture(scope="module")
+def wrong_turn(explained, graph):
+    """The explained episode with a constructed trajectory: on the route to p_1, then off it at step 1."""
+    ref = explained.episode.path
+    off = next(v for v in graph.neighbors(ref[1]) if v not in ref)
+    traj = [ref[0], ref[1], off]
+    tags = tag_trajectory(traj, ref, graph, stopped=True)
+    return replace(explained, trajectory=[[v, 0.0, 0.0] for v in traj], failure_tags=tags, stopped=True,
+                   steps=explained.steps[:3], agent=AgentInfo(name="constructed", recipe="-"),
+                   metrics={**explained.metrics, "success": 0.0})
+
+
+def _gids(fig, prefix):
+    return [a for ax in fig.axes for a in ax.get_children() if (a.get_gid() or "").startswith(prefix)]
+
+
+def _xy(graph, vp):
+    return np.asarray(graph.position(vp)[:2], float)
+
+
+# ------------------------------------------------------------------ map
+def test_map_has_one_line_per_move_step_numbers_and_the_heading(explained, graph, scene):
+    t = 2
+    fig = viz.draw_episode_map(explained, graph, scene, t)
+    moves = {a.get_gid(): a for a in _gids(fig, "agent0-move-")}
+    assert sorted(moves) == [f"agent0-move-{i}" for i in range(len(explained.path) - 1)]
+    for i, line in moves.items():
+        k = int(i.rsplit("-", 1)[1])
+        xs, ys = line.get_data()
+        np.testing.assert_allclose([xs[0], ys[0]], _xy(graph, explained.path[k]))
+        np.testing.assert_allclose([xs[1], ys[1]], _xy(graph, explained.path[k + 1]))
+        assert line.get_linestyle() == ("--" if k >= t else "-")          # after step t: still to come
+    assert len({a.get_gid() for a in _gids(fig, "reference-move-")}) == len(explained.episode.path) - 1
+    labels = {s for a in _gids(fig, "step-label") for s in a.get_text().split(",")}
+    assert labels == {str(i) for i in range(len(explained.path))}
+    (cur,) = _gids(fig, "current")
+    np.testing.assert_allclose(cur.get_offsets()[0], _xy(graph, explained.steps[t].viewpoint))
+    (stop,) = _gids(fig, "stop")
+    np.testing.assert_allclose(stop.get_offsets()[0], _xy(graph, explained.path[-1]))
+    with pytest.raises(DataError, match="no step 99"):
+        viz.draw_episode_map(explained, graph, scene, 99)
+
+
+def test_map_marks_the_wrong_turn_of_a_constructed_episode(wrong_turn, graph, scene):
+    (tag,) = wrong_turn.tags("wrong_turn")
+    assert tag.steps == [1]
+    fig = viz.draw_episode_map(wrong_turn, graph, scene)
+    (mark,) = _gids(fig, "failure-wrong_turn")
+    np.testing.assert_allclose(mark.get_offsets()[0], _xy(graph, wrong_turn.path[1]))
+    assert "wrong turn (step 1)" in [t.get_text() for ax in fig.axes for t in ax.get_legend().get_texts()]
+    strip = viz.draw_step_strip(wrong_turn)
+    (x,) = _gids(strip, "failure-wrong_turn")
+    assert x.get_offsets()[0][0] == 1
+
+
+def test_map_of_a_scan_without_geometry_is_the_graph_alone(explained, graph):
+    fig = viz.draw_episode_map(explained, graph, None, ax=new_figure().add_subplot())
+    (ax,) = fig.axes
+    assert not ax.patches                                    # no rooms
+    points = sum(len(c.get_offsets()) for c in ax.collections if c.get_gid() is None and len(c.get_offsets()) > 2)
+    assert points == len(graph.viewpoints)
+
+
+# ------------------------------------------------------------------ step panel
+def test_candidate_bars_equal_the_probabilities(explained):
+    step = explained.steps[1]
+    fig = viz.draw_candidates(step)
+    bars = sorted(_gids(fig, "candidate-"), key=lambda b: int(b.get_gid().split("-")[1]))
+    assert len(bars) == len(step.candidates)
+    for b, c in zip(bars, step.candidates):
+        assert b.get_height() == pytest.approx(c.prob)
+        assert b.get_x() + b.get_width() / 2 == pytest.approx(c.rel_heading)
+    chosen = bars[step.chosen].get_facecolor()
+    assert mcolors.to_hex(chosen) == ROLE["chosen"].lower()
+    assert f"STOP {step.stop_prob:.2f}" in [t.get_text() for t in fig.axes[0].texts]
+    with pytest.raises(ConfigError, match="polar"):
+        viz.draw_candidates(step, ax=new_figure().add_subplot())
+
+
+def test_instruction_words_are_shaded_by_the_chosen_scores(explained):
+    t = 1
+    step = explained.steps[t]
+    words = explained.episode.words
+    fig = viz.draw_instruction(explained, t, "integrated_gradients:words")
+    texts = sorted(_gids(fig, "word-"), key=lambda x: int(x.get_gid().split("-")[1]))
+    assert [x.get_text() for x in texts] == words
+    scores = step.attributions["integrated_gradients:words"].scores
+    top = int(np.argmax(np.abs(scores)))
+    full = ROLE["positive"] if scores[top] > 0 else ROLE["negative"]
+    assert mcolors.to_hex(texts[top].get_bbox_patch().get_facecolor()) == full.lower()
+    att = viz.word_scores(step, "attention", len(words))
+    assert att.sum() == pytest.approx(1.0, abs=1e-5)
+    np.testing.assert_allclose(viz.word_scores(step, "attention:0:1", len(words)),
+                               step.attention["instruction"].array[0, 1, 36 + step.chosen, : len(words)], rtol=1e-6)
+    with pytest.raises(DataError, match="available: integrated_gradients:words, attention"):
+        viz.word_scores(step, "saliency:words", len(words))
+
+
+def test_step_panel_composes_map_candidates_instruction_and_report(explained, graph, scene):
+    fig = viz.draw_step_panel(explained, 2, graph=graph, scene=scene)
+    assert len(_gids(fig, "candidate-")) == len(explained.steps[2].candidates)
+    assert [x.get_text() for x in sorted(_gids(fig, "report-word-"), key=lambda x: int(x.get_gid().split("-")[2]))] \
+        == explained.steps[2].report.words
+    assert _gids(fig, "current")
+
+
+# ------------------------------------------------------------------ strip
+def test_step_strip_has_one_box_per_segment_with_its_report(world, explained):
+    from lana_explain.agent import load_agent
+    from lana_explain.explain import Explainer
+
+    ep = world.episode("val_unseen", explained.instr_id)
+    seg = Explainer(load_agent("mt"), world, report_mode="segment", segment_every=2).run(ep)
+    ends: dict[int, int] = {}
+    for s in seg.steps:                      # a segment's report grows step by step: [a, a], [a, a+1], ...
+        a, b = s.report.steps
+        ends[a] = max(ends.get(a, b), b)
+    spans = sorted(ends.items())
+    assert len(spans) >= 2
+    fig = viz.draw_step_strip(seg)
+    boxes = sorted(_gids(fig, "segment-"), key=lambda x: int(x.get_gid().split("-")[1]))
+    assert len(boxes) == len(spans)
+    for box, (a, b) in zip(boxes, spans):
+        assert " ".join(box.get_text().split()) == detokenize(seg.steps[b].report.words)
+    assert len(_gids(fig, "step-")) == len(seg.steps)
+    # cumulative reports: segments by the Explainer's rule, the first box is the whole first report
+    regions = [explained.episode.regions.get(v) for v in explained.path]
+    n_groups = len(set(segment_starts(regions, len(explained.steps), 3)))
+    cum = viz.report_segments(explained, every=3)
+    assert len(cum) == n_groups and cum[0].text == detokenize(explained.steps[cum[0].last].report.words)
+    assert len(_gids(viz.draw_step_strip(explained), "segment-")) == n_groups
+
+
+# ------------------------------------------------------------------ matrices
+def test_attention_matrix_has_labels_and_the_selected_layer_head(explained):
+    view = explained.steps[1].attention["instruction"]
+    fig = viz.draw_attention(view, max_labels=200)
+    ax = fig.axes[0]
+    np.testing.assert_allclose(ax.images[0].get_array(), view.array.mean(axis=(0, 1)), rtol=1e-6)
+    assert [t.get_text() for t in ax.get_xticklabels()] == view.labels["word"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == view.labels["token"]
+    fig = viz.draw_attention(view, layer=1, head=0, rows=[36, 37])
+    np.testing.assert_allclose(fig.axes[0].images[0].get_array(), view.array[1, 0, 36:38], rtol=1e-6)
+    with pytest.raises(ConfigError, match="layer must be 'mean' or 0..1"):
+        viz.draw_attention(view, layer=5)
+    r = explained.steps[2].report
+    fig = viz.draw_report_attention(r)
+    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == [f"step {j}" for j in range(r.route_attention.shape[1])]
+
+
+def test_attribution_bars_equal_the_scores(explained):
+    a = explained.steps[0].attributions["integrated_gradients:words"]
+    fig = viz.draw_attribution(a)
+    bars = sorted(_gids(fig, "feature-"), key=lambda b: int(b.get_gid().split("-")[1]))
+    np.testing.assert_allclose([b.get_height() for b in bars], a.scores, rtol=1e-6)
+    top = viz.draw_attribution(a, top=3)
+    assert {int(b.get_gid().split("-")[1]) for b in _gids(top, "feature-")} == set(np.argsort(-np.abs(a.scores))[:3])
+
+
+# ------------------------------------------------------------------ charts
+def test_faithfulness_and_failure_charts_show_the_table_values():
+    table = {"attention": {"aopc": 0.1, "aligned_mass": 0.4, "pointing_game": 0.3, "steps": 8},
+             "integrated_gradients": {"aopc": 0.3, "aligned_mass": 0.5, "pointing_game": None, "steps": 8}}
+    fig = viz.draw_faithfulness(table)
+    got = {b.get_gid(): b.get_height() for b in _gids(fig, "faith-")}
+    assert got == {"faith-aopc-attention": 0.1, "faith-aligned_mass-attention": 0.4,
+                   "faith-pointing_game-attention": 0.3, "faith-aopc-integrated_gradients": 0.3,
+                   "faith-aligned_mass-integrated_gradients": 0.5}
+    assert "n/a: integrated_gradients pointing_game" in fig.axes[0].get_title(loc="left")
+    summary = {"agents": {"LANA_mt": {"episodes": 4, "failure_modes": {"success": 3, "loop": 1}},
+                          "LANA_st": {"episodes": 4, "failure_modes": {"success": 1, "wrong_turn": 2}}}}
+    fig = viz.draw_failure_histogram(summary)
+    got = {b.get_gid(): b.get_height() for b in _gids(fig, "tag-")}
+    assert got["tag-success-LANA_mt"] == 0.75 and got["tag-wrong_turn-LANA_st"] == 0.5
+    assert got["tag-loop-LANA_st"] == 0 and "tag-timeout-LANA_mt" not in got     # kinds nobody has are left out
+    counts = viz.draw_failure_histogram({"success": 2, "loop": 1})
+    assert {b.get_gid(): b.get_height() for b in _gids(counts, "tag-")} == {"tag-success-agent": 2, "tag-loop-agent": 1}
+    fig = viz.draw_deletion_curves({"random": np.array([[0.9, 0.8, 0.7], [0.7, 0.6, 0.5]])})
+    np.testing.assert_allclose(_gids(fig, "deletion-random")[0].get_ydata(), [0.8, 0.7, 0.6])
+    with pytest.raises(DataError):
+        viz.draw_failure_histogram({})
+
+
+def test_comparison_marks_the_divergence_and_shows_both_reports(explained, wrong_turn, graph, scene):
+    fig = viz.draw_comparison([explained, wrong_turn], graph, scene)
+    (ring,) = _gids(fig, "divergence")
+    np.testing.assert_allclose(ring.get_offsets()[0], _xy(graph, explained.path[1]))    # they part after p_1
+    assert len({a.get_gid() for a in _gids(fig, "agent1-move-")}) == 2
+    texts = {a.get_gid(): a.get_text() for a in _gids(fig, "report-")}
+    assert set(texts) == {"report-LANA_mt", "report-constructed"}
+    final = detokenize(explained.final_report.words)
+    assert final.split()[-1] in " ".join(texts["report-LANA_mt"].split())
+    with pytest.raises(ConfigError, match="different instructions"):
+        viz.draw_comparison([explained, replace(explained, episode=replace(explained.episode, instr_id="x_0"))], graph)
+
+
+def test_every_figure_draws_into_a_given_ax(explained, graph, scene):
+    fig = new_figure(6, 3)
+    ax = fig.add_subplot(1, 2, 1)
+    assert viz.draw_episode_map(explained, graph, scene, 1, ax=ax) is fig
+    assert viz.draw_attention(explained.steps[0].attention["views"], ax=fig.add_subplot(1, 2, 2)) is fig
+    for draw in (lambda a: viz.draw_instruction(explained, 0, "attention", a),
+                 lambda a: viz.draw_report(explained.steps[0].report, a),
+                 lambda a: viz.draw_step_strip(explained, a),
+                 lambda a: viz.draw_attribution(explained.steps[0].attributions["integrated_gradients:words"], a)):
+        f = new_figure()
+        assert draw(f.add_subplot()) is f
+
+
+# ------------------------------------------------------------------ export
+def test_saved_files_are_byte_identical_for_the_same_episode(explained, graph, scene, tmp_path):
+    for fmt in ("svg", "pdf", "png"):
+        a = viz.save_figure(viz.draw_step_panel(explained, 1, graph=graph, scene=scene), tmp_path / f"a.{fmt}")
+        b = viz.save_figure(viz.draw_step_panel(explained, 1, graph=graph, scene=scene), tmp_path / f"b.{fmt}")
+        assert a.read_bytes() == b.read_bytes(), fmt
+    svg = (tmp_path / "a.svg").read_text()
+    assert "<dc:date>" not in svg and explained.episode.words[0] in svg      # text kept as text
+    assert b"CreationDate" not in (tmp_path / "a.pdf").read_bytes()
+    assert not list(tmp_path.glob(".*.tmp"))
+    with pytest.raises(ConfigError, match=".png, .pdf or .svg"):
+        viz.save_figure(viz.draw_candidates(explained.steps[0]), tmp_path / "x.jpg")
+
+
+def test_3d_scene_is_one_self_contained_page_with_the_house(explained, graph, scene, tmp_path):
+    from lana_explain.viz.scene3d import external_scripts
+
+    s = viz.scene3d(graph, scene, explained, t=1)
+    path = s.save(tmp_path / "scene.html")
+    page = path.read_text()
+    assert external_scripts(page) == [] and "MeshCat.Viewer" in page
+    assert not re.search(r"""(src|href)\s*=\s*["']?https?://""", page)
+    rec = s.recorder
+    assert rec.count("house/floor") == 2 * len(scene.rooms)                   # a translucent box and a floor slab
+    assert rec.count("house/doors") == len(scene.doors) and rec.count("house/objects") == len(scene.objects)
+    assert rec.count("graph/viewpoints") == len(graph.viewpoints)
+    assert rec.count("paths") == 3 and rec.count("agent") == 2                # reference, trajectory, goal; body, heading
+    assert page.count("viewer.handle_command_bytearray(new Uint8Array(b))") == sum(
+        (n["object"] is not None) + len(n["properties"]) + (n["transform"] is not None) for n in rec.nodes.values())
+    assert viz.scene3d(graph, scene, explained, t=1).html() == page          # deterministic ids
+    bare = viz.scene3d(graph)                                                 # a scan with no geometry: the graph
+    assert bare.recorder.count("house") == 0 and bare.recorder.count("graph/viewpoints") == len(graph.viewpoints)
+    assert 'iframe srcdoc="' in s._repr_html_()
