@@ -1,0 +1,331 @@
+"""StepExplorer: one explained episode, step by step — map, candidates, instruction heat map, the report
+of the route so far, the selected attention or attribution and the failure tags, all at step t.
+
+    StepExplorer(ep, world, explainer)        # an ExplainedEpisode (explainer: attributions on demand)
+    StepExplorer.live(explainer, episode)     # drive a run: "Next step" advances the agent
+
+Child widgets (for notebooks, tests and browsers): `slider` (IntSlider over t), `play` (Play,
+jslinked to the slider), `back_button`/`forward_button`, `advance_button`/`finish_button` (live runs),
+`method_select` ("attention" or an attribution method), `subject_select` (words | views),
+`view_select`/`layer_select`/`head_select` (attention), `compute_all_button`, `progress` (IntProgress
+of on-demand work), `header_html`, `step_html`, `map_image`, `candidates_image`, `instruction_image`,
+`report_html`, `report_image`, `detail_image` (attention matrix or attribution bars), `detail_html`
+(why the detail is missing, when it is), `tags_html`, `errors` (an ErrorArea).
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import ipywidgets as W
+
+from ..errors import ConfigError, DataError
+from ..explain.attribution import list_methods
+from ..explain.episode import ExplainedEpisode
+from ..viz.matrices import draw_attention, draw_attribution
+from ..viz.step import draw_candidates, draw_instruction, draw_report, score_keys, shaded_words
+from ..viz.strip import detokenize
+from ..viz.style import TEXT_WIDTH, new_figure
+from ..viz.topdown import draw_episode_map
+from ._common import ErrorArea, esc, image, png, tags_html
+
+__all__ = ["StepExplorer", "ATTENTION", "SUBJECTS", "path_summary"]
+
+ATTENTION = "attention"
+SUBJECTS = ("words", "views")
+_CACHE_SIZE = 256
+
+
+def path_summary(ep: ExplainedEpisode, graph) -> str:
+    """What can be said of a route without a goal: moves, length, rooms passed, whether it stopped."""
+    path = ep.path
+    rooms: list[str] = []
+    for vp in path:
+        r = ep.episode.regions.get(vp)
+        if r and (not rooms or rooms[-1] != r):
+            rooms.append(r)
+    ended = "stopped" if ep.steps and ep.steps[-1].stopped else "not stopped yet"
+    return (f"goal unknown — path so far: {len(path) - 1} moves, {graph.path_length(path):.1f} m"
+            + (f", rooms {' → '.join(rooms)}" if rooms else "") + f", {ended}")
+
+
+def metrics_summary(ep: ExplainedEpisode, final: bool = True) -> str:
+    m = ep.metrics
+    verdict = ("success" if ep.success else "failure") if final else "so far"
+    return (f"NE {m.get('nav_error', float('nan')):.2f} m · {verdict} · SPL {m.get('spl', float('nan')):.2f}"
+            f" · nDTW {m.get('ndtw', float('nan')):.2f}")
+
+
+class StepExplorer(W.VBox):
+    """An ExplainedEpisode step by step (see the module docstring for the child widgets).
+
+    `explainer` computes attributions the steps lack, on demand (stored in the step); without one the
+    method selector lists only what the episode stores. `goal_known=False` (an instruction typed for
+    a start viewpoint only) shows the path so far instead of metrics and tags."""
+
+    def __init__(self, ep: ExplainedEpisode, world, explainer=None, *, goal_known: bool = True) -> None:
+        if not isinstance(ep, ExplainedEpisode):
+            raise ConfigError(f"StepExplorer takes an ExplainedEpisode, not {type(ep).__name__}")
+        if not ep.steps:
+            raise DataError(f"{ep.instr_id}: the episode has no steps to explore")
+        self.ep, self.world, self.explainer, self.goal_known = ep, world, explainer, goal_known
+        self.run = None                                    # the ExplanationRun of a live explorer
+        self.graph, self.scene = world.graph(ep.episode.scan), world.scene(ep.episode.scan)
+        self._cache: dict[tuple, bytes] = {}
+        self._quiet = False
+        self.errors = ErrorArea()
+        last = len(ep.steps) - 1
+        self.slider = W.IntSlider(value=0, min=0, max=last, description="step", continuous_update=False)
+        self.play = W.Play(value=0, min=0, max=last, interval=1500, description="play")
+        self._link = W.jslink((self.play, "value"), (self.slider, "value"))
+        self.back_button = W.Button(icon="step-backward", tooltip="previous step", layout=W.Layout(width="40px"))
+        self.forward_button = W.Button(icon="step-forward", tooltip="next step", layout=W.Layout(width="40px"))
+        self.advance_button = W.Button(description="Next step", button_style="primary",
+                                       tooltip="the agent takes its next action", layout=W.Layout(display="none"))
+        self.finish_button = W.Button(description="Run to the end", layout=W.Layout(display="none"))
+        self.method_select = W.Dropdown(options=self._method_options(), value=ATTENTION, description="explain")
+        self.subject_select = W.Dropdown(options=SUBJECTS, value="words", description="over")
+        self.view_select = W.Dropdown(options=self._view_options(), description="view")
+        self.layer_select = W.Dropdown(description="layer", layout=W.Layout(width="150px"))
+        self.head_select = W.Dropdown(description="head", layout=W.Layout(width="150px"))
+        self.compute_all_button = W.Button(description="for every step", tooltip="compute the selected "
+                                           "attribution at every step", disabled=explainer is None)
+        self.progress = W.IntProgress(value=0, min=0, max=1, description="", layout=W.Layout(visibility="hidden"))
+        self.header_html, self.step_html, self.report_html = W.HTML(), W.HTML(), W.HTML()
+        self.detail_html, self.tags_html = W.HTML(), W.HTML()
+        self.map_image, self.candidates_image = image("480px"), image("260px")
+        self.instruction_image, self.report_image, self.detail_image = image(), image(), image()
+        self._set_heads()
+
+        g = self.errors.guard
+        self.slider.observe(g(lambda _: self.refresh()), names="value")
+        self.back_button.on_click(g(lambda _: self.show(self.t - 1)))
+        self.forward_button.on_click(g(lambda _: self.show(self.t + 1)))
+        self.advance_button.on_click(g(lambda _: self.advance()))
+        self.finish_button.on_click(g(lambda _: self.advance(until_end=True)))
+        for w in (self.method_select, self.subject_select, self.view_select, self.layer_select, self.head_select):
+            w.observe(g(self._selection_changed), names="value")
+        self.compute_all_button.on_click(g(lambda _: self.compute_all()))
+
+        controls = W.HBox([self.play, self.back_button, self.slider, self.forward_button, self.advance_button,
+                           self.finish_button])
+        selectors = W.HBox([self.method_select, self.subject_select, self.view_select, self.layer_select,
+                            self.head_select, self.compute_all_button, self.progress],
+                           layout=W.Layout(flex_flow="row wrap"))
+        side = W.VBox([self.candidates_image, self.step_html], layout=W.Layout(width="280px"))
+        super().__init__([self.header_html, controls, selectors, W.HBox([self.map_image, side]),
+                          self.instruction_image, self.report_html, self.report_image, self.detail_html,
+                          self.detail_image, self.tags_html, self.errors])
+        self.refresh()
+
+    # ------------------------------------------------------------------ live runs
+    @classmethod
+    def live(cls, explainer, episode, *, goal_known: bool = True) -> "StepExplorer":
+        """An explorer that drives `explainer` on `episode`: it takes the first action now, and one
+        more per click on "Next step" (or all of them with "Run to the end")."""
+        run = explainer.start(episode)
+        run.step()
+        self = cls(run.result(), explainer.world, explainer, goal_known=goal_known)
+        self.run = run
+        self.advance_button.layout.display = self.finish_button.layout.display = None
+        self._live_state()
+        return self
+
+    def advance(self, until_end: bool = False) -> None:
+        """Take the live run's next action (all remaining ones with `until_end`) and show it."""
+        if self.run is None:
+            raise ConfigError("this explorer shows a finished episode; StepExplorer.live(...) drives a run")
+        if self.run.finished:
+            raise DataError(f"{self.ep.instr_id}: the agent has stopped; there is no next step")
+        while True:
+            self.run.step()
+            if not until_end or self.run.finished:
+                break
+        self.ep = self.run.result()
+        self._cache.clear()                                # the map of every t shows the longer route
+        last = len(self.ep.steps) - 1
+        self.play.max = self.slider.max = last
+        self._live_state()
+        self.show(last)
+
+    def _live_state(self) -> None:
+        done = self.run.finished
+        self.advance_button.disabled = self.finish_button.disabled = done
+        self.advance_button.description = "stopped" if done else "Next step"
+
+    # ------------------------------------------------------------------ state
+    @property
+    def t(self) -> int:
+        return int(self.slider.value)
+
+    @property
+    def step(self):
+        return self.ep.steps[self.t]
+
+    @property
+    def finished(self) -> bool:
+        return self.run is None or self.run.finished
+
+    def show(self, t: int) -> None:
+        """Go to step t (clipped to the episode); the slider's observer redraws."""
+        t = max(0, min(int(t), len(self.ep.steps) - 1))
+        if t == self.slider.value:
+            self.refresh()
+        self.slider.value = t
+
+    def _method_options(self) -> list[str]:
+        if self.explainer is not None:
+            return [ATTENTION] + list_methods()
+        stored = {k.split(":")[0] for s in self.ep.steps for k in s.attributions}
+        return [ATTENTION] + sorted(stored)
+
+    def _view_options(self) -> list[str]:
+        names: list[str] = []
+        for s in self.ep.steps:
+            names += [n for n in s.attention if n not in names]
+        return names or ["(none recorded)"]
+
+    def _selection_changed(self, change) -> None:
+        if not self._quiet:
+            self.refresh()
+
+    def _set_heads(self) -> None:
+        """Layer/head options of the selected attention view ("mean" and each index)."""
+        view = self.step.attention.get(self.view_select.value)
+        self._quiet = True                    # option changes are not a user's selection
+        try:
+            for sel, axis in ((self.layer_select, "layer"), (self.head_select, "head")):
+                n = view.array.shape[view.axes.index(axis)] if view is not None and axis in view.axes else 0
+                opts = [("mean", "mean")] + [(str(i), i) for i in range(n)]
+                if [o if isinstance(o, tuple) else (o, o) for o in sel.options] != opts:
+                    keep = sel.value if sel.value in [v for _, v in opts] else "mean"
+                    sel.options = opts
+                    sel.value = keep
+        finally:
+            self._quiet = False
+
+    # ------------------------------------------------------------------ on-demand attributions
+    def _keys(self) -> list[str]:
+        """The attribution keys the current selection needs (instruction words, then the subject)."""
+        m = self.method_select.value
+        if m == ATTENTION:
+            return []
+        return list(dict.fromkeys([f"{m}:words", f"{m}:{self.subject_select.value}"]))
+
+    def compute(self, steps, keys=None) -> int:
+        """Compute the selected attribution (or `keys`, "method:subject") where `steps` lack it,
+        through the explainer, with progress; returns how many were computed."""
+        if self.explainer is None:
+            raise ConfigError("no explainer: this explorer shows only the attributions the episode stores")
+        keys = self._keys() if keys is None else list(keys)
+        todo = [(t, k) for t in steps for k in keys if k not in self.ep.steps[t].attributions]
+        if not todo:
+            return 0
+        p = self.progress
+        p.max, p.value, p.layout.visibility = len(todo), 0, "visible"
+        try:
+            for i, (t, k) in enumerate(todo):
+                method, subject = k.split(":")
+                p.description = f"{method} t={t}"
+                self.explainer.attribute(self.ep, t, method, subject)      # stored under k
+                p.value = i + 1
+        finally:
+            p.layout.visibility = "hidden"
+        return len(todo)
+
+    def compute_all(self) -> None:
+        self.compute(range(len(self.ep.steps)))
+        self.refresh()
+
+    # ------------------------------------------------------------------ drawing
+    def _png(self, key: tuple, draw: Callable) -> bytes:
+        if key not in self._cache:
+            if len(self._cache) >= _CACHE_SIZE:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[key] = png(draw())
+        return self._cache[key]
+
+    def _word_key(self) -> str | None:
+        """The key that shades the instruction at t: the method over words, else attention."""
+        step, m = self.step, self.method_select.value
+        if m != ATTENTION and f"{m}:words" in step.attributions:
+            return f"{m}:words"
+        if "instruction" not in step.attention:
+            return None
+        if m == ATTENTION and self.view_select.value == "instruction":
+            return f"{ATTENTION}:{self.layer_select.value}:{self.head_select.value}"
+        return ATTENTION
+
+    def refresh(self) -> None:
+        """Redraw everything at step t (computing a missing attribution first, given an explainer)."""
+        t, ep, step = self.t, self.ep, self.step
+        if self.explainer is not None and self._keys():
+            self.compute([t])
+        self._set_heads()
+        self.header_html.value = self._header()
+        self.map_image.value = self._png(("map", t), lambda: draw_episode_map(
+            ep, self.graph, self.scene, t, failures=self.goal_known and self.finished))
+        self.candidates_image.value = self._png(("candidates", t), lambda: draw_candidates(step))
+        p = step.probs[step.chosen]
+        self.step_html.value = (f"<b>step {t}</b> at <code>{esc(step.viewpoint)}</code> ({esc(step.region or '?')})"
+                                f"<br>→ <b>{esc(step.action_label)}</b> (p {p:.2f}, STOP {step.stop_prob:.2f})"
+                                f"<br>entropy {step.entropy:.2f}, margin {step.margin:.2f}"
+                                f"<br>{'on' if step.on_reference else 'off'} the reference path")
+        wk = self._word_key()
+        self.instruction_image.value = self._png(("instruction", t, wk), lambda: self._draw_instruction(wk))
+        self._show_report()
+        self._show_detail()
+        if self.goal_known and self.finished:
+            self.tags_html.value = tags_html(ep.failure_tags, t)
+        else:
+            self.tags_html.value = ("<i>failure tags come when the run has ended</i>" if self.goal_known
+                                    else "<i>goal unknown: no failure tags</i>")
+
+    def _header(self) -> str:
+        ep = self.ep
+        facts = metrics_summary(ep, self.finished) if self.goal_known else path_summary(ep, self.graph)
+        live = "" if self.run is None else (" · live run" + (", ended" if self.run.finished else ""))
+        return (f"<b>{esc(ep.agent.name)}</b> on <code>{esc(ep.instr_id)}</code> (scan {esc(ep.episode.scan)}){live}"
+                f"<br>{esc(facts)}<br><i>{esc(ep.episode.instruction)}</i>")
+
+    def _draw_instruction(self, key: str | None):
+        if key is not None:
+            return draw_instruction(self.ep, self.t, key)
+        fig = new_figure(TEXT_WIDTH, 0.9)
+        ax = fig.add_subplot()
+        shaded_words(ax, self.ep.episode.words, None, top=0.82)
+        ax.set_title(f"instruction at step {self.t} (no word scores recorded)", loc="left", fontsize=7)
+        return fig
+
+    def _show_report(self) -> None:
+        r, t = self.step.report, self.t
+        if r is None:
+            self.report_html.value = "<i>no report at this step</i>"
+            self.report_image.value = b""
+            return
+        who = f" by {esc(r.speaker)}" if r.speaker else ""
+        self.report_html.value = (f"<b>report of steps {r.steps[0]}–{r.steps[1]}</b> ({esc(r.mode)}{who}): "
+                                  f"<q>{esc(detokenize(r.words))}</q>")
+        self.report_image.value = self._png(("report", t), lambda: draw_report(r))
+
+    def _show_detail(self) -> None:
+        step, t, m = self.step, self.t, self.method_select.value
+        if m == ATTENTION:
+            view = step.attention.get(self.view_select.value)
+            if view is None:
+                return self._no_detail(f"no attention view {self.view_select.value!r} at step {t}")
+            layer, head = self.layer_select.value, self.head_select.value
+            key = ("attention", t, view.name, layer, head)
+            self.detail_image.value = self._png(key, lambda: draw_attention(view, layer, head))
+        else:
+            k = f"{m}:{self.subject_select.value}"
+            a = step.attributions.get(k)
+            if a is None:
+                return self._no_detail(f"{k} is not stored at step {t}" +
+                                       ("" if self.explainer else "; pass an explainer to compute it"))
+            self.detail_image.value = self._png(("attribution", t, k), lambda: draw_attribution(a))
+        self.detail_html.value = ""
+        self.detail_image.layout.display = None
+
+    def _no_detail(self, why: str) -> None:
+        self.detail_html.value = f"<i>{esc(why)}</i>"
+        self.detail_image.layout.display = "none"
