@@ -220,8 +220,8 @@ def _heading_arrow(a, xy, heading: float, color: str, length: float = 0.9) -> No
 @styled
 def draw_episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None = None, t: int | None = None, *,
                      ax=None, floor: int | None = None, others: Sequence[ExplainedEpisode] = (),
-                     failures: bool = True, step_numbers: bool = True, label_objects: bool = False,
-                     title: str | None = None) -> Figure:
+                     failures: bool = True, step_numbers: bool = True, others_step_numbers: bool = False,
+                     label_objects: bool = False, title: str | None = None) -> Figure:
     """Top-down map of an explained episode.
 
     Rooms, doors and objects (where `scene` exists; real R2R scans: the graph alone), viewpoints,
@@ -229,7 +229,8 @@ def draw_episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None 
     ``agent0-move-i``) with step numbers, and at step `t` the agent's position and heading (moves from t
     on are drawn dashed). `failures` marks the wrong-turn step, loop revisits, an overshoot and the stop
     position (gids ``failure-wrong_turn``, ``failure-loop``, ``failure-overshoot``, ``stop``/``timeout``).
-    `others`: more agents on the same episode, drawn beside the first (``agent1-move-i``, ...).
+    `others`: more agents on the same episode, drawn beside the first (``agent1-move-i``, ...; their
+    step numbers with `others_step_numbers`).
     One panel per floor the episode touches, or the floor of the position at `t` (else the start) on a
     given `ax` (or `floor`).
     """
@@ -251,7 +252,7 @@ def draw_episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None 
             color = ROLE["agent"] if k == 0 else agent_color(k)
             _draw_route(a, e.path, on_floor, pos, color, 1.6, e.agent.name, gid=f"agent{k}",
                         offset=0.12 * k, upto=t if k == 0 else None)
-            if step_numbers:
+            if step_numbers and (k == 0 or others_step_numbers):
                 _step_labels(a, e.path, on_floor, pos, color, dy=-10 * k)
         if failures:
             _failure_markers(a, ep, on_floor, pos)
