@@ -82,3 +82,19 @@ def test_unknown_recipe_and_device_are_named(capsys):
     assert "unknown recipe 'st'" in capsys.readouterr().err
     assert main(["train", "--device", "tpu", "--steps", "2"]) == 2
     assert "--device 'tpu'" in capsys.readouterr().err
+
+
+def test_all_trains_the_pretraining_once_then_three_finetunings_in_parallel(small_r2r, tmp_path, capsys):
+    out = tmp_path / "all"
+    assert main(["train", "--world", f"r2r:{small_r2r}", "--model", "d_model=64", "--model", "d_ff=128",
+                 "--steps", "6", "--recipe", "all", "--out", str(out), "--jobs", "2", "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert text.count("pretrain: shared pre-trained checkpoint") == 1
+    assert all(f"training {r} in a subprocess" in text and f"{r}: done" in text
+               for r in ("mt", "st-follower", "st-speaker"))
+    pre = load_agent(out / "pretrain" / "final")
+    for r, tasks in (("mt", ("follow", "describe")), ("st-follower", ("follow",)), ("st-speaker", ("describe",))):
+        agent = load_agent(out / r / "final")
+        assert agent.recipe == r and agent.tasks == tasks
+        assert agent.metadata["pretrained"]["digest"] == pre.digest, r
+        assert agent.metadata["train_config"]["pretrained"] == str(out / "pretrain" / "final")
