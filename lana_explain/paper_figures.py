@@ -98,7 +98,10 @@ def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy"
     save("step_panel", viz.draw_step_panel(ep, t, "integrated_gradients:words", graph=graph, scene=scene))
     save("attention_matrix", viz.draw_attention(step.attention["instruction"]))
     if step.report is not None:
-        save("report_attention", viz.draw_report_attention(step.report))
+        a = step.report.steps[0]
+        cols = [f"step {a + j} ({ep.episode.regions.get(v, '?')})"
+                for j, v in enumerate(ep.path[a: a + step.report.route_attention.shape[1]])]
+        save("report_attention", viz.draw_report_attention(step.report, step_labels=cols))
     save("attribution", viz.draw_attribution(step.attributions["integrated_gradients:words"]))
     cmp = AgentComparison(main_id, {e.agent.name: e for e in (ep, st_ep)}, divergence_step([ep.path, st_ep.path]))
     save("mt_vs_st", viz.draw_comparison(cmp, graph, scene))

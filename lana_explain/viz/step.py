@@ -151,6 +151,7 @@ def draw_candidates(step: StepRecord, ax=None, labels: bool = True) -> Figure:
     ax.set_ylim(0, 1.0)
     ax.set_yticks([0.5, 1.0])
     ax.set_yticklabels(["0.5", "1"], fontsize=5)
+    ax.set_rlabel_position(202.5)
     ax.set_xticks(np.radians([0, 90, 180, 270]))
     ax.set_xticklabels(["ahead", "right", "behind", "left"], fontsize=6)
     ax.tick_params(axis="x", pad=1)
@@ -220,7 +221,7 @@ def draw_step_panel(ep: ExplainedEpisode, t: int, key: str = "integrated_gradien
 
     step = _step(ep, t)
     if axes is None:
-        fig = new_figure(TEXT_WIDTH, 3.2 if graph is not None else 2.4)
+        fig = new_figure(TEXT_WIDTH, 2.6 if graph is not None else 2.3)
         cols = 2 if graph is not None else 1
         gs = fig.add_gridspec(2, 1 + cols, width_ratios=[1.3] * (cols - 1) + [1.0, 1.8], height_ratios=[1, 1])
         polar = fig.add_subplot(gs[:, cols - 1], projection="polar")
@@ -233,5 +234,6 @@ def draw_step_panel(ep: ExplainedEpisode, t: int, key: str = "integrated_gradien
     draw_instruction(ep, t, key, axes[1], size=7)
     draw_report(step.report, axes[2], size=7)
     if graph is not None:
-        draw_episode_map(ep, graph, scene, t, ax=axes[3], title=f"step {t}", step_numbers=False)
+        draw_episode_map(ep, graph, scene, t, ax=axes[3], title=f"step {t} at {step.viewpoint}", step_numbers=False,
+                         legend=False)
     return axes[0].figure

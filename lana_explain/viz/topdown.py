@@ -132,12 +132,12 @@ def _draw_route(a, seq: Sequence[str], on_floor: set[str], pos, color: str, lw: 
             labelled = True
 
 
-def _finish(a, title: str, fl: int, several: bool) -> None:
+def _finish(a, title: str, fl: int, several: bool, legend: bool = True) -> None:
     a.set_aspect("equal")
     a.set_xlabel("x (m)")
     a.set_ylabel("y (m)")
     a.set_title(title + (f" — floor {fl}" if several else ""))
-    if a.get_legend_handles_labels()[0]:
+    if legend and a.get_legend_handles_labels()[0]:
         a.legend(loc="best", fontsize=6, frameon=True, framealpha=0.8)
 
 
@@ -221,7 +221,7 @@ def _heading_arrow(a, xy, heading: float, color: str, length: float = 0.9) -> No
 def draw_episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None = None, t: int | None = None, *,
                      ax=None, floor: int | None = None, others: Sequence[ExplainedEpisode] = (),
                      failures: bool = True, step_numbers: bool = True, others_step_numbers: bool = False,
-                     label_objects: bool = False, title: str | None = None) -> Figure:
+                     label_objects: bool = False, title: str | None = None, legend: bool = True) -> Figure:
     """Top-down map of an explained episode.
 
     Rooms, doors and objects (where `scene` exists; real R2R scans: the graph alone), viewpoints,
@@ -259,5 +259,5 @@ def draw_episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None 
         if t is not None and current in on_floor:
             _heading_arrow(a, pos[current][:2], ep.steps[t].heading, ROLE["agent"])
         head = title if title is not None else (f"{ep.instr_id} — {ep.agent.name}" + (f", step {t}" if t is not None else ""))
-        _finish(a, head, fl, len(panels) > 1)
+        _finish(a, head, fl, len(panels) > 1, legend)
     return fig
