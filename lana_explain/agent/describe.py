@@ -183,8 +183,9 @@ def beam_search(model, vocab, states: torch.Tensor, beam_size: int = 3, max_len:
     enc = model.encode_route(route, mask)
     k = beam_size
     hidden, rmask = enc.hidden.expand(k, -1, -1), enc.mask.expand(k, -1)
-    inp = torch.full((k, 1), cfg.bos_id, dtype=torch.long)
-    scores = torch.zeros(k)
+    dev = route.device
+    inp = torch.full((k, 1), cfg.bos_id, dtype=torch.long, device=dev)
+    scores = torch.zeros(k, device=dev)
     scores[1:] = float("-inf")          # all beams start identical: keep one
     seqs: list[list[int]] = [[] for _ in range(k)]
     lps: list[list[float]] = [[] for _ in range(k)]
@@ -217,18 +218,18 @@ def beam_search(model, vocab, states: torch.Tensor, beam_size: int = 3, max_len:
         if not new_rows or (len(finished) >= k and
                             max(new_scores) / (len(seqs[0]) + 1) ** length_penalty < best_done):
             break
-        index = torch.tensor(new_rows)
+        index = torch.tensor(new_rows, device=dev)
         seqs = [seqs[r] + [tk] for r, tk in zip(new_rows, new_tok)]
         lps = [lps[r] + [float(logp[r, tk])] for r, tk in zip(new_rows, new_tok)]
-        atts = [atts[r] + [att[r, :t].numpy().copy()] for r in new_rows]
-        scores = torch.tensor(new_scores)
+        atts = [atts[r] + [att[r, :t].cpu().numpy().copy()] for r in new_rows]
+        scores = torch.tensor(new_scores, device=dev)
         cache = out.cache.reorder(index)
-        inp = torch.tensor(new_tok)[:, None]
+        inp = torch.tensor(new_tok, device=dev)[:, None]
         if len(new_rows) < k:      # keep the beam width constant by padding with dead hypotheses
             pad = k - len(new_rows)
-            cache = cache.reorder(torch.cat([torch.arange(len(new_rows)), torch.zeros(pad, dtype=torch.long)]))
+            cache = cache.reorder(torch.cat([torch.arange(len(new_rows), device=dev), torch.zeros(pad, dtype=torch.long, device=dev)]))
             inp = torch.cat([inp, inp[:1].expand(pad, 1)])
-            scores = torch.cat([scores, torch.full((pad,), float("-inf"))])
+            scores = torch.cat([scores, torch.full((pad,), float("-inf"), device=dev)])
             seqs += [seqs[0]] * pad
             lps += [lps[0]] * pad
             atts += [atts[0]] * pad
