@@ -11,6 +11,38 @@ from .errors import ConfigError, LanaExplainError
 __all__ = ["main", "build_parser"]
 
 
+def _int_in(lo: int, hi: int | None = None):
+    """argparse type: an integer in [lo, hi] (a clear message names the bound)."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"{v} is outside {lo}..{hi if hi is not None else 'any'}")
+        return v
+    parse.__name__ = "integer"
+    return parse
+
+
+def _share(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"{v} is outside 0..1")
+    return v
+
+
+def _out_file(path: str) -> Path:
+    """An output figure path: not a directory, a known suffix."""
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{p}: --out names a directory; give a file such as {p / 'map.png'}")
+    return p
+
+
 def _world_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", default="toy",
                    help="'toy' (embedded default), 'toy:SEED', 'toy2' / 'toy2:SEED' (toy houses v2), or "
@@ -48,11 +80,11 @@ def cmd_map(args) -> int:
         ep = _find_episode(world, args.episode, args.split, scan=args.scan)
         path = ep.path
         title = f"{args.scan} — {ep.instr_id}"
+    out = _out_file(args.out)
     fig = draw_topdown(graph, world.scene(args.scan), path=path, title=title)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=args.dpi)
-    print(f"wrote {out}")
+    from .viz.style import save_figure
+
+    print(f"wrote {save_figure(fig, out, dpi=args.dpi)}")
     return 0
 
 
@@ -204,6 +236,15 @@ def cmd_table(args) -> int:
     from .agent.tables import format_tables, results_tables
     from .world import load_world
 
+    import re
+
+    from .files import atomic_file, read_text
+
+    pattern = re.compile(r"(<!-- results-table:begin -->\n).*?(<!-- results-table:end -->)", re.S)
+    if args.readme:                      # refuse a missing file or block before minutes of work
+        path = Path(args.readme)
+        if not pattern.search(read_text(path, "README", ConfigError)):
+            raise ConfigError(f"{path}: no <!-- results-table:begin --> ... <!-- results-table:end --> block")
     world = load_world(args.world)
     t = results_tables(load_agent("mt"), load_agent("st-follower"), load_agent("st-speaker"), world,
                        progress=args.progress)
@@ -213,14 +254,9 @@ def cmd_table(args) -> int:
     else:
         print(text, end="")
     if args.readme:
-        import re
-
-        path = Path(args.readme)
-        old = path.read_text()
-        pattern = re.compile(r"(<!-- results-table:begin -->\n).*?(<!-- results-table:end -->)", re.S)
-        if not pattern.search(old):
-            raise ConfigError(f"{path}: no <!-- results-table:begin --> ... <!-- results-table:end --> block")
-        path.write_text(pattern.sub(lambda m: m.group(1) + text + m.group(2), old))
+        old = read_text(path, "README", ConfigError)
+        with atomic_file(path) as tmp:
+            tmp.write_text(pattern.sub(lambda m: m.group(1) + text + m.group(2), old))
         print(f"updated the results table in {path}", file=sys.stderr)
     return 0
 
@@ -346,7 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episode", default=None, help="instr_id whose reference path to draw")
     p.add_argument("--split", default=None, help="split holding the episode (default: search all)")
     p.add_argument("--out", required=True, help="output image (.png, .pdf, .svg)")
-    p.add_argument("--dpi", type=int, default=120)
+    p.add_argument("--dpi", type=_int_in(10, 1200), default=120)
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser("train", help="train LANA (the shared pre-training, then mt, st-follower, st-speaker) on a world")
@@ -361,14 +397,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N (model and batches)")
     p.add_argument("--pretrained", default=None,
                    help="the pre-trained checkpoint to fine-tune from (default: OUT/pretrain/final, trained first)")
-    p.add_argument("--prefix-share", type=float, default=None,
+    p.add_argument("--prefix-share", type=_share, default=None,
                    help="share of IG routes that are prefixes (default 0.5; episodes with sub-instructions)")
     p.add_argument("--out", default="out/train", help="directory for checkpoints and logs")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=None,
+    p.add_argument("--seed", type=_int_in(0), default=0)
+    p.add_argument("--steps", type=_int_in(1), default=None,
                    help="mt's total steps, pre-training included (default 3300); other recipes scale with it")
-    p.add_argument("--jobs", type=int, default=2, help="recipes fine-tuned in parallel processes")
-    p.add_argument("--threads", type=int, default=None, help="torch threads per process")
+    p.add_argument("--jobs", type=_int_in(1, 64), default=2, help="recipes fine-tuned in parallel processes")
+    p.add_argument("--threads", type=_int_in(1, 512), default=None, help="torch threads per process")
     p.add_argument("--ship", action="store_true", help="copy the final agents into the package")
     p.add_argument("--restart", action="store_true", help="ignore checkpoints in --out")
     p.add_argument("--no-progress", action="store_true", help="JSON log lines instead of a progress bar")
@@ -380,8 +416,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="val_unseen")
     p.add_argument("--task", default="both", choices=("follow", "describe", "both"))
     p.add_argument("--trajectories", default=None, help="an R2R results file to score instead of an agent")
-    p.add_argument("--limit", type=int, default=None, help="first N episodes only")
-    p.add_argument("--beam", type=int, default=1, help="beam size for describing")
+    p.add_argument("--limit", type=_int_in(1), default=None, help="first N episodes only")
+    p.add_argument("--beam", type=_int_in(1, 50), default=1, help="beam size for describing")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_evaluate)
 
@@ -395,7 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job on the embedded default world")
     p.add_argument("--world", default="toy")
     p.add_argument("--split", default="val_unseen")
-    p.add_argument("--index", type=int, default=0, help="which episode of the split")
+    p.add_argument("--index", type=_int_in(0), default=0, help="which episode of the split")
     p.add_argument("--agent", default="mt", help="mt | st-follower | st-speaker | checkpoint directory")
     p.add_argument("--out", default="out/demo", help="output directory")
     p.set_defaults(func=cmd_demo)
@@ -403,23 +439,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="figures", help="output directory")
     p.add_argument("--world", default="toy")
     p.add_argument("--split", default="val_unseen")
-    p.add_argument("--batch", type=int, default=30, help="episodes for the failure-tag histogram")
-    p.add_argument("--faith", type=int, default=10, help="episodes for the faithfulness chart")
+    p.add_argument("--batch", type=_int_in(1), default=30, help="episodes for the failure-tag histogram")
+    p.add_argument("--faith", type=_int_in(1), default=10, help="episodes for the faithfulness chart")
     p.set_defaults(func=cmd_figures)
     p = sub.add_parser("explain", help="explain a split: one ExplainedEpisode per line, a summary (resumable)")
     _world_arg(p)
     p.add_argument("--agent", default="mt", help="mt | st (st-follower, reported by st-speaker) | name | checkpoint")
     p.add_argument("--speaker", default=None, help="another describing agent for the reports")
     p.add_argument("--split", default="val_unseen")
-    p.add_argument("--limit", type=int, default=None, help="first N episodes only")
+    p.add_argument("--limit", type=_int_in(1), default=None, help="first N episodes only")
     p.add_argument("--compare", default=None, help="further agents to run on the same episodes, e.g. st")
     p.add_argument("--report", default="cumulative", choices=("cumulative", "segment", "none"))
-    p.add_argument("--segment-every", type=int, default=3)
+    p.add_argument("--segment-every", type=_int_in(1, 100), default=3)
     p.add_argument("--attribution", action="append", default=None, metavar="METHOD",
                    help="attribution computed at every step (repeatable), e.g. integrated_gradients")
     p.add_argument("--no-attention", dest="attention", action="store_false", help="do not record attention views")
-    p.add_argument("--max-actions", type=int, default=15)
-    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--max-actions", type=_int_in(1, 100), default=15)
+    p.add_argument("--batch-size", type=_int_in(1, 1024), default=16)
     p.add_argument("--out", required=True, help="output directory (episodes.jsonl, summary.json)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_explain)
@@ -428,7 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
     _world_arg(p)
     p.add_argument("--trajectories", required=True, help="R2R results file")
     p.add_argument("--split", default="val_unseen")
-    p.add_argument("--max-actions", type=int, default=15, help="the action budget (timeout)")
+    p.add_argument("--max-actions", type=_int_in(1, 100), default=15, help="the action budget (timeout)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_tags)
 
@@ -436,11 +472,11 @@ def build_parser() -> argparse.ArgumentParser:
     _world_arg(p)
     p.add_argument("--agent", default="mt")
     p.add_argument("--split", default="val_unseen")
-    p.add_argument("--limit", type=int, default=20)
+    p.add_argument("--limit", type=_int_in(1), default=20)
     p.add_argument("--methods", default=None, help="comma list (default: attention, integrated_gradients, "
                                                     "saliency, input_x_gradient, occlusion, random)")
-    p.add_argument("--k", type=int, default=10, help="words removed in the deletion curve")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--k", type=_int_in(1, 500), default=10, help="words removed in the deletion curve")
+    p.add_argument("--seed", type=_int_in(0), default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_faithfulness)
 
@@ -449,7 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent", default="mt")
     p.add_argument("--speaker", default=None)
     p.add_argument("--split", default="val_unseen")
-    p.add_argument("--limit", type=int, default=None)
+    p.add_argument("--limit", type=_int_in(1), default=None)
     p.add_argument("--guard", action="store_true", help="measure guarded decoding (no stop claim or unreached "
                                                         "room while the route has not ended)")
     p.add_argument("--json", action="store_true")

@@ -47,6 +47,9 @@ def load_world(spec: str = "toy", features: str | None = None) -> World:
     ../shared/data/r2r)."""
     kind, _, arg = str(spec).partition(":")
     if kind in TOY_KINDS:
+        if features is not None:
+            raise ConfigError(f"world {spec!r}: --features {features} applies to r2r:DIR worlds only "
+                              "(toy houses generate their own view features)")
         try:
             seed = int(arg) if arg else 0
         except ValueError:

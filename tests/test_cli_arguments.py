@@ -1,0 +1,47 @@
+"""Bad command-line values are refused by name before any work, and outputs land where they say."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from lana_explain.cli import main
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["evaluate", "--agent", "mt", "--limit", "-1"], "--limit: -1 is outside 1..any"),
+    (["evaluate", "--agent", "mt", "--limit", "0"], "--limit: 0 is outside 1..any"),
+    (["evaluate", "--agent", "mt", "--beam", "0"], "--beam: 0 is outside 1..50"),
+    (["train", "--recipe", "mt", "--steps", "0"], "--steps: 0 is outside 1..any"),
+    (["train", "--recipe", "mt", "--prefix-share", "1.5"], "--prefix-share: 1.5 is outside 0..1"),
+    (["map", "--scan", "toyhouse000", "--out", "x.png", "--dpi", "0"], "--dpi: 0 is outside 10..1200"),
+    (["map", "--scan", "toyhouse000", "--out", "x.png", "--dpi", "100000"], "--dpi: 100000 is outside 10..1200"),
+    (["demo", "--index", "-3"], "--index: -3 is outside 0..any"),
+    (["explain", "--out", "d", "--batch-size", "abc"], "--batch-size: 'abc' is not an integer"),
+    (["faithfulness", "--k", "0"], "--k: 0 is outside 1..500"),
+])
+def test_out_of_range_values_are_refused_by_argparse(argv, needle, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and needle in capsys.readouterr().err
+
+
+def test_features_on_a_toy_world_are_refused(capsys):
+    assert main(["world", "--world", "toy", "--features", "f.h5"]) == 2
+    assert "applies to r2r:DIR worlds only" in capsys.readouterr().err
+
+
+def test_map_into_a_directory_is_refused_and_a_file_is_written_atomically(tmp_path, capsys):
+    assert main(["map", "--scan", "toyhouse000", "--out", str(tmp_path)]) == 2
+    assert "names a directory" in capsys.readouterr().err
+    out = tmp_path / "m.png"
+    out.write_bytes(b"old")
+    os.umask(0o022)
+    assert main(["map", "--scan", "toyhouse000", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and oct(out.stat().st_mode & 0o777) == "0o644"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]        # no temporary left behind
+
+
+def test_table_readme_missing_is_refused_before_the_work(tmp_path, capsys):
+    assert main(["table", "--readme", str(tmp_path / "nope.md")]) == 2
+    assert "README not found" in capsys.readouterr().err
