@@ -143,6 +143,11 @@ def test_instruction_words_are_shaded_by_the_chosen_scores(explained):
 
 
 def test_step_panel_composes_map_candidates_instruction_and_report(explained, graph, scene):
+    bare = replace(explained, steps=[replace(s, attention={}, attributions={}, report=None) for s in explained.steps])
+    fig = viz.draw_step_panel(bare, 0)                      # nothing recorded: unshaded words, "no report"
+    assert "shade: none recorded" in fig.axes[1].get_title(loc="left")
+    assert all(mcolors.to_hex(x.get_bbox_patch().get_facecolor()) == "#ffffff" for x in _gids(fig, "word-"))
+    assert "(no report at this step)" in [x.get_text() for x in fig.axes[2].texts]
     fig = viz.draw_step_panel(explained, 2, graph=graph, scene=scene)
     assert len(_gids(fig, "candidate-")) == len(explained.steps[2].candidates)
     assert [x.get_text() for x in sorted(_gids(fig, "report-word-"), key=lambda x: int(x.get_gid().split("-")[2]))] \
@@ -259,6 +264,11 @@ def test_saved_files_are_byte_identical_for_the_same_episode(explained, graph, s
         a = viz.save_figure(viz.draw_step_panel(explained, 1, graph=graph, scene=scene), tmp_path / f"a.{fmt}")
         b = viz.save_figure(viz.draw_step_panel(explained, 1, graph=graph, scene=scene), tmp_path / f"b.{fmt}")
         assert a.read_bytes() == b.read_bytes(), fmt
+    from lana_explain.explain import ExplainedEpisode
+
+    again = ExplainedEpisode.from_json(explained.to_json())                 # a saved explanation draws the same
+    c = viz.save_figure(viz.draw_step_panel(again, 1, graph=graph, scene=scene), tmp_path / "c.svg")
+    assert c.read_bytes() == (tmp_path / "a.svg").read_bytes()
     svg = (tmp_path / "a.svg").read_text()
     assert "<dc:date>" not in svg and explained.episode.words[0] in svg      # text kept as text
     assert b"CreationDate" not in (tmp_path / "a.pdf").read_bytes()

@@ -20,6 +20,7 @@ from typing import Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import RendererAgg
+from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
 from matplotlib.transforms import ScaledTranslation
@@ -114,7 +115,7 @@ def shaded_words(ax, words: Sequence[str], scores: Sequence[float] | None, *, si
 
 def _blend(color: str, alpha: float) -> str:
     """`color` at opacity `alpha` over white, as an opaque hex colour (identical in PNG, PDF and SVG)."""
-    c = np.array([int(color[i:i + 2], 16) for i in (1, 3, 5)], np.float64)
+    c = np.array(to_rgb(color), np.float64) * 255
     mixed = np.round(255 - alpha * (255 - c)).astype(int)
     return "#" + "".join(f"{v:02x}" for v in mixed)
 
@@ -168,18 +169,21 @@ def _aligned_words(ep: ExplainedEpisode, step: StepRecord) -> range:
 
 
 @styled
-def draw_instruction(ep: ExplainedEpisode, t: int, key: str = "integrated_gradients:words", ax=None,
-                     size: float = 8.0) -> Figure:
-    """The instruction's words shaded by `key`'s scores at step t (see the module docstring); the words
-    of the sub-instruction aligned with the step, where known, are bold."""
+def draw_instruction(ep: ExplainedEpisode, t: int, key: str | None = None, ax=None, size: float = 8.0) -> Figure:
+    """The instruction's words shaded by `key`'s scores at step t (see the module docstring; None: the
+    first of `score_keys(step)`, unshaded where the step has none); the words of the sub-instruction
+    aligned with the step, where known, are bold."""
     step = _step(ep, t)
     words = ep.episode.words
-    scores = word_scores(step, key, len(words))
+    if key is None:
+        key = next(iter(score_keys(step)), None)
+    scores = word_scores(step, key, len(words)) if key is not None else None
     if ax is None:
         fig = new_figure(TEXT_WIDTH, 0.9)
         ax = fig.add_subplot()
     shaded_words(ax, words, scores, size=size, top=0.82, bold=_aligned_words(ep, step))
-    ax.set_title(f"instruction at step {t} (→ {step.action_label})\nshade: {key}", loc="left", fontsize=7)
+    ax.set_title(f"instruction at step {t} (→ {step.action_label})\nshade: {key or 'none recorded'}", loc="left",
+                 fontsize=7)
     return ax.figure
 
 
@@ -211,9 +215,10 @@ def _step(ep: ExplainedEpisode, t: int) -> StepRecord:
 
 
 @styled
-def draw_step_panel(ep: ExplainedEpisode, t: int, key: str = "integrated_gradients:words", *, graph=None,
+def draw_step_panel(ep: ExplainedEpisode, t: int, key: str | None = None, *, graph=None,
                     scene=None, axes: Sequence | None = None) -> Figure:
-    """Step t in one figure: [map,] candidates (polar), the shaded instruction, the report so far.
+    """Step t in one figure: [map,] candidates (polar), the instruction shaded by `key` (as in
+    `draw_instruction`), the report so far.
 
     `graph` (and `scene`) add the top-down map at step t. `axes`: your own (polar, instruction,
     report[, map]) axes instead of a new figure; the first must be polar."""
