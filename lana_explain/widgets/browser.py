@@ -48,6 +48,7 @@ class FailureBrowser(W.VBox):
         self.explainers = dict(explainer or {})
         self.explorer: StepExplorer | None = None
         self._opened: dict[int, ExplainedEpisode] = {}
+        self._histogram_of: set[int] | None = None
         self.errors = ErrorArea()
         g = self.errors.guard
 
@@ -99,6 +100,9 @@ class FailureBrowser(W.VBox):
         idx = self.filtered()
         self.episode_select.options = [(self._label(i), i) for i in idx]
         self.count_html.value = f"<b>{len(idx)}</b> of {len(self.records)} explained episodes"
+        if set(idx) == self._histogram_of:
+            return                                          # re-sorted only: the histogram stands
+        self._histogram_of = set(idx)
         by_agent: dict[str, list] = {}
         for i in idx:
             r = self.records[i]

@@ -17,6 +17,7 @@ from __future__ import annotations
 from typing import Callable
 
 import ipywidgets as W
+import numpy as np
 
 from ..errors import ConfigError, DataError
 from ..explain.attribution import list_methods
@@ -60,15 +61,17 @@ class StepExplorer(W.VBox):
 
     `explainer` computes attributions the steps lack, on demand (stored in the step); without one the
     method selector lists only what the episode stores. `goal_known=False` (an instruction typed for
-    a start viewpoint only) shows the path so far instead of metrics and tags."""
+    a start viewpoint only) shows the path so far instead of metrics and tags. `run`: the unfinished
+    ExplanationRun that `ep` comes from (what `live` passes)."""
 
-    def __init__(self, ep: ExplainedEpisode, world, explainer=None, *, goal_known: bool = True) -> None:
+    def __init__(self, ep: ExplainedEpisode, world, explainer=None, *, goal_known: bool = True,
+                 run=None) -> None:
         if not isinstance(ep, ExplainedEpisode):
             raise ConfigError(f"StepExplorer takes an ExplainedEpisode, not {type(ep).__name__}")
         if not ep.steps:
             raise DataError(f"{ep.instr_id}: the episode has no steps to explore")
         self.ep, self.world, self.explainer, self.goal_known = ep, world, explainer, goal_known
-        self.run = None                                    # the ExplanationRun of a live explorer
+        self.run = run                                     # the ExplanationRun of a live explorer
         self.graph, self.scene = world.graph(ep.episode.scan), world.scene(ep.episode.scan)
         self._cache: dict[tuple, bytes] = {}
         self._quiet = False
@@ -79,9 +82,12 @@ class StepExplorer(W.VBox):
         self._link = W.jslink((self.play, "value"), (self.slider, "value"))
         self.back_button = W.Button(icon="step-backward", tooltip="previous step", layout=W.Layout(width="40px"))
         self.forward_button = W.Button(icon="step-forward", tooltip="next step", layout=W.Layout(width="40px"))
+        live = {} if run is not None else {"display": "none"}
         self.advance_button = W.Button(description="Next step", button_style="primary",
-                                       tooltip="the agent takes its next action", layout=W.Layout(display="none"))
-        self.finish_button = W.Button(description="Run to the end", layout=W.Layout(display="none"))
+                                       tooltip="the agent takes its next action", layout=W.Layout(**live))
+        self.finish_button = W.Button(description="Run to the end", layout=W.Layout(**live))
+        if run is not None:
+            self._live_state()
         self.method_select = W.Dropdown(options=self._method_options(), value=ATTENTION, description="explain")
         self.subject_select = W.Dropdown(options=SUBJECTS, value="words", description="over")
         self.view_select = W.Dropdown(options=self._view_options(), description="view")
@@ -124,11 +130,7 @@ class StepExplorer(W.VBox):
         more per click on "Next step" (or all of them with "Run to the end")."""
         run = explainer.start(episode)
         run.step()
-        self = cls(run.result(), explainer.world, explainer, goal_known=goal_known)
-        self.run = run
-        self.advance_button.layout.display = self.finish_button.layout.display = None
-        self._live_state()
-        return self
+        return cls(run.result(), explainer.world, explainer, goal_known=goal_known, run=run)
 
     def advance(self, until_end: bool = False) -> None:
         """Take the live run's next action (all remaining ones with `until_end`) and show it."""
@@ -262,8 +264,9 @@ class StepExplorer(W.VBox):
             self.compute([t])
         self._set_heads()
         self.header_html.value = self._header()
-        self.map_image.value = self._png(("map", t), lambda: draw_episode_map(
-            ep, self.graph, self.scene, t, failures=self.goal_known and self.finished))
+        marks = self.goal_known and self.finished
+        self.map_image.value = self._png(("map", t, marks), lambda: draw_episode_map(
+            ep, self.graph, self.scene, t, failures=marks))
         self.candidates_image.value = self._png(("candidates", t), lambda: draw_candidates(step))
         p = step.probs[step.chosen]
         self.step_html.value = (f"<b>step {t}</b> at <code>{esc(step.viewpoint)}</code> ({esc(step.region or '?')})"
@@ -292,7 +295,7 @@ class StepExplorer(W.VBox):
             return draw_instruction(self.ep, self.t, key)
         fig = new_figure(TEXT_WIDTH, 0.9)
         ax = fig.add_subplot()
-        shaded_words(ax, self.ep.episode.words, None, top=0.82)
+        shaded_words(ax, self.ep.episode.words, np.zeros(len(self.ep.episode.words)), top=0.82)
         ax.set_title(f"instruction at step {self.t} (no word scores recorded)", loc="left", fontsize=7)
         return fig
 

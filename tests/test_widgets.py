@@ -1,0 +1,251 @@
+"""The ipywidgets apps without a browser: set the widgets' values as a front end would and check what the
+kernel side shows (PNG bytes, HTML text) and stores."""
+from __future__ import annotations
+
+import copy
+import html
+
+import ipywidgets as W
+import pytest
+from ipywidgets.widgets.widget_link import Link
+
+from lana_explain.agent import load_agent
+from lana_explain.errors import ConfigError, DataError
+from lana_explain.explain import Explainer
+from lana_explain.explain.batch import explain_split, read_episodes
+from lana_explain.explain.compare import compare, divergence_step
+from lana_explain.explain.reports import describe_routes
+from lana_explain.widgets import (CompareWidget, FailureBrowser, Playground, StepExplorer, drop_landmarks, explore,
+                                  swap_left_right)
+from lana_explain.widgets import explorer as explorer_module
+from lana_explain.world import load_world
+
+
+def is_png(value) -> bool:
+    return bytes(value).startswith(b"\x89PNG")
+
+
+@pytest.fixture(scope="module")
+def world():
+    return load_world("toy")
+
+
+@pytest.fixture(scope="module")
+def explainer(world):
+    return Explainer(load_agent("mt"), world, attributions=("integrated_gradients",))
+
+
+@pytest.fixture(scope="module")
+def episodes(world):
+    return world.episodes("val_unseen")
+
+
+@pytest.fixture(scope="module")
+def explained(explainer, episodes):
+    return explainer.run(episodes[0])
+
+
+@pytest.fixture
+def ep(explained):
+    return copy.deepcopy(explained)          # explorers store attributions into their episode
+
+
+@pytest.fixture(scope="module")
+def st_explainer(world):
+    return Explainer(load_agent("st-follower"), world, speaker=load_agent("st-speaker"))
+
+
+def test_changing_t_updates_map_candidates_instruction_report_and_tags(ep, world, explainer):
+    x = StepExplorer(ep, world, explainer)
+    assert isinstance(x, W.VBox) and x.slider.max == x.play.max == len(ep.steps) - 1
+    assert isinstance(x._link, Link) and x._link.source == (x.play, "value") and x._link.target == (x.slider, "value")
+    before = {k: getattr(x, k).value for k in ("map_image", "candidates_image", "instruction_image", "report_image")}
+    assert all(is_png(v) for v in before.values())
+    t = next(s.t for s in ep.steps if s.t > 0 and any(s.t in tag.steps for tag in ep.failure_tags))
+    x.slider.value = t
+    for k, v in before.items():
+        assert getattr(x, k).value != v, k
+    assert html.escape(ep.steps[t].report.text) in x.report_html.value
+    assert ep.steps[t].viewpoint in x.step_html.value
+    here = [tag for tag in ep.failure_tags if t in tag.steps]
+    assert x.tags_html.value.count("<small>") == len(here)
+    assert all(html.escape(tag.message) in x.tags_html.value for tag in here)
+    x.forward_button.click()
+    assert x.t == t + 1 and html.escape(ep.steps[t + 1].report.text) in x.report_html.value
+    x.back_button.click()
+    assert x.t == t and x.map_image.value != before["map_image"] and not x.errors.value
+
+
+def test_method_selector_computes_an_attribution_on_demand_and_stores_it(ep, world, explainer):
+    x = StepExplorer(ep, world, explainer)
+    x.slider.value = 1
+    attention_shade = x.instruction_image.value
+    assert "saliency:words" not in ep.steps[1].attributions
+    x.method_select.value = "saliency"
+    a = ep.steps[1].attributions["saliency:words"]
+    assert a.method == "saliency" and len(a.scores) == len(ep.episode.words)
+    assert x.progress.value == x.progress.max == 1 and x.progress.layout.visibility == "hidden"
+    assert x.instruction_image.value != attention_shade and is_png(x.detail_image.value)
+    assert "saliency:words" not in ep.steps[2].attributions            # only the step shown
+    x.compute_all_button.click()
+    assert all("saliency:words" in s.attributions for s in ep.steps)
+    assert x.progress.max == len(ep.steps) - 1 and not x.errors.value
+
+
+def test_without_an_explainer_only_stored_attributions_are_offered(ep, world):
+    x = StepExplorer(ep, world)
+    assert list(x.method_select.options) == ["attention", "integrated_gradients"]
+    assert x.compute_all_button.disabled
+    x.method_select.value = "integrated_gradients"
+    x.subject_select.value = "views"                                    # not stored, nothing to compute it
+    assert "not stored" in x.detail_html.value and x.detail_image.layout.display == "none"
+    assert not x.errors.value and "integrated_gradients:views" not in ep.steps[0].attributions
+
+
+def test_attention_view_layer_and_head_selectors(ep, world):
+    x = StepExplorer(ep, world)
+    x.slider.value = 1
+    mean_detail, mean_instruction = x.detail_image.value, x.instruction_image.value
+    n_layers = ep.steps[1].attention["instruction"].array.shape[0]
+    assert [v for _, v in x.layer_select.options] == ["mean"] + list(range(n_layers))
+    x.layer_select.value, x.head_select.value = n_layers - 1, 0
+    assert x.detail_image.value != mean_detail and x.instruction_image.value != mean_instruction
+    x.view_select.value = "route_encoder_self"
+    enc_layers = ep.steps[1].attention["route_encoder_self"].array.shape[0]
+    assert [v for _, v in x.layer_select.options] == ["mean"] + list(range(enc_layers))
+    assert "route_encoder_self" in x.detail_html.value or x.detail_image.layout.display is None
+    assert not x.errors.value
+
+
+def test_a_failing_callback_shows_its_message_and_the_explorer_keeps_working(ep, world, monkeypatch):
+    x = StepExplorer(ep, world)
+    real = explorer_module.draw_candidates
+
+    def broken(step, *a, **k):
+        raise RuntimeError("candidates exploded")
+
+    monkeypatch.setattr(explorer_module, "draw_candidates", broken)
+    x.slider.value = 1
+    assert "RuntimeError" in x.errors.value and "candidates exploded" in x.errors.value and x.errors.errors == 1
+    monkeypatch.setattr(explorer_module, "draw_candidates", real)
+    before = x.candidates_image.value
+    x.slider.value = 2
+    assert x.errors.value == "" and x.candidates_image.value != before
+    assert html.escape(ep.steps[2].report.text) in x.report_html.value
+
+
+def test_live_explorer_advances_one_step_per_click(world, explainer, episodes, explained):
+    x = StepExplorer.live(explainer, episodes[0])
+    assert len(x.ep.steps) == 1 and x.advance_button.layout.display is None
+    assert "come when the run has ended" in x.tags_html.value
+    x.advance_button.click()
+    assert len(x.ep.steps) == 2 and x.slider.max == x.play.max == 1 and x.t == 1
+    assert html.escape(x.ep.steps[1].report.text) in x.report_html.value
+    x.finish_button.click()
+    assert x.finished and x.advance_button.disabled and x.ep.path == explained.path
+    assert x.t == len(x.ep.steps) - 1 and "tags:" in x.tags_html.value
+    x.advance_button.click()                                             # disabled in a browser; here: a message
+    assert "has stopped" in x.errors.value
+    x.slider.value = 0
+    assert not x.errors.value
+
+
+@pytest.fixture(scope="module")
+def diverging(explainer, st_explainer, episodes):
+    for e in episodes[:10]:
+        c = compare({"mt": explainer, "st": st_explainer}, e)
+        if c.divergence is not None:
+            return c
+    pytest.fail("LANA_mt and LANA_st agree on the first ten val_unseen episodes")
+
+
+def test_compare_widget_synchronises_steps_and_marks_the_divergence(diverging, world):
+    w = CompareWidget(diverging, world)
+    div = diverging.divergence
+    eps = list(diverging.episodes.values())
+    assert w.divergence == div == divergence_step([e.path for e in eps])
+    assert len(w.columns) == len(w.maps) == 2 and is_png(w.overview_image.value)
+    w.slider.value = max(0, div - 1) if div else 1
+    assert "diverge here" not in w.divergence_html.value and w.columns[0].layout.border != "2px solid #D55E00"
+    maps = [m.value for m in w.maps]
+    w.divergence_button.click()
+    assert w.t == div and f"step {div}: the agents diverge here" in w.divergence_html.value
+    assert all(e.steps[div].action_label in w.divergence_html.value for e in eps)
+    assert all(c.layout.border == "2px solid #D55E00" for c in w.columns)
+    assert all(m.value != old for m, old in zip(w.maps, maps))
+    for k, e in enumerate(eps):
+        assert html.escape(e.steps[div].report.text) in w.report_htmls[k].value
+    assert CompareWidget(eps, world).divergence == div                   # a list of episodes works the same
+
+
+def test_failure_browser_filters_sorts_and_opens(tmp_path, world, explainer, st_explainer, episodes):
+    explain_split({"mt": explainer, "st": st_explainer}, episodes[:3], tmp_path, progress=False)
+    recs = read_episodes(tmp_path)
+    b = FailureBrowser(tmp_path, world, explainer)
+    assert len(b.episode_select.options) == len(recs) == 6
+    kinds = [v for _, v in b.tag_select.options if v is not None]
+    tag = min(kinds, key=lambda k: sum(any(t["kind"] == k for t in r["failure_tags"]) for r in recs))
+    b.tag_select.value = tag
+    shown = [recs[i] for _, i in b.episode_select.options]
+    assert shown and all(any(t["kind"] == tag for t in r["failure_tags"]) for r in shown)
+    assert len(shown) == sum(any(t["kind"] == tag for t in r["failure_tags"]) for r in recs)
+    assert f"<b>{len(shown)}</b>" in b.count_html.value
+    b.tag_select.value = None
+    b.agent_select.value = "LANA_st-follower"
+    b.sort_select.value, b.descending.value = "nav_error", True
+    errs = [recs[i]["metrics"]["nav_error"] for _, i in b.episode_select.options]
+    assert len(errs) == 3 and errs == sorted(errs, reverse=True)
+    b.agent_select.value = "LANA_mt"
+    i = b.episode_select.options[0][1]
+    b.episode_select.value = i
+    assert isinstance(b.explorer, StepExplorer) and b.explorer_box.children == (b.explorer,)
+    assert b.explorer.ep.instr_id == recs[i]["instr_id"] and b.explorer.explainer is explainer
+    assert not b.errors.value
+
+
+def test_edits():
+    assert swap_left_right("Turn left, then Right. Go leftwards.") == "Turn right, then Left. Go leftwards."
+    assert drop_landmarks("Walk past the bed into the living room and stop by a sink.", ["living room"]) == \
+        "Walk past into and stop by."
+
+
+def test_playground_follows_a_typed_instruction_and_describes_a_route(world, episodes):
+    ex = Explainer(load_agent("mt"), world, max_actions=4)
+    e = episodes[0]
+    p = Playground(ex, world)
+    p.scan_select.value = e.scan
+    p.start_select.value = e.path[0]
+    p.follow_button.click()
+    assert "type an instruction" in p.errors.value and p.explorer is None
+    p.instruction_text.value = "Turn left and walk out of the bedroom into the hallway."
+    p.follow_button.click()
+    x = p.explorer
+    assert p.output_box.children == (x,) and x.ep.episode.path == [e.path[0]] and len(x.ep.steps) == 1
+    assert "goal unknown" in x.header_html.value and "success" not in x.header_html.value
+    x.finish_button.click()
+    assert x.finished and len(x.ep.steps) <= 5 and "no failure tags" in x.tags_html.value
+    p.goal_select.value = e.path[-1]
+    p.describe_button.click()
+    path = world.graph(e.scan).shortest_path(e.path[0], e.path[-1])
+    (d,) = describe_routes(ex.speaker, world, [(e.scan, path, 0.0, True)], lexicon=ex.lexicon(e.scan))
+    assert p.description == d.text == p.instruction_text.value and is_png(p.route_image.value)
+    assert html.escape(d.text) in p.description_html.value
+    p.instruction_text.value = "Turn left and walk out of the bedroom. Turn right into the hallway."
+    p.edit_select.value = "swap_left_right"
+    p.whatif_button.click()
+    w = p.comparison
+    assert isinstance(w, CompareWidget) and p.output_box.children == (w,) and not p.errors.value
+    assert [e.episode.instruction for e in w.episodes] == [p.instruction_text.value, swap_left_right(p.instruction_text.value)]
+    assert "(original)" in w.titles[0].value and "(edited)" in w.titles[1].value
+    assert all(ep.episode.path == path for ep in w.episodes)            # the goal is known now: real reference
+
+
+def test_explore(world, explainer, episodes):
+    x = explore(explainer.agent, episodes[1].instr_id, world, attention=False)
+    assert isinstance(x, StepExplorer) and x.ep.instr_id == episodes[1].instr_id
+    assert x.explainer.agent is explainer.agent and x.view_select.options == ("(none recorded)",)
+    assert "no instruction attention" not in x.errors.value and not x.errors.value
+    with pytest.raises(ConfigError):
+        explore(explainer.agent, 1.5, world)
+    with pytest.raises(DataError):
+        explore(explainer.agent, "no_such_id", world)
