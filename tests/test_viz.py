@@ -292,6 +292,19 @@ def test_3d_scene_is_one_self_contained_page_with_the_house(explained, graph, sc
     assert rec.count("paths") == 3 and rec.count("agent") == 2                # reference, trajectory, goal; body, heading
     assert page.count("viewer.handle_command_bytearray(new Uint8Array(b))") == sum(
         (n["object"] is not None) + len(n["properties"]) + (n["transform"] is not None) for n in rec.nodes.values())
+    import base64
+
+    import umsgpack
+
+    cmds = [umsgpack.unpackb(base64.b64decode(b)) for b in re.findall(r'base64,([A-Za-z0-9+/=]+)"', page)]
+    objects = {c["path"]: c["object"] for c in cmds if c["type"] == "set_object"}
+    assert len(objects) == rec.count()
+    room = scene.rooms[0]
+    box = objects[f"/meshcat/house/floor{room.floor}/rooms/{room.id}"]
+    assert box["geometries"][0]["type"] == "BoxGeometry" and box["materials"][0]["transparent"] is True
+    assert box["geometries"][0]["width"] == pytest.approx(room.x1 - room.x0)
+    moves = {c["path"]: c["matrix"] for c in cmds if c["type"] == "set_transform"}
+    np.testing.assert_allclose(moves["/meshcat/agent/body"][12:15], graph.position(explained.steps[1].viewpoint), rtol=1e-6)
     assert viz.scene3d(graph, scene, explained, t=1).html() == page          # deterministic ids
     bare = viz.scene3d(graph)                                                 # a scan with no geometry: the graph
     assert bare.recorder.count("house") == 0 and bare.recorder.count("graph/viewpoints") == len(graph.viewpoints)
