@@ -113,7 +113,9 @@ def test_attention_view_layer_and_head_selectors(ep, world):
     x.view_select.value = "route_encoder_self"
     enc_layers = ep.steps[1].attention["route_encoder_self"].array.shape[0]
     assert [v for _, v in x.layer_select.options] == ["mean"] + list(range(enc_layers))
-    assert "route_encoder_self" in x.detail_html.value or x.detail_image.layout.display is None
+    action_rows = x.detail_image.value
+    x.rows_checkbox.value = True                                        # S_t's every token, not just the actions
+    assert x.detail_image.value != action_rows and x.detail_image.layout.display is None
     assert not x.errors.value
 
 
@@ -179,9 +181,11 @@ def test_compare_widget_synchronises_steps_and_marks_the_divergence(diverging, w
 
 
 def test_failure_browser_filters_sorts_and_opens(tmp_path, world, explainer, st_explainer, episodes):
-    explain_split({"mt": explainer, "st": st_explainer}, episodes[:3], tmp_path, progress=False)
+    mt = Explainer(explainer.agent, world, attention=False)
+    st = Explainer(st_explainer.agent, world, speaker=st_explainer.speaker, attention=False)
+    explain_split({"mt": mt, "st": st}, episodes[:3], tmp_path, progress=False)
     recs = read_episodes(tmp_path)
-    b = FailureBrowser(tmp_path, world, explainer)
+    b = FailureBrowser(tmp_path, world, mt)
     assert len(b.episode_select.options) == len(recs) == 6
     kinds = [v for _, v in b.tag_select.options if v is not None]
     tag = min(kinds, key=lambda k: sum(any(t["kind"] == k for t in r["failure_tags"]) for r in recs))
@@ -199,7 +203,7 @@ def test_failure_browser_filters_sorts_and_opens(tmp_path, world, explainer, st_
     i = b.episode_select.options[0][1]
     b.episode_select.value = i
     assert isinstance(b.explorer, StepExplorer) and b.explorer_box.children == (b.explorer,)
-    assert b.explorer.ep.instr_id == recs[i]["instr_id"] and b.explorer.explainer is explainer
+    assert b.explorer.ep.instr_id == recs[i]["instr_id"] and b.explorer.explainer is mt
     assert not b.errors.value
 
 

@@ -7,7 +7,8 @@ of the route so far, the selected attention or attribution and the failure tags,
 Child widgets (for notebooks, tests and browsers): `slider` (IntSlider over t), `play` (Play,
 jslinked to the slider), `back_button`/`forward_button`, `advance_button`/`finish_button` (live runs),
 `method_select` ("attention" or an attribution method), `subject_select` (words | views),
-`view_select`/`layer_select`/`head_select` (attention), `compute_all_button`, `progress` (IntProgress
+`view_select`/`layer_select`/`head_select` (attention), `rows_checkbox` (every query row of an
+attention map, else the action tokens' only), `compute_all_button`, `progress` (IntProgress
 of on-demand work), `header_html`, `step_html`, `map_image`, `candidates_image`, `instruction_image`,
 `report_html`, `report_image`, `detail_image` (attention matrix or attribution bars), `detail_html`
 (why the detail is missing, when it is), `tags_html`, `errors` (an ErrorArea).
@@ -93,6 +94,8 @@ class StepExplorer(W.VBox):
         self.view_select = W.Dropdown(options=self._view_options(), description="view")
         self.layer_select = W.Dropdown(description="layer", layout=W.Layout(width="150px"))
         self.head_select = W.Dropdown(description="head", layout=W.Layout(width="150px"))
+        self.rows_checkbox = W.Checkbox(value=False, description="every query row", indent=False,
+                                        tooltip="off: only the action tokens' rows (candidates, STOP)")
         self.compute_all_button = W.Button(description="for every step", tooltip="compute the selected "
                                            "attribution at every step", disabled=explainer is None)
         self.progress = W.IntProgress(value=0, min=0, max=1, description="", layout=W.Layout(visibility="hidden"))
@@ -108,14 +111,15 @@ class StepExplorer(W.VBox):
         self.forward_button.on_click(g(lambda _: self.show(self.t + 1)))
         self.advance_button.on_click(g(lambda _: self.advance()))
         self.finish_button.on_click(g(lambda _: self.advance(until_end=True)))
-        for w in (self.method_select, self.subject_select, self.view_select, self.layer_select, self.head_select):
+        for w in (self.method_select, self.subject_select, self.view_select, self.layer_select, self.head_select,
+                  self.rows_checkbox):
             w.observe(g(self._selection_changed), names="value")
         self.compute_all_button.on_click(g(lambda _: self.compute_all()))
 
         controls = W.HBox([self.play, self.back_button, self.slider, self.forward_button, self.advance_button,
                            self.finish_button])
         selectors = W.HBox([self.method_select, self.subject_select, self.view_select, self.layer_select,
-                            self.head_select, self.compute_all_button, self.progress],
+                            self.head_select, self.rows_checkbox, self.compute_all_button, self.progress],
                            layout=W.Layout(flex_flow="row wrap"))
         side = W.VBox([self.candidates_image, self.step_html], layout=W.Layout(width="280px"))
         super().__init__([self.header_html, controls, selectors, W.HBox([self.map_image, side]),
@@ -316,9 +320,10 @@ class StepExplorer(W.VBox):
             view = step.attention.get(self.view_select.value)
             if view is None:
                 return self._no_detail(f"no attention view {self.view_select.value!r} at step {t}")
-            layer, head = self.layer_select.value, self.head_select.value
-            key = ("attention", t, view.name, layer, head)
-            self.detail_image.value = self._png(key, lambda: draw_attention(view, layer, head))
+            layer, head, rows = self.layer_select.value, self.head_select.value, self._rows(view)
+            key = ("attention", t, view.name, layer, head, rows)
+            self.detail_image.value = self._png(key, lambda: draw_attention(view, layer, head,
+                                                                            rows=None if rows is None else list(rows)))
         else:
             k = f"{m}:{self.subject_select.value}"
             a = step.attributions.get(k)
@@ -328,6 +333,14 @@ class StepExplorer(W.VBox):
             self.detail_image.value = self._png(("attribution", t, k), lambda: draw_attribution(a))
         self.detail_html.value = ""
         self.detail_image.layout.display = None
+
+    def _rows(self, view) -> tuple[int, ...] | None:
+        """Query rows to draw: all (checkbox on), else those of the action tokens (candidates, STOP)."""
+        if self.rows_checkbox.value:
+            return None
+        labels = view.labels.get(view.axes[-2], [])
+        rows = tuple(i for i, s in enumerate(labels) if s.startswith("→ ") or s == "STOP")
+        return rows or None
 
     def _no_detail(self, why: str) -> None:
         self.detail_html.value = f"<i>{esc(why)}</i>"
