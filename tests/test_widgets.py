@@ -245,6 +245,9 @@ def test_playground_follows_a_typed_instruction_and_describes_a_route(world, epi
 
 
 def test_explore(world, explainer, episodes):
+    import lana_explain
+
+    assert lana_explain.explore is explore
     x = explore(explainer.agent, episodes[1].instr_id, world, attention=False)
     assert isinstance(x, StepExplorer) and x.ep.instr_id == episodes[1].instr_id
     assert x.explainer.agent is explainer.agent and x.view_select.options == ("(none recorded)",)
