@@ -56,7 +56,7 @@ def draw_comparison(source: AgentComparison | Sequence[ExplainedEpisode], graph,
     if len(axes) < 1 + n:
         raise ConfigError(f"draw_comparison axes: a map and one text axes per agent ({1 + n})")
     at = eps[0].path[div] if div is not None else None
-    draw_episode_map(eps[0], graph, scene, others=eps[1:], ax=axes[0], failures=False,
+    draw_episode_map(eps[0], graph, scene, others=eps[1:], ax=axes[0], failures=False, legend=False,
                      title=f"{eps[0].instr_id}" + (f": diverge at step {div}" if div is not None else ": same route"))
     a = axes[0]
     if at is not None:
@@ -64,7 +64,7 @@ def draw_comparison(source: AgentComparison | Sequence[ExplainedEpisode], graph,
         ring = a.scatter([p[0]], [p[1]], s=200, facecolor="none", edgecolor=ROLE["failure"], lw=1.6, ls="--",
                          zorder=9, label=f"divergence (step {div})")
         ring.set_gid("divergence")
-        a.legend(loc="best", fontsize=6, frameon=True, framealpha=0.8)
+    a.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=6)      # below the map
     for k, (e, ax) in enumerate(zip(eps, axes[1:])):
         ax.set_axis_off()
         m = e.metrics
