@@ -1,0 +1,64 @@
+"""Batch explanation killed with SIGKILL at random points, rerun each time: the final files equal an
+uninterrupted run's, byte for byte (nothing lost, nothing duplicated, no torn line kept)."""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+from conftest import REPO
+
+ARGS = ["explain", "--agent", "mt", "--split", "val_unseen", "--limit", "8", "--batch-size", "1", "--no-attention",
+        "--json"]
+
+
+def _env():
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore")
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _start(out):
+    return subprocess.Popen([sys.executable, "-m", "lana_explain.cli", *ARGS, "--out", str(out)], cwd=REPO,
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+
+
+def test_sigkill_at_ten_points_then_resume(tmp_path):
+    t0 = time.monotonic()
+    ref = _start(tmp_path / "ref")
+    ref_out, _ = ref.communicate(timeout=600)
+    total = time.monotonic() - t0
+    assert ref.returncode == 0
+    expected = (tmp_path / "ref" / "episodes.jsonl").read_bytes()
+    assert len(expected.splitlines()) == 8
+
+    rng = random.Random(7)
+    kills, sizes, runs = 0, [], 0
+    out = tmp_path / "cut"
+    while kills < 10:
+        runs += 1
+        assert runs < 40, f"could not land 10 kills ({kills} in {runs} runs)"
+        p = _start(out)
+        time.sleep(rng.uniform(0.15, 0.9) * total)
+        if p.poll() is None:
+            p.send_signal(signal.SIGKILL)
+            p.wait()
+            kills += 1
+            f = out / "episodes.jsonl"
+            sizes.append(f.stat().st_size if f.exists() else 0)
+        else:
+            p.wait()
+            if p.returncode == 0:          # finished before the kill: start over to keep killing
+                for f in out.iterdir():
+                    f.unlink()
+    final = _start(out)
+    final_out, _ = final.communicate(timeout=600)
+    assert final.returncode == 0
+    assert (out / "episodes.jsonl").read_bytes() == expected
+    assert json.loads(final_out) == json.loads(ref_out)
+    assert (out / "summary.json").read_text() == (tmp_path / "ref" / "summary.json").read_text()
+    assert kills >= 10 and max(sizes) > 0          # some kills landed after records had been written
