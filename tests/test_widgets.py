@@ -136,6 +136,24 @@ def test_a_failing_callback_shows_its_message_and_the_explorer_keeps_working(ep,
     assert html.escape(ep.steps[2].report.text) in x.report_html.value
 
 
+def test_a_failing_attribution_leaves_the_step_shown(ep, world, explainer, monkeypatch):
+    x = StepExplorer(ep, world, explainer)
+
+    def broken(*a, **k):
+        raise DataError("attribution exploded")
+
+    monkeypatch.setattr(explainer, "attribute", broken)
+    x.method_select.value = "occlusion"
+    assert "attribution exploded" in x.errors.value and x.progress.layout.visibility == "hidden"
+    before = x.map_image.value
+    x.slider.value = 3                                                   # fails again, the rest of step 3 shows
+    assert "attribution exploded" in x.errors.value and x.map_image.value != before
+    assert html.escape(ep.steps[3].report.text) in x.report_html.value and "occlusion:words" in x.detail_html.value
+    monkeypatch.undo()
+    x.slider.value = 4
+    assert not x.errors.value and "occlusion:words" in ep.steps[4].attributions
+
+
 def test_live_explorer_advances_one_step_per_click(world, explainer, episodes, explained):
     x = StepExplorer.live(explainer, episodes[0])
     assert len(x.ep.steps) == 1 and x.advance_button.layout.display is None

@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 
 from ..viz.style import figure_style
 
-__all__ = ["DPI", "png", "image", "ErrorArea", "tags_html", "esc"]
+__all__ = ["DPI", "png", "PngCache", "image", "ErrorArea", "tags_html", "esc"]
 
 #: PNG resolution of widget figures (screen, not print)
 DPI = 90
@@ -26,6 +26,25 @@ def png(fig: Figure, dpi: int = DPI) -> bytes:
     with figure_style():
         fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     return buf.getvalue()
+
+
+class PngCache:
+    """Figures as PNG by key, drawn once: `cache(key, draw)` calls `draw()` (a Figure) on a miss; the
+    oldest entries go beyond `size`."""
+
+    def __init__(self, size: int = 256) -> None:
+        self.size = size
+        self._png: dict[tuple, bytes] = {}
+
+    def __call__(self, key: tuple, draw: Callable[[], Figure]) -> bytes:
+        if key not in self._png:
+            if len(self._png) >= self.size:
+                self._png.pop(next(iter(self._png)))
+            self._png[key] = png(draw())
+        return self._png[key]
+
+    def clear(self) -> None:
+        self._png.clear()
 
 
 def image(width: str | None = None) -> W.Image:

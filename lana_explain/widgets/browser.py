@@ -52,7 +52,7 @@ class FailureBrowser(W.VBox):
         self.errors = ErrorArea()
         g = self.errors.guard
 
-        counts = Counter(t["kind"] for r in self.records for t in {x["kind"]: x for x in r["failure_tags"]}.values())
+        counts = Counter(k for r in self.records for k in {t["kind"] for t in r["failure_tags"]})   # episodes per tag
         kinds = [k for k in TAG_KINDS if k in counts] + sorted(set(counts) - set(TAG_KINDS))
         agents = list(dict.fromkeys(r["agent"]["name"] for r in self.records))
         metrics = [m for m in SORT_METRICS if any(m in r["metrics"] for r in self.records)]

@@ -19,7 +19,7 @@ from ..viz.step import draw_candidates
 from ..viz.strip import detokenize
 from ..viz.style import agent_color
 from ..viz.topdown import draw_episode_map
-from ._common import ErrorArea, esc, image, png, tags_html
+from ._common import ErrorArea, PngCache, esc, image, png, tags_html
 from .explorer import metrics_summary, path_summary
 
 __all__ = ["CompareWidget"]
@@ -38,6 +38,7 @@ class CompareWidget(W.VBox):
         first = self.episodes[0]
         self.graph, self.scene = world.graph(first.episode.scan), world.scene(first.episode.scan)
         self.errors = ErrorArea()
+        self._cache = PngCache()
         g = self.errors.guard
         last = max(len(e.steps) for e in self.episodes) - 1
         self.slider = W.IntSlider(value=0, min=0, max=last, description="step", continuous_update=False)
@@ -98,9 +99,10 @@ class CompareWidget(W.VBox):
             te = min(t, len(e.steps) - 1)
             s = e.steps[te]
             self.columns[k].layout.border = _MARK if here else "1px solid #ddd"
-            self.maps[k].value = png(draw_episode_map(e, self.graph, self.scene, te, failures=self.goal_known,
-                                                      step_numbers=False, title=f"{e.agent.name}, step {te}"))
-            self.candidate_images[k].value = png(draw_candidates(s))
+            self.maps[k].value = self._cache(("map", k, te), lambda: draw_episode_map(
+                e, self.graph, self.scene, te, failures=self.goal_known, step_numbers=False,
+                title=f"{e.agent.name}, step {te}"))
+            self.candidate_images[k].value = self._cache(("candidates", k, te), lambda: draw_candidates(s))
             ended = f" (stopped at step {te})" if te < t else ""
             self.step_htmls[k].value = (f"<b>step {te}</b>{ended} at <code>{esc(s.viewpoint)}</code> "
                                         f"({esc(s.region or '?')}) → <b>{esc(s.action_label)}</b> "

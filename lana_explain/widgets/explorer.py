@@ -15,8 +15,6 @@ of on-demand work), `header_html`, `step_html`, `map_image`, `candidates_image`,
 """
 from __future__ import annotations
 
-from typing import Callable
-
 import ipywidgets as W
 import numpy as np
 
@@ -28,13 +26,12 @@ from ..viz.step import draw_candidates, draw_instruction, draw_report, score_key
 from ..viz.strip import detokenize
 from ..viz.style import TEXT_WIDTH, new_figure
 from ..viz.topdown import draw_episode_map
-from ._common import ErrorArea, esc, image, png, tags_html
+from ._common import ErrorArea, PngCache, esc, image, tags_html
 
 __all__ = ["StepExplorer", "ATTENTION", "SUBJECTS", "path_summary"]
 
 ATTENTION = "attention"
 SUBJECTS = ("words", "views")
-_CACHE_SIZE = 256
 
 
 def path_summary(ep: ExplainedEpisode, graph) -> str:
@@ -74,7 +71,7 @@ class StepExplorer(W.VBox):
         self.ep, self.world, self.explainer, self.goal_known = ep, world, explainer, goal_known
         self.run = run                                     # the ExplanationRun of a live explorer
         self.graph, self.scene = world.graph(ep.episode.scan), world.scene(ep.episode.scan)
-        self._cache: dict[tuple, bytes] = {}
+        self._cache = PngCache()
         self._quiet = False
         self.errors = ErrorArea()
         last = len(ep.steps) - 1
@@ -243,13 +240,6 @@ class StepExplorer(W.VBox):
         self.refresh()
 
     # ------------------------------------------------------------------ drawing
-    def _png(self, key: tuple, draw: Callable) -> bytes:
-        if key not in self._cache:
-            if len(self._cache) >= _CACHE_SIZE:
-                self._cache.pop(next(iter(self._cache)))
-            self._cache[key] = png(draw())
-        return self._cache[key]
-
     def _word_key(self) -> str | None:
         """The key that shades the instruction at t: the method over words, else attention."""
         step, m = self.step, self.method_select.value
@@ -262,30 +252,33 @@ class StepExplorer(W.VBox):
         return ATTENTION
 
     def refresh(self) -> None:
-        """Redraw everything at step t (computing a missing attribution first, given an explainer)."""
+        """Redraw everything at step t; the selected attribution, where the step lacks it, is computed
+        last (given an explainer), so a failure there leaves the rest of step t shown."""
         t, ep, step = self.t, self.ep, self.step
-        if self.explainer is not None and self._keys():
-            self.compute([t])
         self._set_heads()
         self.header_html.value = self._header()
         marks = self.goal_known and self.finished
-        self.map_image.value = self._png(("map", t, marks), lambda: draw_episode_map(
+        self.map_image.value = self._cache(("map", t, marks), lambda: draw_episode_map(
             ep, self.graph, self.scene, t, failures=marks))
-        self.candidates_image.value = self._png(("candidates", t), lambda: draw_candidates(step))
+        self.candidates_image.value = self._cache(("candidates", t), lambda: draw_candidates(step))
         p = step.probs[step.chosen]
         self.step_html.value = (f"<b>step {t}</b> at <code>{esc(step.viewpoint)}</code> ({esc(step.region or '?')})"
                                 f"<br>→ <b>{esc(step.action_label)}</b> (p {p:.2f}, STOP {step.stop_prob:.2f})"
                                 f"<br>entropy {step.entropy:.2f}, margin {step.margin:.2f}"
                                 f"<br>{'on' if step.on_reference else 'off'} the reference path")
-        wk = self._word_key()
-        self.instruction_image.value = self._png(("instruction", t, wk), lambda: self._draw_instruction(wk))
         self._show_report()
-        self._show_detail()
         if self.goal_known and self.finished:
             self.tags_html.value = tags_html(ep.failure_tags, t)
         else:
             self.tags_html.value = ("<i>failure tags come when the run has ended</i>" if self.goal_known
                                     else "<i>goal unknown: no failure tags</i>")
+        try:
+            if self.explainer is not None and self._keys():
+                self.compute([t])
+        finally:
+            wk = self._word_key()
+            self.instruction_image.value = self._cache(("instruction", t, wk), lambda: self._draw_instruction(wk))
+            self._show_detail()
 
     def _header(self) -> str:
         ep = self.ep
@@ -312,7 +305,7 @@ class StepExplorer(W.VBox):
         who = f" by {esc(r.speaker)}" if r.speaker else ""
         self.report_html.value = (f"<b>report of steps {r.steps[0]}–{r.steps[1]}</b> ({esc(r.mode)}{who}): "
                                   f"<q>{esc(detokenize(r.words))}</q>")
-        self.report_image.value = self._png(("report", t), lambda: draw_report(r))
+        self.report_image.value = self._cache(("report", t), lambda: draw_report(r))
 
     def _show_detail(self) -> None:
         step, t, m = self.step, self.t, self.method_select.value
@@ -322,7 +315,7 @@ class StepExplorer(W.VBox):
                 return self._no_detail(f"no attention view {self.view_select.value!r} at step {t}")
             layer, head, rows = self.layer_select.value, self.head_select.value, self._rows(view)
             key = ("attention", t, view.name, layer, head, rows)
-            self.detail_image.value = self._png(key, lambda: draw_attention(view, layer, head,
+            self.detail_image.value = self._cache(key, lambda: draw_attention(view, layer, head,
                                                                             rows=None if rows is None else list(rows)))
         else:
             k = f"{m}:{self.subject_select.value}"
@@ -330,7 +323,7 @@ class StepExplorer(W.VBox):
             if a is None:
                 return self._no_detail(f"{k} is not stored at step {t}" +
                                        ("" if self.explainer else "; pass an explainer to compute it"))
-            self.detail_image.value = self._png(("attribution", t, k), lambda: draw_attribution(a))
+            self.detail_image.value = self._cache(("attribution", t, k), lambda: draw_attribution(a))
         self.detail_html.value = ""
         self.detail_image.layout.display = None
 
