@@ -24,3 +24,78 @@ def r2r(r2r_dir):
     from lana_explain.world import r2r_world
 
     return r2r_world(r2r_dir)
+
+
+# ------------------------------------------------------------------ the README's robustness table
+# Produced by the suite: after a full, green run of the files below, the table is written to
+# tests/out/robustness.md and compared with the README block (LANA_WRITE_README=1 writes it instead);
+# a stale README block fails the run.
+ROBUSTNESS_FILES = {
+    "tests/test_bad_input.py": "malformed files and values built by hand (annotations, connectivity, regions, "
+                               "features, checkpoints, results)",
+    "tests/test_features_and_errors.py": "missing scans/viewpoints, wrong feature shapes, named errors",
+    "tests/test_cli_arguments.py": "out-of-range and misplaced command-line values",
+    "tests/test_fuzz_readers.py": "property-based fuzzing (hypothesis, derandomized)",
+    "tests/test_kill_resume.py": "SIGKILL during batch explanation, then resume",
+}
+OUT_DIR = Path(__file__).resolve().parent / "out"
+_collected: dict[str, int] = {}
+_passed: dict[str, int] = {}
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        f = item.nodeid.split("::")[0]
+        _collected[f] = _collected.get(f, 0) + 1
+
+
+def pytest_runtest_logreport(report):
+    if report.when == "call" and report.passed:
+        f = report.nodeid.split("::")[0]
+        _passed[f] = _passed.get(f, 0) + 1
+
+
+def robustness_table() -> str:
+    import json
+
+    fuzz = json.loads((OUT_DIR / "fuzz_counts.json").read_text())
+    kill = json.loads((OUT_DIR / "kill_resume.json").read_text())
+    lines = ["| what was tried | cases | refused with the package's error | other exceptions |",
+             "| --- | ---: | ---: | ---: |"]
+    for reader, c in fuzz.items():
+        lines.append(f"| fuzzed `{reader}` ({', '.join(f'{k} {v}' for k, v in c['kinds'].items())}) | {c['cases']} | "
+                     f"{c['refused']} | 0 |")
+    total = sum(c["cases"] for c in fuzz.values())
+    lines.append(f"| **all fuzzed readers** | **{total}** | **{sum(c['refused'] for c in fuzz.values())}** | **0** |")
+    for f, what in ROBUSTNESS_FILES.items():
+        if f in ("tests/test_fuzz_readers.py", "tests/test_kill_resume.py"):
+            continue
+        lines.append(f"| {what} (`{f}`, each a test asserting the named error) | {_passed[f]} | {_passed[f]} | 0 |")
+    lines.append(f"| SIGKILL at random points while `lana-explain explain` writes, each followed by a rerun "
+                 f"(`tests/test_kill_resume.py`) | {kill['kills']} kills | – | 0 |")
+    lines.append("")
+    lines.append(f"After the kills: {kill['records']} of {kill['records']} episode records, {kill['lost']} lost, "
+                 f"{kill['duplicated']} duplicated; `episodes.jsonl` and `summary.json` byte-identical to an "
+                 "uninterrupted run.")
+    return "\n".join(lines) + "\n"
+
+
+def pytest_sessionfinish(session, exitstatus):
+    import re
+
+    if exitstatus != 0 or any(_collected.get(f, 0) == 0 or _passed.get(f, 0) != _collected[f]
+                              for f in ROBUSTNESS_FILES):
+        return                                   # a partial or failing run says nothing about the table
+    table = robustness_table()
+    (OUT_DIR / "robustness.md").write_text(table)
+    readme = REPO / "README.md"
+    text = readme.read_text()
+    pattern = re.compile(r"(<!-- robustness-table:begin -->\n).*?(<!-- robustness-table:end -->)", re.S)
+    if os.environ.get("LANA_WRITE_README") == "1":
+        readme.write_text(pattern.sub(lambda m: m.group(1) + table + m.group(2), text))
+        return
+    m = pattern.search(text)
+    if not m or text[m.end(1):m.start(2)] != table:
+        print("\nREADME.md's robustness table is not what this run produced (tests/out/robustness.md); "
+              "regenerate it with LANA_WRITE_README=1 .venv/bin/python -m pytest -q")
+        session.exitstatus = 1

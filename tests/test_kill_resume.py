@@ -62,3 +62,10 @@ def test_sigkill_at_ten_points_then_resume(tmp_path):
     assert json.loads(final_out) == json.loads(ref_out)
     assert (out / "summary.json").read_text() == (tmp_path / "ref" / "summary.json").read_text()
     assert kills >= 10 and max(sizes) > 0          # some kills landed after records had been written
+    lines = (out / "episodes.jsonl").read_bytes().splitlines()
+    ids = [json.loads(x)["instr_id"] for x in lines]
+    expected_ids = [json.loads(x)["instr_id"] for x in expected.splitlines()]
+    summary = {"kills": kills, "records": len(set(ids)), "lost": len(set(expected_ids) - set(ids)),
+               "duplicated": len(ids) - len(set(ids))}
+    (REPO / "tests" / "out").mkdir(exist_ok=True)
+    (REPO / "tests" / "out" / "kill_resume.json").write_text(json.dumps(summary))
