@@ -257,7 +257,8 @@ def test_playground_follows_a_typed_instruction_and_describes_a_route(world, epi
     p.whatif_button.click()
     w = p.comparison
     assert isinstance(w, CompareWidget) and p.output_box.children == (w,) and not p.errors.value
-    assert [e.episode.instruction for e in w.episodes] == [p.instruction_text.value, swap_left_right(p.instruction_text.value)]
+    typed = p.instruction_text.value
+    assert [e.episode.instruction for e in w.episodes] == [typed, swap_left_right(typed)]
     assert "(original)" in w.titles[0].value and "(edited)" in w.titles[1].value
     assert all(ep.episode.path == path for ep in w.episodes)            # the goal is known now: real reference
 

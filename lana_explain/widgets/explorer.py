@@ -22,13 +22,13 @@ from ..errors import ConfigError, DataError
 from ..explain.attribution import list_methods
 from ..explain.episode import ExplainedEpisode
 from ..viz.matrices import draw_attention, draw_attribution
-from ..viz.step import draw_candidates, draw_instruction, draw_report, score_keys, shaded_words
+from ..viz.step import draw_candidates, draw_instruction, draw_report, shaded_words
 from ..viz.strip import detokenize
 from ..viz.style import TEXT_WIDTH, new_figure
 from ..viz.topdown import draw_episode_map
 from ._common import ErrorArea, PngCache, esc, image, tags_html
 
-__all__ = ["StepExplorer", "ATTENTION", "SUBJECTS", "path_summary"]
+__all__ = ["StepExplorer", "ATTENTION", "SUBJECTS", "path_summary", "metrics_summary"]
 
 ATTENTION = "attention"
 SUBJECTS = ("words", "views")

@@ -145,7 +145,8 @@ class Playground(W.VBox):
         self.description = d.text
         self.instruction_text.value = d.text
         self.description_html.value = (f"<b>{esc(ex.speaker.name)}</b> describes {esc(start)} → {esc(goal)} "
-                                       f"({len(path) - 1} moves, {graph.path_length(path):.1f} m): <q>{esc(d.text)}</q>")
+                                       f"({len(path) - 1} moves, {graph.path_length(path):.1f} m): "
+                                       f"<q>{esc(d.text)}</q>")
         self.route_image.value = png(draw_topdown(graph, self.world.scene(scan), path=path, highlight=start,
                                                   title=f"{scan}: route {start} → {goal}"))
         self.route_image.layout.display = None
