@@ -34,6 +34,7 @@ FIGURES = {
     "mt_vs_st": "LANA_mt and LANA_st on one episode: both trajectories, divergence step, reports",
     "failure_histogram": "failure tags over a batch of val_unseen episodes, LANA_mt and LANA_st side by side",
     "faithfulness": "deletion AOPC, aligned mass and pointing game of attention and attribution methods",
+    "deletion_curves": "p(chosen action) as the top-ranked instruction words are removed, per method",
 }
 FAITH_METHODS = ("attention", "integrated_gradients", "saliency", "occlusion", "random")
 
@@ -111,6 +112,9 @@ def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy"
     echo(f"faithfulness over {faith} episodes (first 4 steps each)")
     table = faithfulness_table(ex_mt, episodes[:faith], FAITH_METHODS, steps_per_episode=4)
     save("faithfulness", viz.draw_faithfulness(table))
+    curves = {m: v["deletion_curve"] for m, v in table.items() if v.get("deletion_curve")}
+    if curves:
+        save("deletion_curves", viz.draw_deletion_curves(curves))
     manifest = {"world": world.name, "split": split,
                 "agents": {a.name: a.digest for a in (mt, st_f, st_s)},
                 "main_episode": main_id, "step": t, "failure_episode": fail_id, "batch_episodes": len(pool),

@@ -109,6 +109,8 @@ def test_faithfulness_table_beats_random(capsys):
         assert 0 <= v["aligned_mass"] <= 1 and 0 <= v["pointing_game"] <= 1
     assert t["integrated_gradients"]["aopc"] > t["random"]["aopc"]
     assert t["occlusion"]["aopc"] > t["random"]["aopc"]
+    curve = t["occlusion"]["deletion_curve"]
+    assert len(curve) == 11 and curve[0] >= curve[-1]        # p(target) with 0..10 words removed
 
 
 def test_reports_command_keys(capsys):

@@ -87,12 +87,15 @@ def _scores(explainer, ep: ExplainedEpisode, t: int, method: str, rng: np.random
 def faithfulness_table(explainer, episodes: Sequence[Episode], methods: Sequence[str] = FAITHFULNESS_METHODS,
                        k_max: int = 10, steps_per_episode: int | None = None, seed: int = 0,
                        progress: bool = False, on_episode: Callable[[ExplainedEpisode], None] | None = None) -> dict:
-    """method -> {"aopc", "aligned_mass", "pointing_game", "steps", "aligned_steps"} over the episodes' steps.
+    """method -> {"aopc", "aligned_mass", "pointing_game", "steps", "aligned_steps", "deletion_curve"}.
+
+    `deletion_curve`: mean p(target) after removing k = 0..k_max words, over the steps with at least
+    k_max words.
 
     Every method ranks the same steps (the agent's own rollout; all steps, or the first
     `steps_per_episode`); plausibility is averaged over the steps that have an aligned sub-instruction."""
     rng = np.random.default_rng(seed)
-    acc = {m: {"aopc": [], "aligned_mass": [], "pointing_game": []} for m in methods}
+    acc = {m: {"aopc": [], "aligned_mass": [], "pointing_game": [], "curves": []} for m in methods}
     model = explainer.agent.model
     for e in tqdm(episodes, desc="faithfulness", disable=not progress, leave=False):
         ep = explainer.run(e)
@@ -106,7 +109,10 @@ def faithfulness_table(explainer, episodes: Sequence[Episode], methods: Sequence
             for m in methods:
                 scores = np.asarray(_scores(explainer, ep, step.t, m, rng), np.float64)
                 order = np.argsort(-(np.abs(scores) if m in ("saliency", "attention") else scores), kind="stable")
-                acc[m]["aopc"].append(aopc(deletion_curve(model, ctx, order, target, k_max)))
+                curve = deletion_curve(model, ctx, order, target, k_max)
+                acc[m]["aopc"].append(aopc(curve))
+                if len(curve) == k_max + 1:
+                    acc[m]["curves"].append(curve)
                 if span is not None:
                     mass, hit = plausibility(scores, span)
                     acc[m]["aligned_mass"].append(mass)
@@ -116,5 +122,6 @@ def faithfulness_table(explainer, episodes: Sequence[Episode], methods: Sequence
         out[m] = {"aopc": float(np.mean(v["aopc"])) if v["aopc"] else None,
                   "aligned_mass": float(np.mean(v["aligned_mass"])) if v["aligned_mass"] else None,
                   "pointing_game": float(np.mean(v["pointing_game"])) if v["pointing_game"] else None,
-                  "steps": len(v["aopc"]), "aligned_steps": len(v["aligned_mass"])}
+                  "steps": len(v["aopc"]), "aligned_steps": len(v["aligned_mass"]),
+                  "deletion_curve": np.mean(v["curves"], axis=0).round(6).tolist() if v["curves"] else None}
     return out
