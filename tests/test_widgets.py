@@ -209,7 +209,7 @@ def test_failure_browser_filters_sorts_and_opens(tmp_path, world, explainer, st_
     tag = min(kinds, key=lambda k: sum(any(t["kind"] == k for t in r["failure_tags"]) for r in recs))
     b.tag_select.value = tag
     shown = [recs[i] for _, i in b.episode_select.options]
-    assert shown and all(any(t["kind"] == tag for t in r["failure_tags"]) for r in shown)
+    assert 0 < len(shown) < len(recs) and all(any(t["kind"] == tag for t in r["failure_tags"]) for r in shown)
     assert len(shown) == sum(any(t["kind"] == tag for t in r["failure_tags"]) for r in recs)
     assert f"<b>{len(shown)}</b>" in b.count_html.value
     b.tag_select.value = None
@@ -218,6 +218,13 @@ def test_failure_browser_filters_sorts_and_opens(tmp_path, world, explainer, st_
     errs = [recs[i]["metrics"]["nav_error"] for _, i in b.episode_select.options]
     assert len(errs) == 3 and errs == sorted(errs, reverse=True)
     b.agent_select.value = "LANA_mt"
+    missing = [k for k in kinds if not any(t["kind"] == k for r in recs if r["agent"]["name"] == "LANA_mt"
+                                           for t in r["failure_tags"])]
+    if missing:                                                         # a tag only the other agent has
+        b.tag_select.value = missing[0]
+        assert b.episode_select.options == () and b.histogram_image.layout.display == "none"
+        b.tag_select.value = None
+    assert b.histogram_image.layout.display is None
     i = b.episode_select.options[0][1]
     b.episode_select.value = i
     assert isinstance(b.explorer, StepExplorer) and b.explorer_box.children == (b.explorer,)

@@ -50,19 +50,12 @@ class CompareWidget(W.VBox):
         self.divergence_html = W.HTML()
         self.overview_image = image("720px")
         self.overview_image.value = png(self._overview())
-        self.titles, self.maps, self.candidate_images, self.step_htmls, self.report_htmls, self.columns = \
-            [], [], [], [], [], []
         same_words = len({e.episode.instruction for e in self.episodes}) == 1
-        for k, e in enumerate(self.episodes):
-            facts = metrics_summary(e) if goal_known else path_summary(e, self.graph)
-            title = (f'<b style="color:{agent_color(k)}">{esc(e.agent.name)}</b><br><small>{esc(facts)}</small>'
-                     + ("" if same_words else f"<br><i>{esc(e.episode.instruction)}</i>")
-                     + (f"<br>{tags_html(e.failure_tags)}" if goal_known else ""))
-            widgets = (W.HTML(title), image("380px"), image("220px"), W.HTML(), W.HTML())
-            for lst, w in zip((self.titles, self.maps, self.candidate_images, self.step_htmls, self.report_htmls),
-                              widgets):
-                lst.append(w)
-            self.columns.append(W.VBox(list(widgets), layout=W.Layout(padding="4px", margin="2px", width="50%")))
+        parts = [(W.HTML(self._title(k, e, same_words)), image("380px"), image("220px"), W.HTML(), W.HTML())
+                 for k, e in enumerate(self.episodes)]
+        self.titles, self.maps, self.candidate_images, self.step_htmls, self.report_htmls = map(list, zip(*parts))
+        width = f"{100 // len(parts)}%"
+        self.columns = [W.VBox(list(p), layout=W.Layout(padding="4px", margin="2px", width=width)) for p in parts]
         self.slider.observe(g(lambda _: self.refresh()), names="value")
         self.divergence_button.on_click(g(lambda _: setattr(self.slider, "value", self.divergence)))
         super().__init__([self.overview_image, W.HBox([self.play, self.slider, self.divergence_button]),
@@ -72,6 +65,12 @@ class CompareWidget(W.VBox):
     @property
     def t(self) -> int:
         return int(self.slider.value)
+
+    def _title(self, k: int, e: ExplainedEpisode, same_words: bool) -> str:
+        facts = metrics_summary(e) if self.goal_known else path_summary(e, self.graph)
+        return (f'<b style="color:{agent_color(k)}">{esc(e.agent.name)}</b><br><small>{esc(facts)}</small>'
+                + ("" if same_words else f"<br><i>{esc(e.episode.instruction)}</i>")
+                + (f"<br>{tags_html(e.failure_tags)}" if self.goal_known else ""))
 
     def _overview(self):
         if self.goal_known:
