@@ -149,3 +149,25 @@ def test_a_finished_run_is_returned_not_retrained(world, tmp_path):
     assert again.digest == first.digest and (tmp_path / "train_log.jsonl").read_text() == log
     with pytest.raises(CheckpointError, match="a finished run with another training config"):
         train(_recipe_cfg("pretrain", seed=4), tmp_path, world=world, progress=False, eval_splits=())
+
+
+def test_an_interrupted_finetuning_resumes_from_its_own_checkpoint(world, tmp_path):
+    pre = train(_recipe_cfg("pretrain"), tmp_path / "pretrain", world=world, progress=False, eval_splits=())
+    path = str(tmp_path / "pretrain" / "final")
+    straight = train(_recipe_cfg("mt", pretrained=path), tmp_path / "a", world=world, progress=False, eval_splits=())
+
+    class Interrupt(Exception):
+        pass
+
+    def stop_at_7(rec):
+        if rec.get("step") == 7:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        train(_recipe_cfg("mt", pretrained=path), tmp_path / "b", world=world, progress=False, eval_splits=(),
+              log=stop_at_7)
+    assert [p.name for p in (tmp_path / "b").glob("checkpoint-*")] == ["checkpoint-6"]
+    resumed = train(_recipe_cfg("mt", pretrained=path), tmp_path / "b", world=world, progress=False, eval_splits=())
+    assert resumed.metadata["pretrained"]["digest"] == pre.digest and resumed.metadata["training_steps"] == 7
+    for k, v in _weights(straight).items():
+        torch.testing.assert_close(v, _weights(resumed)[k], atol=1e-5, rtol=0), k
