@@ -45,6 +45,9 @@ def test_every_step_has_a_decision_a_report_and_labelled_views(explained):
         assert s.report is not None and s.report.words and s.report.text
         assert s.report.route_attention.shape == (len(s.report.words), t + 1)
         assert np.allclose(s.report.route_attention.sum(1), 1.0, atol=1e-4)
+        heads = s.report.route_attention_heads           # D^l per layer and head; their mean is route_attention
+        assert heads.shape == (len(s.report.words), 2, 4, t + 1)
+        assert np.allclose(heads.mean(axis=(1, 2)), s.report.route_attention, atol=1e-6)
         k = 36 + len(s.candidates)
         ins = s.attention["instruction"]
         assert ins.array.shape[2:] == (k + 1, n_words) and ins.labels["word"] == ep.episode.words

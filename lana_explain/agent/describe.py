@@ -31,6 +31,7 @@ class Description:
     log_probs: np.ndarray             # (L,) log q_l(w_l) of each word (EOS excluded)
     route_attention: np.ndarray       # (L, T) attention of each word over route steps, rows sum to 1
     eos_log_prob: float | None = None
+    route_attention_heads: np.ndarray | None = None   # (L, layers, heads, T): D^l cross-attention per layer/head
 
     @property
     def text(self) -> str:
@@ -103,9 +104,8 @@ def _word_log_probs(logits: torch.Tensor, cfg) -> torch.Tensor:
 
 
 def _route_attention(attentions: dict, n_layers: int) -> torch.Tensor:
-    """Mean over heads and D^l layers of the cross-attention of the new word: (B, T)."""
-    maps = [attentions[f"language_decoder.{i}.cross"][:, :, -1, :].mean(1) for i in range(n_layers)]
-    return torch.stack(maps).mean(0)
+    """D^l cross-attention of the new word over the route steps, per layer and head: (B, layers, heads, T)."""
+    return torch.stack([attentions[f"language_decoder.{i}.cross"][:, :, -1, :] for i in range(n_layers)], 1)
 
 
 def _apply_bans(logp: torch.Tensor, histories: Sequence[Sequence[int]], bans) -> torch.Tensor:
@@ -161,7 +161,7 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
                 continue
             words[i].append(tok)
             lps[i].append(float(logp[i, tok]))
-            atts[i].append(att[i, : states[i].shape[0]].cpu().numpy().copy())
+            atts[i].append(att[i, ..., : states[i].shape[0]].cpu().numpy().copy())
         if bool(finished.all()):
             break
         inp = nxt[:, None]
@@ -169,8 +169,12 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
 
 
 def _description(vocab, ids, lps, atts, t, eos_lp) -> Description:
+    """`atts`: per word, (layers, heads, T) maps; the description keeps them and their mean (L, T)."""
+    heads = np.asarray(atts, np.float32)
+    heads = heads.reshape((len(ids),) + (heads.shape[1:] if heads.ndim == 4 else (0, 0, t)))
+    mean = heads.mean(axis=(1, 2)) if heads.size else np.zeros((len(ids), t), np.float32)
     return Description(words=[vocab.itos[j] for j in ids], token_ids=list(ids), log_probs=np.asarray(lps, np.float32),
-                       route_attention=np.asarray(atts, np.float32).reshape(len(ids), t), eos_log_prob=eos_lp)
+                       route_attention=mean.astype(np.float32), eos_log_prob=eos_lp, route_attention_heads=heads)
 
 
 @torch.no_grad()
@@ -221,7 +225,7 @@ def beam_search(model, vocab, states: torch.Tensor, beam_size: int = 3, max_len:
         index = torch.tensor(new_rows, device=dev)
         seqs = [seqs[r] + [tk] for r, tk in zip(new_rows, new_tok)]
         lps = [lps[r] + [float(logp[r, tk])] for r, tk in zip(new_rows, new_tok)]
-        atts = [atts[r] + [att[r, :t].cpu().numpy().copy()] for r in new_rows]
+        atts = [atts[r] + [att[r, ..., :t].cpu().numpy().copy()] for r in new_rows]
         scores = torch.tensor(new_scores, device=dev)
         cache = out.cache.reorder(index)
         inp = torch.tensor(new_tok, device=dev)[:, None]

@@ -357,7 +357,8 @@ class ExplanationRun:
         name = None if speaker is ex.agent else speaker.name
         for i, (a, b, _, _, ended), d in zip(active, spans, descs):
             mode = "final" if ended and a == 0 else s.report_mode
-            self.records[i][-1].report = to_report(d, (a, b), mode, name, guarded=bool(bans and bans[active.index(i)]))
+            self.records[i][-1].report = to_report(d, (a, b), mode, name, guarded=bool(bans and bans[active.index(i)]),
+                                                   heads=s.attention)
 
     def _attributions(self, i: int) -> None:
         ex, s = self.explainer, self.explainer.settings

@@ -148,10 +148,12 @@ def describe_routes(speaker, world: World, scan_paths: Sequence[tuple[str, Seque
 
 
 def to_report(d: Description, steps: tuple[int, int], mode: str, speaker: str | None = None,
-              guarded: bool = False) -> Report:
+              guarded: bool = False, heads: bool = False) -> Report:
+    """A Report of a Description; `heads` keeps D^l's per-layer/head attention (L, layers, heads, T)."""
     return Report(text=d.text, words=list(d.words), log_probs=np.asarray(d.log_probs, np.float32),
                   route_attention=np.asarray(d.route_attention, np.float32), steps=[int(steps[0]), int(steps[1])],
-                  mode=mode, speaker=speaker, guarded=guarded)
+                  mode=mode, speaker=speaker, guarded=guarded,
+                  route_attention_heads=d.route_attention_heads if heads else None)
 
 
 def prefix_references(episodes: Sequence, path_index: int) -> list[str]:
