@@ -247,8 +247,9 @@ class StepExplorer(W.VBox):
             return f"{m}:words"
         if "instruction" not in step.attention:
             return None
-        if m == ATTENTION and self.view_select.value == "instruction":
-            return f"{ATTENTION}:{self.layer_select.value}:{self.head_select.value}"
+        layer, head = self.layer_select.value, self.head_select.value
+        if m == ATTENTION and self.view_select.value == "instruction" and (layer, head) != ("mean", "mean"):
+            return f"{ATTENTION}:{layer}:{head}"
         return ATTENTION
 
     def refresh(self) -> None:
