@@ -205,6 +205,7 @@ def test_failure_browser_filters_sorts_and_opens(tmp_path, world, explainer, st_
     recs = read_episodes(tmp_path)
     b = FailureBrowser(tmp_path, world, mt)
     assert len(b.episode_select.options) == len(recs) == 6
+    assert "<b>LANA_mt</b>: 3 episodes" in b.summary_html.value and "<b>LANA_st-follower</b>" in b.summary_html.value
     kinds = [v for _, v in b.tag_select.options if v is not None]
     tag = min(kinds, key=lambda k: sum(any(t["kind"] == k for t in r["failure_tags"]) for r in recs))
     b.tag_select.value = tag

@@ -1,9 +1,9 @@
 """FailureBrowser: the episodes of a batch result directory (`explain.batch.explain_split`), filtered by
 failure tag and agent, sorted by a metric; the selected one opens in a StepExplorer below.
 
-Child widgets: `tag_select`, `agent_select`, `sort_select`, `descending` (Checkbox), `count_html`,
-`histogram_image` (failure tags of the filtered episodes), `episode_select` (Select; values are indices
-into `records`), `explorer_box` (holds `explorer`, the open StepExplorer), `errors`.
+Child widgets: `summary_html` (the run's summary.json per agent), `tag_select`, `agent_select`,
+`sort_select`, `descending` (Checkbox), `count_html`, `histogram_image` (failure tags of the filtered
+episodes), `episode_select` (Select; values are indices into `records`), `explorer_box` (holds `explorer`, the open StepExplorer), `errors`.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from ..explain.batch import SUMMARY_FILE, read_episodes
 from ..explain.episode import ExplainedEpisode
 from ..explain.failures import TAG_KINDS, histogram
 from ..viz.charts import draw_failure_histogram
-from ._common import ErrorArea, png
+from ._common import ErrorArea, esc, image, png
 from .explorer import StepExplorer
 
 __all__ = ["FailureBrowser", "SORT_METRICS"]
@@ -63,17 +63,31 @@ class FailureBrowser(W.VBox):
                                       description="sort by")
         self.descending = W.Checkbox(value=True, description="descending", indent=False)
         self.count_html = W.HTML()
-        self.histogram_image = W.Image(format="png", layout=W.Layout(width="420px"))
+        self.histogram_image = image("420px")
+        self.summary_html = W.HTML(self._summary())
         self.episode_select = W.Select(options=[], rows=10, layout=W.Layout(width="100%"))
         self.explorer_box = W.VBox()
         for w in (self.tag_select, self.agent_select, self.sort_select, self.descending):
             w.observe(g(lambda _: self.update_list()), names="value")
         self.episode_select.observe(g(self._selected), names="value")
-        super().__init__([W.HBox([self.tag_select, self.agent_select, self.sort_select, self.descending]),
+        filters = W.HBox([self.tag_select, self.agent_select, self.sort_select, self.descending])
+        super().__init__([self.summary_html, filters,
                           W.HBox([W.VBox([self.count_html, self.episode_select], layout=W.Layout(width="55%")),
                                   self.histogram_image]),
                           self.errors, self.explorer_box])
         self.update_list()
+
+    def _summary(self) -> str:
+        if not self.summary:
+            return f"<i>{esc(str(self.batch_dir))}: no {SUMMARY_FILE} (the run has not finished)</i>"
+        rows = []
+        for name, a in self.summary.get("agents", {}).items():
+            m = a.get("metrics", {})
+            nan = float("nan")
+            rows.append(f"<b>{esc(name)}</b>: {a.get('episodes', '?')} episodes, "
+                        f"SR {m.get('success_rate', nan):.2f}, SPL {m.get('spl', nan):.2f}, "
+                        f"NE {m.get('nav_error', nan):.2f} m")
+        return "<br>".join(rows)
 
     # ------------------------------------------------------------------ the list
     def filtered(self) -> list[int]:
