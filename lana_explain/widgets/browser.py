@@ -3,7 +3,8 @@ failure tag and agent, sorted by a metric; the selected one opens in a StepExplo
 
 Child widgets: `summary_html` (the run's summary.json per agent), `tag_select`, `agent_select`,
 `sort_select`, `descending` (Checkbox), `count_html`, `histogram_image` (failure tags of the filtered
-episodes), `episode_select` (Select; values are indices into `records`), `explorer_box` (holds `explorer`, the open StepExplorer), `errors`.
+episodes), `episode_select` (Select; values are indices into `records`), `explorer_box` (holds
+`explorer`, the open StepExplorer), `errors`.
 """
 from __future__ import annotations
 
