@@ -152,6 +152,16 @@ def test_the_same_seed_gives_the_same_json(world, mt):
     assert a == b
 
 
+def test_full_decoding_reproduces_the_cached_reports(world, mt):
+    e = world.episodes("val_unseen")[7]
+    cached = Explainer(mt, world, attention=False).run(e)
+    full = Explainer(mt, world, attention=False, decode="full").run(e)
+    assert cached.path == full.path
+    for a, b in zip(cached.steps, full.steps):
+        assert a.report.words == b.report.words
+        assert np.allclose(a.report.log_probs, b.report.log_probs, atol=1e-4)
+
+
 def test_batched_run_equals_one_at_a_time(world, mt):
     eps = world.episodes("val_unseen")[:4]
     ex = Explainer(mt, world, attention=False)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -212,13 +213,18 @@ def test_route_padding_is_ignored_when_describing(model):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_kv_cache_greedy_generation_matches_full_recompute(model, seed):
+    from lana_explain.agent.describe import describe_states
+    from lana_explain.data.vocab import Vocabulary
+
+    vocab = Vocabulary([f"w{i}" for i in range(V - 4)])
     route, route_mask = _route(model, n=3 + seed, seed=seed)
-    rbar = model.encode_route(route, route_mask).hidden
-    fast = model.greedy_generate(rbar, route_mask, max_len=16, use_cache=True)
-    slow = model.greedy_generate(rbar, route_mask, max_len=16, use_cache=False)
-    assert torch.equal(fast.tokens, slow.tokens)
-    assert fast.logits.shape == slow.logits.shape == (B, fast.tokens.shape[1], V)
-    assert torch.allclose(fast.logits, slow.logits, atol=1e-5, rtol=0)
+    states = [route[i, route_mask[i]] for i in range(B)]
+    fast = describe_states(model, vocab, states, max_len=16, decode="cached")
+    slow = describe_states(model, vocab, states, max_len=16, decode="full")
+    for f, s in zip(fast, slow):
+        assert f.token_ids == s.token_ids and len(f.token_ids) > 0
+        assert np.allclose(f.log_probs, s.log_probs, atol=1e-5)
+        assert np.allclose(f.route_attention_heads, s.route_attention_heads, atol=1e-5)
 
 
 def test_kv_cache_incremental_logits_and_cost(model):

@@ -124,10 +124,15 @@ def _apply_bans(logp: torch.Tensor, histories: Sequence[Sequence[int]], bans) ->
 @torch.no_grad()
 def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int = 1,
                     max_len: int | None = None, length_penalty: float = 1.0,
-                    bans: Sequence[Sequence[tuple[int, ...]]] | None = None) -> list[Description]:
+                    bans: Sequence[Sequence[tuple[int, ...]]] | None = None,
+                    decode: str = "cached") -> list[Description]:
     """Describe B routes given as (T_i, d) route-state tensors (greedy when beam_size == 1).
 
-    `bans`: per route, word-id phrases it may not say (e.g. a stop claim on a route that has not ended)."""
+    `bans`: per route, word-id phrases it may not say (e.g. a stop claim on a route that has not ended).
+    `decode`: "cached" (one new token per word through the key/value cache) or "full" (the reference:
+    E^l and D^l re-run over the whole prefix for every word, as LANA's code does); same words."""
+    if decode not in ("cached", "full"):
+        raise ValueError(f"decode must be 'cached' or 'full', not {decode!r}")
     if bans is not None and len(bans) != len(states):
         raise ValueError(f"bans has {len(bans)} entries for {len(states)} routes")
     if beam_size > 1:
@@ -145,9 +150,13 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
     lps: list[list[float]] = [[] for _ in range(b)]
     atts: list[list[np.ndarray]] = [[] for _ in range(b)]
     eos_lp: list[float | None] = [None] * b
+    prefix = inp
     for _ in range(max_len):
-        out = model.decode_words(inp, enc.hidden, enc.mask, cache=cache, return_attention=True)
-        cache = out.cache
+        if decode == "cached":
+            out = model.decode_words(inp, enc.hidden, enc.mask, cache=cache, return_attention=True)
+            cache = out.cache
+        else:
+            out = model.decode_words(prefix, enc.hidden, enc.mask, return_attention=True)
         logp = _word_log_probs(out.logits[:, -1], cfg)
         nxt = _apply_bans(logp, words, bans).argmax(-1)
         att = _route_attention(out.attentions, cfg.n_language_decoder_layers)
@@ -165,6 +174,7 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
         if bool(finished.all()):
             break
         inp = nxt[:, None]
+        prefix = torch.cat([prefix, inp], dim=1)
     return [_description(vocab, words[i], lps[i], atts[i], states[i].shape[0], eos_lp[i]) for i in range(b)]
 
 

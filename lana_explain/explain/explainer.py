@@ -52,10 +52,13 @@ class ExplainSettings:
     beam_size: int = 1
     max_report_words: int | None = None
     report_guard: bool = False                # decode a route that has not ended with no stop claim, no unreached room
+    decode: str = "cached"                    # cached: reuse r_t and the K/V cache; full: recompute both (reference)
     policy: str = "greedy"
     seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.decode not in ("cached", "full"):
+            raise ConfigError(f"decode must be 'cached' or 'full', not {self.decode!r}")
         if self.report_mode not in REPORT_MODES:
             raise ConfigError(f"report_mode must be one of {', '.join(REPORT_MODES)}, not {self.report_mode!r}")
         if self.segment_every is not None and (not isinstance(self.segment_every, int) or self.segment_every < 1):
@@ -339,7 +342,7 @@ class ExplanationRun:
         ex, s, ro = self.explainer, self.explainer.settings, self.rollout
         speaker = ex.speaker
         spans = [self._report_span(i) for i in active]
-        if speaker is ex.agent and s.report_mode == "cumulative":
+        if speaker is ex.agent and s.report_mode == "cumulative" and s.decode == "cached":
             states = [ro.route_so_far(i) for i in active]          # r_1..r_t reused from the rollout
         else:
             routes = [path_observations(ex.world, self.episodes[i].scan, vps, h, stop=ended)
@@ -353,7 +356,7 @@ class ExplanationRun:
                     for i, (_, _, _, _, ended) in zip(active, spans)]
         with _eval(speaker.model):
             descs = describe_states(speaker.model, speaker.vocab, states, beam_size=s.beam_size,
-                                    max_len=s.max_report_words, bans=bans)
+                                    max_len=s.max_report_words, bans=bans, decode=s.decode)
         name = None if speaker is ex.agent else speaker.name
         for i, (a, b, _, _, ended), d in zip(active, spans, descs):
             mode = "final" if ended and a == 0 else s.report_mode

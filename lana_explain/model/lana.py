@@ -39,11 +39,11 @@ from torch import Tensor
 
 from ..errors import ConfigError
 from .config import LanaConfig
-from .outputs import KV, ActionOutput, Attentions, EncoderOutput, GenerationOutput, RouteStateOutput, WordCache, WordOutput
+from .outputs import KV, ActionOutput, Attentions, EncoderOutput, RouteStateOutput, WordCache, WordOutput
 
 __all__ = [
     "LanaConfig", "LanaModel", "EncoderOutput", "RouteStateOutput", "ActionOutput", "WordOutput",
-    "WordCache", "GenerationOutput", "count_parameters", "word_loss", "action_loss",
+    "WordCache", "count_parameters", "word_loss", "action_loss",
 ]
 
 OBSERVATION_TYPE, ACTION_TYPE = 0, 1  # rows of type_embedding: τ^O, τ^A
@@ -486,35 +486,6 @@ class LanaModel(nn.Module):
         logits = self.word_head(h)
         new_cache = WordCache(enc_presents, dec_presents, cross_presents, route_mask, offset + x.shape[1])
         return WordOutput(logits, new_cache, h, attentions)
-
-    @torch.no_grad()
-    def greedy_generate(self, route: Tensor, route_mask: Tensor, max_len: Optional[int] = None,
-                        use_cache: bool = True) -> GenerationOutput:
-        """Greedy description of r̄: feed BOS, take argmax until every row has produced EOS or max_len
-        words (default max_words). ``use_cache=False`` recomputes the whole prefix at every step."""
-        cfg = self.config
-        max_len = cfg.max_words if max_len is None else min(max_len, cfg.max_words)
-        b = route.shape[0]
-        inputs = torch.full((b, 1), cfg.bos_id, dtype=torch.long, device=route.device)
-        finished = torch.zeros(b, dtype=torch.bool, device=route.device)
-        tokens, all_logits = [], []
-        cache = None
-        for _ in range(max_len):
-            if use_cache:
-                out = self.decode_words(inputs if cache is None else inputs[:, -1:], route, route_mask, cache=cache)
-                cache = out.cache
-            else:
-                out = self.decode_words(inputs, route, route_mask)
-            logits = out.logits[:, -1]
-            nxt = logits.argmax(-1)
-            nxt = torch.where(finished, torch.full_like(nxt, cfg.pad_id), nxt)
-            tokens.append(nxt)
-            all_logits.append(logits)
-            finished |= nxt == cfg.eos_id
-            if bool(finished.all()):
-                break
-            inputs = torch.cat([inputs, nxt[:, None]], dim=1)
-        return GenerationOutput(torch.stack(tokens, 1), torch.stack(all_logits, 1))
 
 
 # ----------------------------------------------------------------------------------------------------

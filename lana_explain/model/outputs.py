@@ -6,7 +6,7 @@ from typing import Optional
 
 from torch import Tensor
 
-__all__ = ["EncoderOutput", "RouteStateOutput", "ActionOutput", "WordCache", "WordOutput", "GenerationOutput",
+__all__ = ["EncoderOutput", "RouteStateOutput", "ActionOutput", "WordCache", "WordOutput",
            "Attentions", "KV"]
 
 Attentions = dict[str, Tensor]
@@ -75,11 +75,3 @@ class WordOutput:
     cache: WordCache
     hidden: Tensor
     attentions: Optional[Attentions] = None
-
-
-@dataclass
-class GenerationOutput:
-    """Greedy generation: tokens (B, n) without BOS (PAD after EOS), logits (B, n, V) that chose them."""
-
-    tokens: Tensor
-    logits: Tensor
