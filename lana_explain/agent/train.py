@@ -59,6 +59,8 @@ _ONLY = {"follow": (0, 1), "describe": (1, 0)}      # IG:IF ratio of a single-ta
 
 @dataclass
 class Stage:
+    """One stage of a schedule: its steps, IG:IF mini-batch ratio, teacher forcing, learning-rate shape."""
+
     name: str
     steps: int
     ig_if_ratio: tuple[int, int]      # IG : IF mini-batches; (0, 1) = IF only, (1, 0) = IG only
@@ -115,6 +117,8 @@ def recipe_stages(recipe: str, stages: Sequence[Stage] = DEFAULT_STAGES, seed: i
 
 @dataclass
 class TrainConfig:
+    """Everything that decides a training run (saved with every checkpoint; a resume must match it)."""
+
     recipe: str = "mt"
     world: str = "toy"
     features: str | None = None       # HDF5 view features of an r2r world (default: DIR/features.hdf5)
