@@ -245,9 +245,14 @@ def cmd_table(args) -> int:
         path = Path(args.readme)
         if not pattern.search(read_text(path, "README", ConfigError)):
             raise ConfigError(f"{path}: no <!-- results-table:begin --> ... <!-- results-table:end --> block")
+    ablations = None
+    if args.ablations:                   # rows of the from-scratch single-task agents of a training run
+        d = Path(args.ablations)
+        ablations = {"scratch (ablation)": (load_agent(d / "scratch-follower" / "final"),
+                                            load_agent(d / "scratch-speaker" / "final"))}
     world = load_world(args.world)
     t = results_tables(load_agent("mt"), load_agent("st-follower"), load_agent("st-speaker"), world,
-                       progress=args.progress)
+                       progress=args.progress, ablations=ablations)
     text = format_tables(t)
     if args.json:
         print(json.dumps(t))
@@ -426,6 +431,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--progress", action="store_true")
     p.add_argument("--readme", default=None, help="also replace the results-table block of this file")
+    p.add_argument("--ablations", default=None, metavar="OUT_DIR",
+                   help="add a row for OUT_DIR/scratch-follower and OUT_DIR/scratch-speaker (train --recipe ablations)")
     p.set_defaults(func=cmd_table)
 
     p = sub.add_parser("demo", help="the main job on the embedded default world")

@@ -34,3 +34,23 @@ def test_table_readme_without_the_block_is_refused(tmp_path, monkeypatch, capsys
     assert main(["table", "--readme", str(readme)]) == 2
     assert f"{readme}: no <!-- results-table:begin -->" in capsys.readouterr().err
     assert readme.read_text() == "no block here\n"
+
+
+def test_table_ablations_adds_the_scratch_row(tmp_path, monkeypatch, capsys):
+    from lana_explain.agent import LanaAgent, load_agent
+
+    seen = {}
+
+    def fake(*agents, ablations=None, **kw):
+        seen.update(ablations or {})
+        return _fake()
+
+    monkeypatch.setattr(tables, "results_tables", fake)
+    base = load_agent("st-speaker")
+    for r in ("scratch-follower", "scratch-speaker"):
+        LanaAgent(base.model, base.vocab, name=f"LANA_{r}", recipe=r).save(tmp_path / r / "final")
+    assert main(["table", "--ablations", str(tmp_path)]) == 0
+    follower, speaker = seen["scratch (ablation)"]
+    assert (follower.recipe, speaker.recipe) == ("scratch-follower", "scratch-speaker")
+    assert main(["table", "--ablations", str(tmp_path / "none")]) == 2
+    assert "scratch-follower/final: no such checkpoint" in capsys.readouterr().err
