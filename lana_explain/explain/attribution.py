@@ -141,17 +141,11 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
                 raw = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
                                      feature_mask=p.feature_mask, **call)
                 mask_mean = True             # every element of a group carries the group's score
-        elif p.layer is not None and m.layer_class is not None:
-            algo = m.layer_class(p.forward, p.layer, **m.init_kwargs)
-            if m.family == "path":
-                raw, d = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
-                                        n_steps=n_steps, internal_batch_size=internal_batch_size,
-                                        return_convergence_delta=True, **call)
-                delta = float(d.reshape(-1)[0])
-            else:
-                raw = algo.attribute(p.inputs, target=target, additional_forward_args=p.args, **call)
         else:
-            algo = m.captum_class(p.forward, **m.init_kwargs)
+            if p.layer is not None and m.layer_class is not None:     # word embeddings: the layer variant
+                algo = m.layer_class(p.forward, p.layer, **m.init_kwargs)
+            else:
+                algo = m.captum_class(p.forward, **m.init_kwargs)
             if m.family == "path":
                 raw, d = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
                                         n_steps=n_steps, internal_batch_size=internal_batch_size,
