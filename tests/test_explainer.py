@@ -120,6 +120,11 @@ def test_other_targets_route_attributions_and_the_registry(explained):
         from lana_explain.explain.attribution import _METHODS
 
         _METHODS.pop("ixg_again")
+    for method in ("saliency", "input_x_gradient", "feature_ablation", "occlusion", "integrated_gradients"):
+        for subject in ("words", "views"):
+            a = ex.attribute(ep, 0, method, subject, store=False)        # every method on every subject
+            assert a.scores.shape == (len(ep.episode.words) if subject == "words" else 36,)
+            assert np.isfinite(a.scores).all() and (method != "saliency" or (a.scores >= 0).all())
     with pytest.raises(ConfigError, match="unknown attribution method 'nope'"):
         ex.attribute(ep, 0, "nope")
     with pytest.raises(DataError, match="not a candidate"):

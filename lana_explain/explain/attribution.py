@@ -42,6 +42,7 @@ class AttributionMethod:
     family: str
     layer_class: type | None = None            # the layer variant used for word embeddings
     init_kwargs: dict = field(default_factory=dict)
+    layer_init_kwargs: dict = field(default_factory=dict)
     call_kwargs: dict = field(default_factory=dict)
     absolute: bool = False                      # report |attribution| (saliency)
     description: str = ""
@@ -52,12 +53,12 @@ _METHODS: dict[str, AttributionMethod] = {}
 
 def register_method(id: str, captum_class: type, family: str, *, layer_class: type | None = None,
                     init_kwargs: dict | None = None, call_kwargs: dict | None = None, absolute: bool = False,
-                    description: str = "") -> AttributionMethod:
+                    description: str = "", layer_init_kwargs: dict | None = None) -> AttributionMethod:
     """Make a Captum method available by `id` (one line per method)."""
     if family not in ("path", "gradient", "perturbation"):
         raise ConfigError(f"attribution family must be path, gradient or perturbation, not {family!r}")
-    m = AttributionMethod(id, captum_class, family, layer_class, dict(init_kwargs or {}), dict(call_kwargs or {}),
-                          absolute, description)
+    m = AttributionMethod(id, captum_class, family, layer_class, dict(init_kwargs or {}),
+                          dict(layer_init_kwargs or {}), dict(call_kwargs or {}), absolute, description)
     _METHODS[id] = m
     return m
 
@@ -76,7 +77,8 @@ def get_method(id: str) -> AttributionMethod:
 register_method("integrated_gradients", IntegratedGradients, "path", layer_class=LayerIntegratedGradients,
                 description="Integrated Gradients (Sundararajan et al. 2017), Gauss-Legendre points")
 register_method("saliency", Saliency, "gradient", layer_class=LayerGradientXActivation,
-                init_kwargs={"multiply_by_inputs": False}, absolute=True, description="|gradient| (Simonyan et al. 2014)")
+                layer_init_kwargs={"multiply_by_inputs": False}, absolute=True,
+                description="|gradient| (Simonyan et al. 2014)")
 register_method("input_x_gradient", InputXGradient, "gradient", layer_class=LayerGradientXActivation,
                 description="input × gradient")
 register_method("occlusion", Occlusion, "perturbation", description="drop in the target when a feature is occluded")
@@ -143,7 +145,7 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
                 mask_mean = True             # every element of a group carries the group's score
         else:
             if p.layer is not None and m.layer_class is not None:     # word embeddings: the layer variant
-                algo = m.layer_class(p.forward, p.layer, **m.init_kwargs)
+                algo = m.layer_class(p.forward, p.layer, **m.layer_init_kwargs)
             else:
                 algo = m.captum_class(p.forward, **m.init_kwargs)
             if m.family == "path":
