@@ -266,13 +266,19 @@ def cmd_table(args) -> int:
     return 0
 
 
+def _agent_pair(agent_spec: str, speaker_spec: str | None = None) -> tuple[str, str | None]:
+    """'st' is LANA_st: st-follower walking, st-speaker reporting."""
+    if agent_spec == "st":
+        return "st-follower", speaker_spec or "st-speaker"
+    return agent_spec, speaker_spec
+
+
 def _explainer(agent_spec: str, world, args, speaker_spec: str | None = None):
     """An Explainer for 'mt', 'st' (st-follower with st-speaker's reports), a shipped name or a checkpoint."""
     from .agent import load_agent
     from .explain import ExplainSettings, Explainer
 
-    if agent_spec == "st":
-        agent_spec, speaker_spec = "st-follower", speaker_spec or "st-speaker"
+    agent_spec, speaker_spec = _agent_pair(agent_spec, speaker_spec)
     agent = load_agent(agent_spec)
     speaker = load_agent(speaker_spec) if speaker_spec else None
     settings = ExplainSettings(report_mode=getattr(args, "report", "cumulative"),
@@ -297,14 +303,35 @@ def cmd_explain(args) -> int:
     from .explain.batch import explain_split
     from .world import load_world
 
+    from .explain.batch import explainer_spec
+
     world = load_world(args.world, features=args.features)
-    explainers = {}
+    explainers, specs = {}, {}
     for spec in [args.agent] + ([c for c in args.compare.split(",") if c] if args.compare else []):
-        ex = _explainer(spec, world, args, args.speaker if spec == args.agent else None)
+        agent, speaker = _agent_pair(spec, args.speaker if spec == args.agent else None)
+        ex = _explainer(agent, world, args, speaker)
         explainers[ex.agent.name] = ex
+        specs[ex.agent.name] = explainer_spec(ex, agent, args.world, speaker, args.features)
     episodes = _episodes(world, args.split, args.limit)
-    summary = explain_split(explainers, episodes, args.out, batch_size=args.batch_size, progress=not args.json,
-                            run_info={"world": world.name, "split": args.split})
+    client = cluster = None
+    if args.workers or args.scheduler:
+        from dask.distributed import Client, LocalCluster
+
+        if args.scheduler:
+            client = Client(args.scheduler)
+        else:
+            cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+    try:
+        summary = explain_split(explainers, episodes, args.out, batch_size=args.batch_size, progress=not args.json,
+                                run_info={"world": world.name, "split": args.split}, client=client, specs=specs,
+                                split=args.split)
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
     if args.json:
         print(json.dumps(summary))
     else:
@@ -464,6 +491,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-actions", type=_int_in(1, 100), default=15)
     p.add_argument("--batch-size", type=_int_in(1, 1024), default=16)
     p.add_argument("--out", required=True, help="output directory (episodes.jsonl, summary.json)")
+    p.add_argument("--workers", type=_int_in(1, 256), default=None,
+                   help="run the chunks on a local Dask cluster of N worker processes")
+    p.add_argument("--scheduler", default=None, help="run the chunks on an existing Dask cluster (tcp://HOST:PORT)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_explain)
 

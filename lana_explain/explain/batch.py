@@ -24,7 +24,7 @@ from .compare import split_comparison
 from .episode import ExplainedEpisode
 from .failures import histogram
 
-__all__ = ["explain_split", "read_episodes", "summarize", "EPISODES_FILE", "SUMMARY_FILE"]
+__all__ = ["explain_split", "explainer_spec", "read_episodes", "summarize", "EPISODES_FILE", "SUMMARY_FILE"]
 
 EPISODES_FILE = "episodes.jsonl"
 SUMMARY_FILE = "summary.json"
@@ -71,9 +71,56 @@ def _append(path: Path, records: Sequence[dict]) -> None:
         os.fsync(f.fileno())
 
 
+# ------------------------------------------------------------------ running chunks on a Dask cluster
+_WORKER_EXPLAINERS: dict[str, object] = {}
+
+
+def _worker_explainer(spec: dict):
+    """The Explainer a spec names, built once per worker process."""
+    key = json.dumps(spec, sort_keys=True)
+    if key not in _WORKER_EXPLAINERS:
+        import torch
+
+        from ..agent import load_agent
+        from ..world import load_world
+        from .explainer import ExplainSettings, Explainer
+
+        torch.set_num_threads(spec["threads"])
+        world = load_world(spec["world"], features=spec.get("features"))
+        speaker = load_agent(spec["speaker"]) if spec.get("speaker") else None
+        _WORKER_EXPLAINERS[key] = Explainer(load_agent(spec["agent"]), world, speaker=speaker,
+                                            settings=ExplainSettings(**spec["settings"]))
+    return _WORKER_EXPLAINERS[key]
+
+
+def _explain_chunk(spec: dict, split: str, instr_ids: list[str]) -> list[dict]:
+    """Worker task: explain one chunk (the episodes of `split` with these ids, in this order)."""
+    ex = _worker_explainer(spec)
+    by_id = {e.instr_id: e for e in ex.world.episodes(split)}
+    chunk = [by_id[i] for i in instr_ids]
+    return [r.to_dict() for r in ex.run_batch(chunk, batch_size=len(chunk))]
+
+
+def explainer_spec(ex, agent: str, world: str, speaker: str | None = None, features: str | None = None) -> dict:
+    """What a worker needs to rebuild `ex`: agent/speaker names or paths, world spec, settings, threads."""
+    import torch
+
+    s = ex.settings.to_dict()
+    s = {k: (tuple(v) if isinstance(v, list) else v) for k, v in s.items()}
+    return {"agent": agent, "speaker": speaker, "world": world, "features": features, "settings": s,
+            "threads": torch.get_num_threads()}
+
+
 def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode], out_dir: str | os.PathLike, *,
-                  batch_size: int = 16, progress: bool = True, run_info: dict | None = None) -> dict:
-    """Explain `episodes` with each named Explainer into `out_dir`; returns the summary."""
+                  batch_size: int = 16, progress: bool = True, run_info: dict | None = None,
+                  client=None, specs: Mapping[str, dict] | None = None, split: str | None = None) -> dict:
+    """Explain `episodes` with each named Explainer into `out_dir`; returns the summary.
+
+    With a Dask `client` (and `specs`: name -> `explainer_spec(...)`, `split`: the episodes' split), the
+    chunks run on the cluster's workers; records are still appended in chunk order, so the files are
+    those of a single-process run (with the same torch thread count)."""
+    if client is not None and (specs is None or split is None or set(specs) != set(explainers)):
+        raise ConfigError("a Dask run needs specs for every explainer and the split name")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out}: --out must be a directory, and this is a file")
@@ -94,20 +141,31 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
     path = out / EPISODES_FILE
     total = len(episodes) * len(explainers)
     bar = tqdm(total=total, initial=len(done), desc="explain", unit="episode", disable=not progress)
+    jobs = []                        # (chunk, name): chunks with something left to explain, in order
+    for i in range(0, len(episodes), batch_size):
+        chunk = list(episodes[i:i + batch_size])
+        for name, ex in explainers.items():
+            if any((ex.agent.name, e.instr_id) not in done for e in chunk):
+                jobs.append((chunk, name))
+    futures = None
+    if client is not None:
+        futures = [client.submit(_explain_chunk, specs[name], split, [e.instr_id for e in chunk], pure=False)
+                   for chunk, name in jobs]
     try:
-        for i in range(0, len(episodes), batch_size):
-            chunk = list(episodes[i:i + batch_size])
-            for name, ex in explainers.items():
-                todo = [e for e in chunk if (ex.agent.name, e.instr_id) not in done]
-                if not todo:
-                    continue
-                results = ex.run_batch(chunk, batch_size=len(chunk))     # the whole chunk: same batch, same numbers
-                recs = [r.to_dict() for r in results if (ex.agent.name, r.instr_id) not in done]
-                _append(path, recs)
-                done.update((ex.agent.name, r["instr_id"]) for r in recs)
-                bar.update(len(recs))
+        for k, (chunk, name) in enumerate(jobs):
+            ex = explainers[name]
+            if futures is not None:
+                recs = futures[k].result()
+            else:                   # the whole chunk: the same batch, the same numbers, after a resume too
+                recs = [r.to_dict() for r in ex.run_batch(chunk, batch_size=len(chunk))]
+            recs = [r for r in recs if (ex.agent.name, r["instr_id"]) not in done]
+            _append(path, recs)
+            done.update((ex.agent.name, r["instr_id"]) for r in recs)
+            bar.update(len(recs))
     finally:
         bar.close()
+        if futures is not None:
+            client.cancel(futures)
     summary = summarize(out, list(explainers))
     atomic_write_json(out / SUMMARY_FILE, summary, indent=1)
     return summary
