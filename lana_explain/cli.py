@@ -398,6 +398,15 @@ def cmd_reports(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    """The explanation engine's performance ratios (each measured side by side in this run)."""
+    from .bench import format_table, run_benchmarks
+
+    r = run_benchmarks(quick=args.quick, progress=lambda m: print(m, file=sys.stderr))
+    print(json.dumps(r) if args.json else format_table(r), end="\n" if args.json else "")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lana-explain", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -496,6 +505,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", default=None, help="run the chunks on an existing Dask cluster (tcp://HOST:PORT)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_explain)
+
+    p = sub.add_parser("bench", help="performance ratios of the explanation engine, measured side by side")
+    p.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("tags", help="failure tags of an R2R results file (any agent, no model needed)")
     _world_arg(p)

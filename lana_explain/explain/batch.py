@@ -93,6 +93,11 @@ def _worker_explainer(spec: dict):
     return _WORKER_EXPLAINERS[key]
 
 
+def warm_worker(spec: dict) -> None:
+    """Build a spec's Explainer on a worker ahead of time (`client.run(warm_worker, spec)`)."""
+    _worker_explainer(spec)
+
+
 def _explain_chunk(spec: dict, split: str, instr_ids: list[str]) -> list[dict]:
     """Worker task: explain one chunk (the episodes of `split` with these ids, in this order)."""
     ex = _worker_explainer(spec)

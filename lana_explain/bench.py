@@ -1,0 +1,245 @@
+"""Performance measurements of the explanation engine (`lana-explain bench`, benchmarks/bench_explain.py).
+
+Every figure is a ratio of two ways of doing the same work measured side by side in one run, with the
+absolute times beside it. Random weights are fine for timing (the paper preset has no trained weights
+here); the work is the Explainer's own.
+
+- `report`: an explained episode of 15 steps with a report (30 words) at every step: cached (r_t reused,
+  K/V cache) vs `decode="full"` (r_t recomputed per report, E^l/D^l re-run over the prefix per word).
+- `decode`: report decoding throughput at batch 1 and 16 (paper preset), its GFLOP/s (counted from the
+  layer shapes) as a fraction of one `torch.matmul` of the decoder's FFN shape measured in the same run.
+- `ig`: Integrated Gradients over the words of one step, n_steps = 50: all points in one batched forward
+  vs one point at a time (Captum's internal_batch_size = 1).
+- `batch`: explained toy val_unseen episodes per second, batched (16) vs one at a time; and on a 2-worker
+  Dask LocalCluster vs one process.
+"""
+from __future__ import annotations
+
+import gc
+import resource
+import time
+from typing import Callable
+
+import numpy as np
+import torch
+
+__all__ = ["run_benchmarks", "decode_flops_per_token", "format_table"]
+
+
+def _best(fn: Callable[[], object], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        gc.collect()
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _random_agent(preset: str, vocab, seed: int = 0):
+    from .agent import LanaAgent
+    from .model import LanaConfig, LanaModel
+
+    torch.manual_seed(seed)
+    cfg = getattr(LanaConfig, preset)(len(vocab), 512, dropout=0.0)
+    model = LanaModel(cfg).eval()
+    return LanaAgent(model, vocab, name=f"random-{preset}", recipe="mt")
+
+
+def _never_stop(logits, rollout):
+    """A policy for timing: the first candidate at every step (the budget ends the episode)."""
+    return torch.full((logits.shape[0],), 36, dtype=torch.long)
+
+
+def bench_report(world, vocab, preset: str, steps: int = 15, words: int = 30, repeats: int = 1) -> dict:
+    from .explain import Explainer
+
+    agent = _random_agent(preset, vocab)
+    ep = max(world.episodes("val_unseen")[:50], key=lambda e: len(e.path))
+    out = {}
+    reports = {}
+    for decode in ("cached", "full"):
+        ex = Explainer(agent, world, attention=False, max_actions=steps, max_report_words=words, decode=decode)
+        ex.settings.policy = _never_stop        # a callable policy: the rollout accepts one
+
+        def run():
+            reports[decode] = ex.run(ep)
+        out[f"{decode}_s"] = round(_best(run, repeats), 4)
+    a, b = reports["cached"], reports["full"]
+    out["steps"] = len(a.steps)
+    out["words"] = int(sum(len(s.report.words) for s in a.steps))
+    out["speedup"] = round(out["full_s"] / out["cached_s"], 2)
+    out["tokens_identical"] = all(x.report.words == y.report.words for x, y in zip(a.steps, b.steps))
+    out["max_log_prob_diff"] = float(max(np.abs(x.report.log_probs - y.report.log_probs).max(initial=0.0)
+                                         for x, y in zip(a.steps, b.steps)))
+    return out
+
+
+def decode_flops_per_token(cfg, n_words: int, n_steps: int) -> float:
+    """Multiply-adds x 2 of one new word through E^l (causal), D^l and F^l with the K/V cache."""
+    d, ff, v = cfg.d_model, cfg.d_ff, cfg.vocab_size
+    enc = cfg.n_language_encoder_layers * (8 * d * d + 4 * n_words * d + 4 * d * ff)
+    dec = cfg.n_language_decoder_layers * (12 * d * d + 4 * n_words * d + 4 * n_steps * d + 4 * d * ff)
+    return float(enc + dec + 2 * d * d + 2 * d * v)
+
+
+def bench_decode(vocab, batch_sizes=(1, 16), words: int = 30, route_steps: int = 8, repeats: int = 2) -> dict:
+    from .agent.describe import describe_states
+
+    agent = _random_agent("paper", vocab)
+    cfg = agent.model.config
+    out = {}
+    for b in batch_sizes:
+        states = [torch.randn(route_steps, cfg.d_model) * 0.5 for _ in range(b)]
+        n_tokens = {}
+
+        def run():
+            ds = describe_states(agent.model, agent.vocab, states, max_len=words)
+            n_tokens["steps"] = max(len(d.words) + (d.eos_log_prob is not None) for d in ds)   # the longest row
+        t = _best(run, repeats)
+        steps = n_tokens["steps"]
+        flops = sum(decode_flops_per_token(cfg, i + 1, route_steps) for i in range(steps)) * b
+        out[f"b{b}"] = {"seconds": round(t, 4), "tokens_per_s": round(b * steps / t, 1),
+                        "gflops": round(flops / t / 1e9, 2)}
+    x = torch.randn(16, cfg.d_model)
+    w = torch.randn(cfg.d_model, cfg.d_ff)
+
+    def mm():
+        for _ in range(200):
+            torch.matmul(x, w)
+    t = _best(mm, 3)
+    out["matmul_gflops_b16"] = round(200 * 2 * 16 * cfg.d_model * cfg.d_ff / t / 1e9, 2)
+    for b in batch_sizes:
+        out[f"b{b}"]["matmul_fraction"] = round(out[f"b{b}"]["gflops"] / out["matmul_gflops_b16"], 3)
+    return out
+
+
+def bench_ig(world, agent, n_steps: int = 50, repeats: int = 2) -> dict:
+    from .explain import Explainer
+    from .explain.attribution import attribute, words_problem
+    from .explain.context import candidate_token, step_context
+
+    ex = Explainer(agent, world, attention=False)
+    e = world.episodes("val_unseen")[0]
+    ep = ex.run(e)
+    t = min(2, len(ep.steps) - 1)
+    ctx = step_context(agent.model, agent.vocab, world, e, ep.trajectory, t)
+    problem = words_problem(agent.model, ctx, ep.episode.words)
+    target = candidate_token(ctx, ep.steps[t].chosen)
+    res = {}
+
+    def batched():
+        res["b"] = attribute(problem, target, "integrated_gradients", n_steps=n_steps, internal_batch_size=n_steps)
+
+    def one():
+        res["o"] = attribute(problem, target, "integrated_gradients", n_steps=n_steps, internal_batch_size=1)
+    tb, to = _best(batched, repeats), _best(one, repeats)
+    return {"batched_s": round(tb, 4), "one_point_s": round(to, 4), "speedup": round(to / tb, 2),
+            "same_scores": bool(np.allclose(res["b"].scores, res["o"].scores, atol=1e-4))}
+
+
+def bench_batch(world, agent, n: int = 100, dask_workers: int = 2) -> dict:
+    from .explain import Explainer
+    from .explain.batch import explain_split, explainer_spec, warm_worker
+
+    eps = world.episodes("val_unseen")[:n]
+    ex = Explainer(agent, world, attention=False)
+    out = {}
+    t0 = time.perf_counter()
+    ex.run_batch(eps, batch_size=16)
+    out["batched_s"] = round(time.perf_counter() - t0, 2)
+    t0 = time.perf_counter()
+    for e in eps:
+        ex.run(e)
+    out["one_at_a_time_s"] = round(time.perf_counter() - t0, 2)
+    out["batched_episodes_per_s"] = round(n / out["batched_s"], 2)
+    out["speedup"] = round(out["one_at_a_time_s"] / out["batched_s"], 2)
+    try:
+        import tempfile
+
+        from distributed import Client, LocalCluster
+    except ImportError:
+        return out
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        explain_split({agent.name: ex}, eps, f"{tmp}/one", batch_size=16, progress=False)
+        out["single_process_s"] = round(time.perf_counter() - t0, 2)
+        with LocalCluster(n_workers=dask_workers, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster, Client(cluster) as client:
+            spec = {agent.name: explainer_spec(ex, "mt", "toy")}
+            client.run(warm_worker, spec[agent.name])     # workers load the agent and world before the clock
+            t0 = time.perf_counter()
+            explain_split({agent.name: ex}, eps, f"{tmp}/dask", batch_size=16, progress=False, client=client,
+                          specs=spec, split="val_unseen")
+            out["dask_s"] = round(time.perf_counter() - t0, 2)
+        out["dask_workers"] = dask_workers
+        out["dask_speedup"] = round(out["single_process_s"] / out["dask_s"], 2)
+    return out
+
+
+def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print) -> dict:
+    """All measurements; `quick` shrinks them (a smoke run, not for the table)."""
+    from .agent import load_agent
+    from .world import load_world
+
+    world = load_world("toy")
+    mt = load_agent("mt")
+    r = {"torch_threads": torch.get_num_threads()}
+    progress("report: tiny")
+    r["report_tiny"] = bench_report(world, mt.vocab, "tiny", steps=4 if quick else 15, words=8 if quick else 30)
+    if not quick:
+        progress("report: paper")
+        r["report_paper"] = bench_report(world, mt.vocab, "paper")
+        progress("decode throughput (paper)")
+        r["decode_paper"] = bench_decode(mt.vocab)
+    progress("integrated gradients")
+    r["ig"] = bench_ig(world, mt, n_steps=8 if quick else 50, repeats=1 if quick else 2)
+    progress("batch explanation")
+    r["batch"] = bench_batch(world, mt, n=6 if quick else 100)
+    r["peak_rss_mb"] = round(_peak_mb(), 1)
+    paper = r.get("report_paper", r["report_tiny"])
+    r["report_speedup_paper"] = paper["speedup"]
+    r["report_tokens_identical"] = paper["tokens_identical"] and r["report_tiny"]["tokens_identical"]
+    r["decode_matmul_fraction_b16"] = r.get("decode_paper", {}).get("b16", {}).get("matmul_fraction")
+    r["ig_batched_speedup"] = r["ig"]["speedup"]
+    r["batch_explain_speedup"] = r["batch"]["speedup"]
+    r["dask_speedup"] = r["batch"].get("dask_speedup")
+    return r
+
+
+def format_table(r: dict) -> str:
+    """The markdown table of a `run_benchmarks` result: each ratio against its target, times beside it."""
+    rows = ["| measurement | ratio | target | absolute |", "| --- | ---: | ---: | --- |"]
+
+    def row(what, ratio, target, absolute):
+        ok = "" if ratio is None or target is None else (" ✓" if ratio >= target else " ✗")
+        rows.append(f"| {what} | {'n/a' if ratio is None else ratio}{ok} | {target or '–'} | {absolute} |")
+    for preset in ("paper", "tiny"):
+        x = r.get(f"report_{preset}")
+        if x:
+            row(f"explained episode, {x['steps']} steps, a report at every step ({preset}): full / cached",
+                x["speedup"], 10 if preset == "paper" else None,
+                f"cached {x['cached_s']} s, full {x['full_s']} s; {x['words']} words; tokens identical: "
+                f"{x['tokens_identical']}")
+    d = r.get("decode_paper")
+    if d:
+        for b in ("b1", "b16"):
+            row(f"report decoding at batch {b[1:]} (paper): GFLOP/s / torch.matmul GFLOP/s", d[b]["matmul_fraction"],
+                0.3 if b == "b16" else None,
+                f"{d[b]['tokens_per_s']} tokens/s, {d[b]['gflops']} GFLOP/s; matmul {d['matmul_gflops_b16']} GFLOP/s")
+    ig = r["ig"]
+    row("IG over instruction words, n_steps = 50: one point at a time / batched", ig["speedup"], 5,
+        f"batched {ig['batched_s']} s, one point {ig['one_point_s']} s; same scores: {ig['same_scores']}")
+    b = r["batch"]
+    row("explaining toy val_unseen episodes: one at a time / batched (16)", b["speedup"], None,
+        f"batched {b['batched_s']} s ({b['batched_episodes_per_s']} episodes/s), one at a time {b['one_at_a_time_s']} s")
+    if "dask_speedup" in b:
+        row(f"batch explanation: 1 process / Dask LocalCluster of {b['dask_workers']} workers", b["dask_speedup"],
+            None, f"1 process {b['single_process_s']} s, Dask {b['dask_s']} s")
+    rows.append("")
+    rows.append(f"torch threads {r['torch_threads']}; peak RSS {r['peak_rss_mb']} MB.")
+    return "\n".join(rows) + "\n"
