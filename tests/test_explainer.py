@@ -59,6 +59,10 @@ def test_every_step_has_a_decision_a_report_and_labelled_views(explained):
         assert views.array.shape[-1] == k and np.allclose(views.array.sum(-1), 1.0, atol=1e-4)
         roll = attention_rollout(s.attention["route_encoder_self"])
         assert roll.shape == (t + k + 1, t + k + 1) and np.allclose(roll.sum(-1), 1.0, atol=1e-4)
+    words = ep.steps[0].attention["instruction_self"]          # E^l, once per episode
+    assert words.array.shape[2:] == (n_words, n_words) and words.labels["query"] == ep.episode.words
+    assert np.allclose(words.array.sum(-1), 1.0, atol=1e-4)
+    assert "instruction_self" not in ep.steps[-1].attention or len(ep.steps) == 1
     assert ep.steps[-1].stopped == ep.stopped and ep.final_report is ep.steps[-1].report
     assert ep.final_report.mode == "final"
 

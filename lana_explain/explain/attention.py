@@ -6,6 +6,7 @@ At step t the route side runs over the sequence S_t = [r_1..r_{t-1}, O_t (36 vie
 - ``route_decoder_self``: D^r self-attention over S_t (layer, head, query, key);
 - ``route_encoder_self``: E^r self-attention over S_t (layer, head, query, key);
 - ``views``: E^r's cross-attention of the action token a_t over O_t (Eq. 3) (layer, head, action, token);
+- ``instruction_self`` (step 0 only, it does not change with t): E^l's self-attention over the words;
 - per report word, D^l's cross-attention over the route steps is in `Report.route_attention`.
 """
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from ..agent.observation import N_VIEWS
 from .episode import AttentionView
 
-__all__ = ["step_attention_views", "attention_rollout", "view_labels", "token_labels", "head_mean",
+__all__ = ["step_attention_views", "instruction_self_view", "attention_rollout", "view_labels", "token_labels", "head_mean",
            "instruction_relevance"]
 
 
@@ -71,6 +72,16 @@ def step_attention_views(att: Mapping[str, np.ndarray], t: int, candidates: Sequ
         out["views"] = AttentionView("views", a[..., : n_tok], ["layer", "head", "action", "token"],
                                      {"action": [f"a_{t + 1}"], "token": tokens})
     return out
+
+
+def instruction_self_view(att: Mapping, row: int, words: Sequence[str]) -> dict[str, AttentionView]:
+    """E^l's self-attention over the instruction (layer, head, word, word) of batch row `row`."""
+    n = len(words)
+    maps = _stack({k: v[row].detach().cpu().numpy() for k, v in att.items()}, "language_encoder", "self")
+    if maps is None:
+        return {}
+    return {"instruction_self": AttentionView("instruction_self", maps[:, :, :n, :n], ["layer", "head", "query", "key"],
+                                              {"query": list(words), "key": list(words)})}
 
 
 def head_mean(view: AttentionView) -> np.ndarray:

@@ -25,7 +25,7 @@ from ..data.vocab import tokenize
 from ..errors import ConfigError, DataError
 from ..metrics.navigation import navigation_metrics
 from ..world.world import World
-from .attention import step_attention_views
+from .attention import instruction_self_view, step_attention_views
 from .attribution import SUBJECTS, attribute, get_method, route_problem, views_problem, words_problem
 from .context import candidate_token, step_context
 from .episode import (AgentInfo, Attribution, Candidate, EpisodeInfo, ExplainedEpisode, Report, StepRecord)
@@ -319,6 +319,9 @@ class ExplanationRun:
             info.regions.setdefault(so.viewpoint, region)
         views = step_attention_views(so.attentions, so.t, [c.viewpoint for c in cands], info.words) \
             if so.attentions else {}
+        enc = self.rollout.instruction_attentions
+        if so.t == 0 and enc:          # E^l's self-attention over the words: once per episode, at step 0
+            views.update(instruction_self_view(enc, i, info.words))
         return StepRecord(t=so.t, viewpoint=so.viewpoint, heading=float(so.heading), elevation=float(so.elevation),
                           region=region, candidates=cands, stop_prob=float(so.stop_prob), chosen=int(so.chosen),
                           entropy=float(so.entropy), margin=margin, on_reference=so.viewpoint in set(info.path),
