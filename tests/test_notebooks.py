@@ -45,16 +45,20 @@ def test_committed_notebooks_carry_no_outputs(name):
 
 
 # ---------------------------------------------------------------------------- running them
-@pytest.fixture(scope="module")
-def kernel_path(tmp_path_factory):
-    """A `python3` kernelspec for this interpreter in a temporary JUPYTER_PATH (it comes first)."""
+def install_kernel(prefix: Path) -> Path:
+    """A `python3` kernelspec for this interpreter under `prefix`; returns the directory to put first on
+    JUPYTER_PATH (so no other `python3` kernelspec on the machine is used)."""
     from ipykernel.kernelspec import install
 
-    prefix = tmp_path_factory.mktemp("kernel")
     install(kernel_name="python3", display_name="Python 3 (lana_explain tests)", prefix=str(prefix))
     spec = json.loads((prefix / "share" / "jupyter" / "kernels" / "python3" / "kernel.json").read_text())
     assert spec["argv"][0] == sys.executable
     return prefix / "share" / "jupyter"
+
+
+@pytest.fixture(scope="module")
+def kernel_path(tmp_path_factory):
+    return install_kernel(tmp_path_factory.mktemp("kernel"))
 
 
 class Run:
