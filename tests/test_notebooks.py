@@ -123,14 +123,19 @@ def execute(name: str, tmp_path: Path, kernel_path: Path, monkeypatch, **env) ->
     nb = nbformat.read(work / f"{name}.ipynb", as_version=4)
     client = NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name="python3", allow_errors=False,
                             store_widget_state=True, resources={"metadata": {"path": str(work)}})
+    before = _snapshot(NOTEBOOKS)
     t0 = time.time()
     client.execute()
     run = Run(nb, time.time() - t0)
     print(f"{name}: {run.seconds:.1f} s")
     assert not run.errors
     assert run.summary is not None and run.summary["notebook"] == name, "no summary line printed"
-    assert not list(REPO.joinpath("notebooks").glob("*.html")), "a notebook wrote into the repository"
+    assert _snapshot(NOTEBOOKS) == before, "a notebook wrote into the repository's notebooks/"
     return run
+
+
+def _snapshot(folder: Path) -> dict[str, int]:
+    return {str(p.relative_to(folder)): p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
 
 
 def finite(x) -> bool:
@@ -151,6 +156,9 @@ def test_01_quickstart(tmp_path, kernel_path, monkeypatch):
     names = {m["model_name"] for m in run.descendants(explorers[0])}
     assert {"IntSliderModel", "PlayModel", "ImageModel", "HTMLModel", "DropdownModel"} <= names
     assert run.images_with_data(explorers[0]) >= 3          # map, candidates, instruction, ...
+    assert len(explorers) == 2                               # explore("st-follower", episode) too
+    headers = [m["state"]["value"] for m in run.descendants(explorers[1]) if m["model_name"] == "HTMLModel"]
+    assert any("LANA_st-follower" in h for h in headers)
     slider = next(m for m in run.descendants(explorers[0]) if m["model_name"] == "IntSliderModel")
     assert slider["state"]["max"] == s["steps"] - 1
     page = Path(s["page_3d"])
