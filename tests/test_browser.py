@@ -73,7 +73,7 @@ def lab(tmp_path):
     env = dict(os.environ, JUPYTER_PATH=str(install_kernel(tmp_path / "kernel")),
                JUPYTER_CONFIG_DIR=str(home / "config"), JUPYTER_RUNTIME_DIR=str(home / "runtime"),
                JUPYTERLAB_SETTINGS_DIR=str(home / "settings"), JUPYTERLAB_WORKSPACES_DIR=str(home / "workspaces"),
-               MPLBACKEND="module://matplotlib_inline.backend_inline")
+               MPLBACKEND="module://matplotlib_inline.backend_inline", TMPDIR=str(tmp_path))
     port = _free_port()
     log = open(tmp_path / "jupyterlab.log", "wb")
     proc = subprocess.Popen(
@@ -186,7 +186,7 @@ def test_quickstart_in_jupyterlab_and_the_3d_page(playwright_api, lab):
 
             line = summary.inner_text().strip().splitlines()[-1]
             page_3d = Path(json.loads(line)["page_3d"])
-            assert page_3d.is_file()
+            assert page_3d.is_file() and page_3d.resolve().is_relative_to(root.parent.resolve())
 
             # the standalone 3D page, opened from disk: meshcat draws into a WebGL canvas
             page3 = browser.new_page(viewport={"width": 900, "height": 700})

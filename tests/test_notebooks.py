@@ -118,6 +118,8 @@ def execute(name: str, tmp_path: Path, kernel_path: Path, monkeypatch, **env) ->
     shutil.copytree(NOTEBOOKS, work)
     monkeypatch.setenv("JUPYTER_PATH", str(kernel_path))
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))      # the notebooks' temporary files stay in tmp_path
     for k, v in env.items():
         monkeypatch.setenv(k, str(v))
     nb = nbformat.read(work / f"{name}.ipynb", as_version=4)
@@ -194,7 +196,7 @@ def test_03_failure_modes(tmp_path, kernel_path, monkeypatch):
     assert hist["success"] == round(s["success_rate"] * s["episodes"])
     assert all(0 <= v <= s["episodes"] for v in hist.values())
     assert s["filtered"] == hist[s["filter_tag"]]            # the browser's filter agrees with the histogram
-    assert not Path(s["batch_dir"]).resolve().is_relative_to(REPO)
+    assert Path(s["batch_dir"]).resolve().is_relative_to((tmp_path / "tmp").resolve())   # a temporary directory
     models = run.widget_models()
     assert any(m["model_name"] == "VBoxModel" and run.images_with_data(m) >= 2 for m in models)
     assert run.pngs()
