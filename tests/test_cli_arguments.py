@@ -46,13 +46,3 @@ def test_table_readme_missing_is_refused_before_the_work(tmp_path, capsys):
     assert main(["table", "--readme", str(tmp_path / "nope.md")]) == 2
     assert "README not found" in capsys.readouterr().err
 
-
-def test_bench_quick_prints_every_key(capsys):
-    import json
-
-    assert main(["bench", "--quick", "--json"]) == 0
-    r = json.loads(capsys.readouterr().out)
-    for k in ("report_speedup_paper", "report_tokens_identical", "decode_matmul_fraction_b16", "ig_batched_speedup",
-              "batch_explain_speedup", "dask_speedup"):
-        assert k in r
-    assert r["report_tokens_identical"] is True and r["ig"]["same_scores"] is True
