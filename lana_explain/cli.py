@@ -43,6 +43,15 @@ def _out_file(path: str) -> Path:
     return p
 
 
+def _print_record(out: dict, as_json: bool, width: int) -> None:
+    """One JSON object, or `key value` lines (floats to 4 places, None as n/a)."""
+    if as_json:
+        print(json.dumps(out))
+        return
+    for k, v in out.items():
+        print(f"  {k:{width}s} {'n/a' if v is None else (round(v, 4) if isinstance(v, float) else v)}")
+
+
 def _world_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", default="toy",
                    help="'toy' (embedded default), 'toy:SEED', 'toy2' / 'toy2:SEED' (toy houses v2), or "
@@ -223,11 +232,7 @@ def cmd_evaluate(args) -> int:
         agent = load_agent(args.agent)
         out = evaluate_agent(agent, world, args.split, task=args.task, limit=args.limit, beam_size=args.beam,
                              progress=not args.json)
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"  {k:22s} {'n/a' if v is None else (round(v, 4) if isinstance(v, float) else v)}")
+    _print_record(out, args.json, 22)
     return 0
 
 
@@ -390,11 +395,7 @@ def cmd_reports(args) -> int:
     speaker = load_agent(args.speaker) if args.speaker else None
     out = report_quality(agent, world, _episodes(world, args.split, args.limit), speaker=speaker,
                          progress=not args.json, guard=args.guard)
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"  {k:32s} {'n/a' if v is None else (round(v, 4) if isinstance(v, float) else v)}")
+    _print_record(out, args.json, 32)
     return 0
 
 

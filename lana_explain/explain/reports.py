@@ -160,12 +160,16 @@ def prefix_references(episodes: Sequence, path_index: int) -> list[str]:
     """Reference texts for the reference-path prefix ending at viewpoint `path_index` (mid-route).
 
     For each instruction of the path whose alignment has a sub-instruction ending exactly there, the
-    sub-instructions it covers, joined. Empty when no alignment has a boundary at `path_index`."""
+    sub-instructions it covers (`agent.train.prefix_reference`, what D^l is trained on). Empty when no
+    alignment has a boundary at `path_index`."""
+    from ..agent.train import prefix_reference
+
     refs = []
     for e in episodes:
-        subs = e.sub_instructions or []
-        if any(s.end == path_index for s in subs) and path_index < len(e.path) - 1:
-            refs.append(" ".join(s.text for s in subs if s.end <= path_index))
+        if any(s.end == path_index for s in e.sub_instructions or []):
+            ref = prefix_reference(e, path_index)
+            if ref:
+                refs.append(ref)
     return refs
 
 
