@@ -46,3 +46,24 @@ def test_table_readme_missing_is_refused_before_the_work(tmp_path, capsys):
     assert main(["table", "--readme", str(tmp_path / "nope.md")]) == 2
     assert "README not found" in capsys.readouterr().err
 
+
+
+def test_a_speaker_is_not_scored_on_following(capsys):
+    assert main(["evaluate", "--agent", "st-speaker", "--task", "follow", "--limit", "2"]) == 2
+    assert "trained for describe, not to follow" in capsys.readouterr().err
+    from lana_explain.agent import load_agent
+    from lana_explain.agent.evaluate import evaluate_agent
+    from lana_explain.world import load_world
+
+    out = evaluate_agent(load_agent("st-speaker"), load_world("toy"), "val_unseen", limit=2)   # task "both"
+    assert out["success_rate"] is None and out["bleu_4"] is not None
+
+
+def test_a_local_directory_named_like_a_shipped_agent_is_named_in_a_warning(tmp_path, monkeypatch):
+    from lana_explain.agent import load_agent
+
+    (tmp_path / "mt").mkdir()
+    monkeypatch.chdir(tmp_path)
+    with pytest.warns(UserWarning, match="pass ./mt to load it"):
+        agent = load_agent("mt")
+    assert agent.name == "LANA_mt"

@@ -132,6 +132,11 @@ def load_agent(name_or_path: str | os.PathLike) -> LanaAgent:
     """`"mt"`, `"st-follower"`, `"st-speaker"` (shipped toy agents) or a checkpoint directory."""
     s = str(name_or_path)
     if s in SHIPPED_AGENTS:
+        if Path(s).exists():
+            import warnings
+
+            warnings.warn(f"{s!r} names the shipped agent LANA_{s}; the local path {Path(s).resolve()} is not used "
+                          f"(pass ./{s} to load it)", stacklevel=2)
         d = shipped_agent_dir(s)
         if not d.is_dir():
             raise CheckpointError(f"{d}: shipped agent {s!r} is missing from this install "

@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Sequence
 
 from ..data.episodes import Episode
+from ..errors import ConfigError
 from ..world.world import World
 from .agent import LanaAgent
 
@@ -53,6 +54,11 @@ def evaluate_agent(agent: LanaAgent, world: World, split: str, task: str = "both
         episodes = episodes[:limit]
     r4r = split.startswith("r4r_") if r4r is None else r4r
     out: dict = {k: None for k in NAV_KEYS + LANG_KEYS}
+    if task == "both":                  # what the agent was trained for: no SR 0 for a speaker-only agent
+        task = "both" if len(agent.tasks) == 2 else agent.tasks[0]
+    elif task not in agent.tasks:
+        raise ConfigError(f"{agent.name} (recipe {agent.recipe}) was trained for {' and '.join(agent.tasks)}, "
+                          f"not to {task}; evaluate it with --task {agent.tasks[0]}")
     if task in ("follow", "both"):
         nav, _ = evaluate_follow(agent, world, episodes, r4r=r4r, progress=progress)
         out.update({k: nav[k] for k in NAV_KEYS})
