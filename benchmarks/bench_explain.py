@@ -12,7 +12,7 @@ import re
 import sys
 from pathlib import Path
 
-from lana_explain.bench import format_table, run_benchmarks
+from lana_explain.bench import bench_step_cost, format_table, run_benchmarks
 from lana_explain.files import atomic_file, atomic_write_json
 
 HERE = Path(__file__).resolve().parent
@@ -21,7 +21,12 @@ HERE = Path(__file__).resolve().parent
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="a smoke run (small sizes), not for the table")
+    ap.add_argument("--step-cost", action="store_true", help="only the per-step cost vs t and instruction length "
+                                                              "(results/step_cost.json and step_cost.png)")
     args = ap.parse_args()
+    if args.step_cost:
+        step_cost()
+        return
     r = run_benchmarks(quick=args.quick, progress=lambda m: print(m, file=sys.stderr))
     print(json.dumps(r, indent=1))
     if args.quick:
@@ -32,6 +37,36 @@ def main() -> None:
     block = re.compile(r"(<!-- explain-bench:begin -->\n).*?(<!-- explain-bench:end -->)", re.S)
     with atomic_file(readme) as tmp:
         tmp.write_text(block.sub(lambda m: m.group(1) + format_table(r) + m.group(2), text))
+
+
+def step_cost() -> None:
+    """Per-step cost against t (1..15) and instruction length (20..200 words): JSON and a plot."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from lana_explain.agent import load_agent
+    from lana_explain.viz.style import save_figure
+    from lana_explain.world import load_world
+
+    r = bench_step_cost(load_world("toy"), load_agent("mt").vocab)
+    atomic_write_json(HERE / "results" / "step_cost.json", r, indent=1)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(6.9, 2.4))
+    a.plot(range(1, len(r["per_step_s"]) + 1), r["per_step_s"], marker="o")
+    a.set_xlabel("step t")
+    a.set_ylabel("seconds (action + report)")
+    a.set_title("explained step vs t (tiny)")
+    n = sorted(int(k) for k in r["episode_s_by_words"])
+    b.plot(n, [r["episode_s_by_words"][k] for k in n], marker="o")
+    b.set_xlabel("instruction words")
+    b.set_ylabel("seconds (6-step episode)")
+    b.set_title("episode vs instruction length")
+    a.set_ylim(bottom=0)
+    b.set_ylim(bottom=0)
+    fig.tight_layout()
+    save_figure(fig, HERE / "results" / "step_cost.png")
+    print(json.dumps(r))
 
 
 if __name__ == "__main__":

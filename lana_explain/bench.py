@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-__all__ = ["run_benchmarks", "decode_flops_per_token", "format_table"]
+__all__ = ["run_benchmarks", "decode_flops_per_token", "format_table", "bench_step_cost"]
 
 
 def _best(fn: Callable[[], object], repeats: int) -> float:
@@ -243,3 +243,39 @@ def format_table(r: dict) -> str:
     rows.append("")
     rows.append(f"torch threads {r['torch_threads']}; peak RSS {r['peak_rss_mb']} MB.")
     return "\n".join(rows) + "\n"
+
+
+def bench_step_cost(world, vocab, preset: str = "tiny", steps: int = 15,
+                    lengths=(20, 50, 100, 150, 200), words: int = 30) -> dict:
+    """Seconds of each explained step (action + report) against t, and of a whole 6-step episode against
+    the instruction's length (random weights, max_words 256 so that 200 words fit)."""
+    from .data.episodes import Episode
+    from .explain import Explainer
+
+    agent = _random_agent(preset, vocab) if preset != "tiny" else None
+    if agent is None:
+        from .agent import LanaAgent
+        from .model import LanaConfig, LanaModel
+
+        torch.manual_seed(0)
+        agent = LanaAgent(LanaModel(LanaConfig.tiny(len(vocab), 512, dropout=0.0, max_words=256)).eval(), vocab,
+                          name="random-tiny", recipe="mt")
+    base = max(world.episodes("val_unseen")[:50], key=lambda e: len(e.path))
+    ex = Explainer(agent, world, attention=False, max_actions=steps, max_report_words=words)
+    ex.settings.policy = _never_stop
+    run = ex.start(base)
+    per_step = []
+    while not run.finished:
+        t0 = time.perf_counter()
+        run.step()
+        per_step.append(round(time.perf_counter() - t0, 4))
+    filler = base.instruction.split()
+    by_length = {}
+    for n in lengths:
+        text = " ".join((filler * (n // max(len(filler), 1) + 1))[:n])
+        ep = Episode(instr_id=f"len{n}_0", path_id=f"len{n}", scan=base.scan, path=base.path, heading=base.heading,
+                     instruction=text)
+        ex6 = Explainer(agent, world, attention=False, max_actions=6, max_report_words=words)
+        ex6.settings.policy = _never_stop
+        by_length[n] = round(_best(lambda: ex6.run(ep), 1), 4)
+    return {"preset": preset, "per_step_s": per_step, "episode_s_by_words": by_length, "words_per_report": words}
