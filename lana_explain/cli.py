@@ -54,7 +54,7 @@ def _print_record(out: dict, as_json: bool, width: int) -> None:
 
 def _world_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", default="toy",
-                   help="'toy' (embedded default), 'toy:SEED', 'toy2' / 'toy2:SEED' (toy houses v2), or "
+                   help="'toy' (embedded default: toy houses v2), 'toy:SEED', or "
                         "'r2r:DIR' (a directory laid out like ../shared/data/r2r)")
     p.add_argument("--features", default=None, help="HDF5 view-feature file for an r2r world")
 

@@ -341,3 +341,19 @@ def test_navigable_embedding_marks_candidate_tokens(model):
     diff = marked - default
     torch.testing.assert_close(diff[cand], (rows[1] - rows[0]).expand(int(cand.sum()), -1))
     assert torch.count_nonzero(diff[~cand]) == 0
+
+
+def test_embeddings_start_on_the_scale_of_the_projections():
+    """τ^t, τ^{O,A}, τ^N and STOP start at unit scale beside the LayerNorm'd F^v, F^θ; words are
+    LayerNorm'd, so E^l's word states start distinct (at std 0.02 they collapsed to one vector)."""
+    torch.manual_seed(0)
+    m = LanaModel(LanaConfig.tiny(400, dropout=0.0)).eval()
+    for emb in (m.step_embedding, m.type_embedding, m.navigable_embedding):
+        assert 0.9 < float(emb.weight.std()) < 1.1
+    assert 0.8 < float(m.stop_token.std()) < 1.2
+    tokens = torch.randint(5, 400, (1, 40))
+    with torch.no_grad():
+        x = m.embed_words(tokens)[0]
+        h = torch.nn.functional.normalize(m.encode_instruction(tokens).hidden[0], dim=-1)
+    assert torch.allclose(x.norm(dim=-1), torch.full((40,), 128 ** 0.5), rtol=0.01)
+    assert float(((h @ h.T).sum() - 40) / (40 * 39)) < 0.2

@@ -8,7 +8,8 @@ from ..errors import ConfigError
 from ..world.world import World
 from .agent import LanaAgent
 
-__all__ = ["evaluate_follow", "evaluate_describe", "evaluate_agent", "NAV_KEYS", "LANG_KEYS"]
+__all__ = ["evaluate_follow", "evaluate_describe", "evaluate_agent", "instruction_use", "INSTRUCTION_VARIANTS",
+           "NAV_KEYS", "LANG_KEYS"]
 
 NAV_KEYS = ("nav_error", "oracle_error", "success_rate", "oracle_success_rate", "spl", "trajectory_length",
             "ndtw", "sdtw", "cls")
@@ -66,4 +67,72 @@ def evaluate_agent(agent: LanaAgent, world: World, split: str, task: str = "both
         lang, _ = evaluate_describe(agent, world, episodes, beam_size=beam_size, progress=progress)
         out.update({k: lang.get(k) for k in LANG_KEYS})
     out["episodes"] = len(episodes)
+    return out
+
+
+#: what `instruction_use` replaces the instructions with
+INSTRUCTION_VARIANTS = ("real", "blind", "shuffled")
+
+
+def instruction_use(agent: LanaAgent, world: World, episodes: Sequence[Episode], seed: int = 0,
+                    batch_size: int = 64) -> dict:
+    """Does the follower read the instruction? Teacher-forced next-action accuracy along the reference
+    paths with the real instructions, with none ("blind": one word, "walk"), and with another episode's
+    ("shuffled", a seeded permutation); plus E^l's collapse: the mean pairwise cosine of x̄'s word
+    states (1.0 = every word encoded as the same vector).
+
+    An agent that ignores language scores the same on all three; `uses_instruction` = real - blind.
+    """
+    import dataclasses
+
+    import numpy as np
+    import torch
+
+    from .follow import FollowRollout, action_targets, teacher_actions
+
+    if "follow" not in agent.tasks:
+        raise ConfigError(f"{agent.name} (recipe {agent.recipe}) was trained for {' and '.join(agent.tasks)}, "
+                          "not to follow: instruction_use needs a follower")
+    agent._check_features(world)
+    episodes = list(episodes)
+    if len(episodes) < 2:
+        raise ConfigError("instruction_use needs at least 2 episodes (one to shuffle with)")
+    model, vocab = agent.model, agent.vocab
+    perm = np.random.default_rng(seed).permutation(len(episodes))
+    perm = np.where(perm == np.arange(len(episodes)), np.roll(perm, 1), perm)   # no episode keeps its own
+    variants = {"real": episodes,
+                "blind": [dataclasses.replace(e, instruction="walk") for e in episodes],
+                "shuffled": [dataclasses.replace(e, instruction=episodes[int(j)].instruction)
+                             for e, j in zip(episodes, perm)]}
+    out: dict = {"episodes": len(episodes)}
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            for name, eps in variants.items():
+                right, total = 0, 0
+                for i in range(0, len(eps), batch_size):
+                    def policy(logits, rollout):
+                        nonlocal right, total
+                        tgt = action_targets(rollout.current_observations, teacher_actions(world, rollout),
+                                             logits.shape[-1] - 1).to(logits.device)
+                        free = ~rollout.forced
+                        right += int((logits.argmax(-1) == tgt)[free].sum())
+                        total += int(free.sum())
+                        return tgt
+                    FollowRollout(model, vocab, world, eps[i:i + batch_size], policy=policy, keep_steps=False).run()
+                out[f"{name}_accuracy"] = right / max(total, 1)
+            cos = []
+            for i in range(0, len(episodes), batch_size):
+                r = FollowRollout(model, vocab, world, episodes[i:i + batch_size], keep_steps=False)
+                h = torch.nn.functional.normalize(r.instruction, dim=-1)
+                for row, m in zip(h, r.instruction_mask):
+                    x = row[m]
+                    n = len(x)
+                    if n > 1:
+                        cos.append(float(((x @ x.T).sum() - n) / (n * (n - 1))))
+            out["word_state_cosine"] = float(np.mean(cos)) if cos else float("nan")
+    finally:
+        model.train(was_training)
+    out["uses_instruction"] = out["real_accuracy"] - out["blind_accuracy"]
     return out

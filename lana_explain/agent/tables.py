@@ -74,6 +74,20 @@ def _m(x) -> str:
     return "n/a" if x is None else f"{x:.2f}"
 
 
+def mt_vs_st_sentence(t: dict) -> str:
+    """Which way LANA_mt vs LANA_st falls on val_unseen, in words, from the numbers themselves."""
+    r = t["rows"]
+
+    def side(metric_of, label, unit=" points"):
+        d = 100 * (metric_of(r["LANA_mt"]) - metric_of(r["LANA_st"]))
+        word = "higher" if d > 0 else "lower" if d < 0 else "equal"
+        return f"{label} {abs(d):.1f}{unit} {word}" if word != "equal" else f"{label} equal"
+    nav = side(lambda x: x["val_unseen"]["success_rate"], "SR")
+    gen = side(lambda x: x["generation"]["val_unseen"]["bleu_4"], "BLEU-4")
+    cid = side(lambda x: x["generation"]["val_unseen"]["cider"], "CIDEr")
+    return f"On val_unseen LANA_mt vs LANA_st: {nav}, {gen}, {cid} (LANA_mt minus LANA_st)."
+
+
 def format_tables(t: dict) -> str:
     """Markdown tables of `results_tables` output."""
     r, eps = t["rows"], t["episodes"]
@@ -103,6 +117,7 @@ def format_tables(t: dict) -> str:
             x = r[name]["generation"][s]
             lines.append(f"| {name} | {s} | {_pct(x['bleu_1'])} | {_pct(x['bleu_4'])} | {_pct(x['cider'])} | "
                          f"{_pct(x['meteor'])} | {_pct(x['rouge_l'])} | {_pct(x['spice'])} |")
+    lines += ["", mt_vs_st_sentence(t)]
     p, q = t["parameters"], t["paper_parameters"]
     lines += ["", f"Parameters: LANA_mt {p['LANA_mt']:,} (one model, both tasks) vs LANA_st {p['LANA_st']:,} "
               f"(st-follower {p['st-follower']:,} + st-speaker {p['st-speaker']:,}), counting what each uses.",

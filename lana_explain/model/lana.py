@@ -304,6 +304,7 @@ class LanaModel(nn.Module):
         d = cfg.d_model
         self.word_embedding = WordEmbedding(cfg.vocab_size, d, cfg.pad_id)
         self.position_embedding = nn.Embedding(cfg.max_words, d)
+        self.word_norm = nn.LayerNorm(d)
         self.view_projection = FeatureProjection(cfg.view_dim, d)
         self.angle_projection = FeatureProjection(cfg.angle_dim, d)
         self.step_embedding = nn.Embedding(cfg.max_steps, d)
@@ -318,7 +319,12 @@ class LanaModel(nn.Module):
         self.action_head = TwoLayerHead(d, 1)
         self.word_head = TwoLayerHead(d, cfg.vocab_size)
         self.apply(self._init_weights)
-        nn.init.normal_(self.stop_token, std=0.02)
+        # τ^t, τ^{O,A}, τ^N and STOP sit beside the LayerNorm'd F^v(v), F^θ(θ) (unit scale per feature):
+        # at std 0.02 they are invisible until Adam has grown them (~1/lr steps), and words at 0.02 beside
+        # the layers' biases collapse E^l's output to one vector (measured on toy2: notes/agents_v2.md)
+        for emb in (self.step_embedding, self.type_embedding, self.navigable_embedding):
+            nn.init.normal_(emb.weight, std=1.0)
+        nn.init.normal_(self.stop_token, std=1.0)
 
     @staticmethod
     def _init_weights(module: nn.Module) -> None:
@@ -336,7 +342,8 @@ class LanaModel(nn.Module):
 
     def embed_words(self, tokens: Optional[Tensor] = None, word_embeds: Optional[Tensor] = None,
                     offset: int = 0) -> Tensor:
-        """word embedding (or given ``word_embeds`` (B, L, d)) + position embedding of offset..offset+L-1."""
+        """LayerNorm(word embedding (or given ``word_embeds`` (B, L, d)) + position embedding of
+        offset..offset+L-1), as BERT's embedding layer."""
         if (tokens is None) == (word_embeds is None):
             raise ValueError("pass exactly one of tokens or word_embeds")
         x = self.word_embedding(tokens) if word_embeds is None else word_embeds
@@ -345,7 +352,7 @@ class LanaModel(nn.Module):
             raise ConfigError(f"word position {offset + n - 1} is beyond LanaConfig field 'max_words' "
                               f"({self.config.max_words})")
         x = x + self.position_embedding(torch.arange(offset, offset + n, device=x.device))
-        return self.embedding_dropout(x)
+        return self.embedding_dropout(self.word_norm(x))
 
     def _step(self, step: Tensor) -> Tensor:
         """τ^t; steps at or beyond max_steps share the last embedding (saturating elapsed-step count)."""

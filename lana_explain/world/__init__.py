@@ -1,8 +1,8 @@
 """Where the agent walks: navigation graphs, the 36-view panorama, view features, regions and geometry.
 
-Two sources behind one API: procedural toy houses (`toy_world`, the embedded default; `toy2_world`,
-toy houses v2, world/toy2/) and real R2R / Matterport3D files (`r2r_world`).
-`load_world("toy" | "toy:SEED" | "toy2" | "toy2:SEED" | "r2r:DIR")` picks one.
+Two sources behind one API: procedural toy houses (`toy_world`, the embedded default: toy houses v2,
+world/toy2/) and real R2R / Matterport3D files (`r2r_world`).
+`load_world("toy" | "toy:SEED" | "r2r:DIR")` picks one ("toy2" is an alias of "toy").
 """
 from __future__ import annotations
 
@@ -24,22 +24,20 @@ __all__ = ["load_world", "World", "WorldStats", "world_stats", "NavGraph", "Pano
 _TOY_CACHE: dict[tuple[str, int], World] = {}
 
 
-def toy_world(seed: int = 0, **kwargs) -> World:
-    """The procedural toy-house world (see `world/toy.py`)."""
-    from .toy import toy_world as _toy_world
-
-    return _toy_world(seed, **kwargs)
-
-
 def toy2_world(seed: int = 0, **kwargs) -> World:
-    """Toy houses v2 (see `world/toy2/`)."""
+    """Toy houses v2 (see `world/toy2/`) under the world name `kind` (default "toy2")."""
     from .toy2.world import toy2_world as _toy2_world
 
     return _toy2_world(seed, **kwargs)
 
 
-# world kind -> builder of its seeded World; re-ship on v2: "toy": lambda s: toy2_world(s, kind="toy")
-TOY_KINDS = {"toy": toy_world, "toy2": toy2_world}
+def toy_world(seed: int = 0, **kwargs) -> World:
+    """The embedded default world: toy houses v2 named "toy" (seed 0) or "toy:SEED"."""
+    return toy2_world(seed, **{"kind": "toy", **kwargs})
+
+
+# world kind -> builder of its seeded World ("toy2" names the same houses as "toy")
+TOY_KINDS = {"toy": toy_world, "toy2": toy_world}
 
 
 def load_world(spec: str = "toy", features: str | None = None) -> World:

@@ -1,4 +1,5 @@
-"""Toy houses v2 (`load_world("toy2")`): houses whose language and views need real skill.
+"""Toy houses v2, the embedded default world (`load_world("toy")`): houses whose language and views need
+real skill.
 
 One generation package holds everything a toy world v2 is made of, in import order:
 
@@ -12,10 +13,7 @@ One generation package holds everything a toy world v2 is made of, in import ord
 
 Layering: house generation and instruction generation sit together here, inside `world/`, and depend
 only downwards (world.graph / scene / panorama / features / world, data.episodes / r4r, errors).
-Nothing in `data/` imports this package, so the v1 cycle (world/toy.py -> data/toy_instructions.py ->
-world/toyhouse.py) has no counterpart in v2. To make v2 the default, point the "toy" entry of
-`world.TOY_KINDS` at `lambda seed: toy2_world(seed, kind="toy")`; world/toy.py, world/toyhouse.py and
-data/toy_instructions.py can then be deleted.
+Nothing in `data/` imports this package (the v1 generator's world -> data -> world cycle is gone with it).
 """
 from __future__ import annotations
 
