@@ -43,3 +43,7 @@ class ConfigError(LanaExplainError):
 class RolloutError(LanaExplainError):
     """A rollout step that cannot be taken: a policy's action that is neither a candidate nor STOP,
     or action logits that are NaN / +inf."""
+
+
+class ArgumentError(LanaExplainError, TypeError):
+    """A public function given an argument of the wrong type (names the function and the argument)."""

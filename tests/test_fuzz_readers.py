@@ -393,6 +393,65 @@ def test_public_readers_given_wrong_types(tally, work, name, value):
     tally.run("wrong_types", name, lambda: _api()[name](value))
 
 
+@pytest.fixture(scope="module")
+def engine():
+    """A world, an untrained agent (the types matter here, not the weights) and an Explainer."""
+    from lana_explain.agent.agent import LanaAgent
+    from lana_explain.explain import Explainer
+    from lana_explain.world import load_world
+
+    world = load_world("toy")
+    vocab = Vocabulary.build(e.instruction for e in world.episodes("train")[:300])
+    torch.manual_seed(0)
+    agent = LanaAgent(LanaModel(LanaConfig.tiny(len(vocab), dropout=0.0)), vocab, name="LANA_mt", recipe="mt")
+    return world, agent, Explainer(agent, world, report_mode="cumulative")
+
+
+def _engine_api(world, agent, explainer) -> dict:
+    from lana_explain.agent import load_agent
+    from lana_explain.agent.evaluate import evaluate_agent, instruction_use
+    from lana_explain.explain import ExplainedEpisode, Explainer
+    from lana_explain.explain.failures import tag_results
+    from lana_explain.world import load_world
+
+    ep = world.episodes("val_unseen")[0]
+    return {
+        "load_world": load_world, "load_agent": load_agent,
+        "Explainer(agent)": lambda v: Explainer(v, world), "Explainer(world)": lambda v: Explainer(agent, v),
+        **{f"Explainer({k})": (lambda k: lambda v: Explainer(agent, world, **{k: v}))(k)
+           for k in ("report_mode", "segment_every", "attributions", "subjects", "n_steps", "max_actions",
+                     "decode", "policy", "beam_size")},
+        "Explainer.run": explainer.run, "Explainer.start": explainer.start,
+        "ExplainedEpisode.from_dict": ExplainedEpisode.from_dict, "ExplainedEpisode.load": ExplainedEpisode.load,
+        "tag_results": lambda v: tag_results(v, world.episodes("val_unseen"), world.graph),
+        "evaluate_agent(split)": lambda v: evaluate_agent(agent, world, v, limit=2),
+        "instruction_use(episodes)": lambda v: instruction_use(agent, world, v),
+        "World.episodes": world.episodes, "World.graph": world.graph,
+        "LanaAgent.follow(world)": lambda v: agent.follow(v, [ep]),
+        "LanaAgent.follow(episodes)": lambda v: agent.follow(world, v),
+        "LanaAgent.start(episodes)": lambda v: agent.start(world, v),
+        "LanaAgent.describe(routes)": lambda v: agent.describe(world, v),
+        "LanaAgent.describe(route)": lambda v: agent.describe(world, [v]),
+    }
+
+
+@pytest.mark.parametrize("name", ["load_world", "load_agent", "Explainer(agent)", "Explainer(world)",
+                                  "Explainer(report_mode)", "Explainer(segment_every)", "Explainer(attributions)",
+                                  "Explainer(subjects)", "Explainer(n_steps)", "Explainer(max_actions)",
+                                  "Explainer(decode)", "Explainer(policy)", "Explainer(beam_size)",
+                                  "Explainer.run", "Explainer.start", "ExplainedEpisode.from_dict",
+                                  "ExplainedEpisode.load", "tag_results", "evaluate_agent(split)",
+                                  "instruction_use(episodes)", "World.episodes", "World.graph",
+                                  "LanaAgent.follow(world)", "LanaAgent.follow(episodes)",
+                                  "LanaAgent.start(episodes)", "LanaAgent.describe(routes)",
+                                  "LanaAgent.describe(route)"])
+@settings(FAST, max_examples=20)
+@given(value=WRONG)
+def test_engine_api_given_wrong_types(tally, engine, name, value):
+    """World, agent and explainer entry points: a wrong type is the package's error, never a TypeError."""
+    tally.run("wrong_types", name, lambda: _engine_api(*engine)[name](value))
+
+
 # ------------------------------------------------------------------------------------ tokenizer
 VOCAB = Vocabulary(["walk", "left", "right", "stop", "café"])
 
@@ -430,3 +489,8 @@ def test_tokenizer_unchanged_on_ascii(tally, text):
         assert tokenize(text) == _ASCII_TOKENS.findall(text.lower())
 
     tally.run("tokenizer", "ascii-equivalence", same)
+
+
+def test_engine_api_list_is_complete(engine):
+    marks = [m for m in test_engine_api_given_wrong_types.pytestmark if m.name == "parametrize"]
+    assert set(marks[0].args[1]) == set(_engine_api(*engine))

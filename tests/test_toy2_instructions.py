@@ -129,12 +129,13 @@ TARGETS = {"share_ordinal": 0.059 / 2, "share_first_last": 0.105 / 2, "share_cou
            "share_until": 0.071 / 2, "share_attribute_landmark": 0.25 / 2, "share_relative_side": 0.38 / 2}
 
 
-def test_statistics_meet_targets(capsys):
-    assert main(["world", "--world", "toy2", "--split", "train", "--json"]) == 0
+@pytest.mark.parametrize("name", ["toy", "toy2"])      # toy: the default world (v2 houses, its own seed space)
+def test_statistics_meet_targets(capsys, name):
+    assert main(["world", "--world", name, "--split", "train", "--json"]) == 0
     train = json.loads(capsys.readouterr().out)
-    assert main(["world", "--world", "toy2", "--split", "val_unseen", "--json"]) == 0
+    assert main(["world", "--world", name, "--split", "val_unseen", "--json"]) == 0
     unseen = json.loads(capsys.readouterr().out)
-    print("toy2 train", train, "\ntoy2 val_unseen", unseen)
+    print(name, "train", train, f"\n{name} val_unseen", unseen)
     assert train["vocabulary"] >= 600
     assert train["top30_trigram_share"] <= 0.15
     assert unseen["sentences_seen_in_train"] <= 0.30

@@ -55,15 +55,21 @@ class LanaAgent:
 
     def _check_features(self, world: World) -> None:
         """A world's view features must have the model's view_dim: a named FeatureError, not a matmul error."""
+        from ..errors import ArgumentError
         from ..world.features import check_feature_dim
 
+        if not isinstance(world, World):
+            raise ArgumentError(f"agent {self.name}: argument 'world' must be a World, got {type(world).__name__}")
         check_feature_dim(world.features, self.model.config.view_dim, f"agent {self.name}")
 
     # ------------------------------------------------------------------ follow
     def start(self, world: World, episodes: Sequence[Episode], policy="greedy", seed: int | None = None,
               max_actions: int = 15, return_attention: bool = False) -> FollowRollout:
         """A steppable rollout of `episodes`; call `.step()` until `.finished`."""
+        from ..arguments import require_episodes
+
         self._check_features(world)
+        episodes = require_episodes(episodes, "episodes", f"agent {self.name}.start")
         gen = torch.Generator().manual_seed(seed) if seed is not None else None
         self.model.eval()
         return FollowRollout(self.model, self.vocab, world, episodes, max_actions=max_actions, policy=policy,
@@ -74,7 +80,10 @@ class LanaAgent:
                seed: int | None = None, max_actions: int = 15, progress: bool = False,
                keep_steps: bool = True) -> list[FollowResult]:
         """Batched rollouts; trajectories in the R2R submission format (`FollowResult.to_submission`)."""
+        from ..arguments import require_episodes
+
         self._check_features(world)
+        episodes = require_episodes(episodes, "episodes", f"agent {self.name}.follow")
         out: list[FollowResult] = []
         gen = torch.Generator().manual_seed(seed) if seed is not None else None
         self.model.eval()
@@ -94,9 +103,14 @@ class LanaAgent:
                  beam_size: int = 1, batch_size: int = 64, max_len: int | None = None,
                  progress: bool = False) -> list[Description]:
         """Describe routes given as episodes or (scan, path, heading) triples."""
+        from ..arguments import require_sequence
+
         self._check_features(world)
         self.model.eval()
-        triples = [(r.scan, r.path, r.heading) if isinstance(r, Episode) else tuple(r) for r in routes]
+        where = f"agent {self.name}.describe"
+        routes = require_sequence(routes, "routes", where, (Episode, tuple, list), "an Episode or (scan, path, heading)")
+        triples = [(r.scan, r.path, r.heading) if isinstance(r, Episode) else _route_triple(r, i, where)
+                   for i, r in enumerate(routes)]
         out: list[Description] = []
         bar = tqdm(total=len(triples), desc=f"{self.name} describe", disable=not progress, leave=False)
         for i in range(0, len(triples), batch_size):
@@ -146,3 +160,19 @@ def load_agent(name_or_path: str | os.PathLike) -> LanaAgent:
     if not p.exists():
         raise CheckpointError(f"{p}: no such checkpoint (and not a shipped agent: {', '.join(SHIPPED_AGENTS)})")
     return LanaAgent.load(p)
+
+
+def _route_triple(r, i: int, where: str) -> tuple[str, list[str], float]:
+    """routes[i] given as (scan, path, heading): checked, or an ArgumentError naming it."""
+    import math
+
+    from ..errors import ArgumentError
+
+    ok = (len(r) == 3 and isinstance(r[0], str) and isinstance(r[1], (list, tuple)) and r[1]
+          and all(isinstance(v, str) for v in r[1]) and isinstance(r[2], (int, float)) and not isinstance(r[2], bool)
+          and math.isfinite(r[2]))
+    if not ok:
+        raise ArgumentError(f"{where}: routes[{i}] must be an Episode or (scan: str, path: non-empty list of "
+                            f"viewpoint ids, heading: finite number), got {r!r:.80}")
+    return r[0], list(r[1]), float(r[2])
+

@@ -50,7 +50,9 @@ def evaluate_describe(agent: LanaAgent, world: World, episodes: Sequence[Episode
 def evaluate_agent(agent: LanaAgent, world: World, split: str, task: str = "both", r4r: bool | None = None,
                    limit: int | None = None, beam_size: int = 1, progress: bool = False) -> dict:
     """One JSON-ready dict: navigation keys, language keys (None where not computed), `episodes`."""
-    episodes = world.episodes(split)
+    from ..arguments import require_str
+
+    episodes = world.episodes(require_str(split, "split", "evaluate_agent"))
     if limit is not None:
         episodes = episodes[:limit]
     r4r = split.startswith("r4r_") if r4r is None else r4r
@@ -93,8 +95,10 @@ def instruction_use(agent: LanaAgent, world: World, episodes: Sequence[Episode],
     if "follow" not in agent.tasks:
         raise ConfigError(f"{agent.name} (recipe {agent.recipe}) was trained for {' and '.join(agent.tasks)}, "
                           "not to follow: instruction_use needs a follower")
+    from ..arguments import require_episodes
+
     agent._check_features(world)
-    episodes = list(episodes)
+    episodes = require_episodes(episodes, "episodes", "instruction_use")
     if len(episodes) < 2:
         raise ConfigError("instruction_use needs at least 2 episodes (one to shuffle with)")
     model, vocab = agent.model, agent.vocab

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from ..data.episodes import Episode
-from ..errors import RolloutError
+from ..errors import DataError, RolloutError
 from ..world.world import World
 from .observation import N_VIEWS, Observation, action_features, collate, observe
 
@@ -80,6 +80,8 @@ class FollowRollout:
                  return_attention: bool = False, keep_steps: bool = True) -> None:
         self.model, self.vocab, self.world = model, vocab, world
         self.episodes = list(episodes)
+        if not self.episodes:
+            raise DataError("a rollout needs at least one episode (got none)")
         self.max_actions = max_actions
         # per-agent action budget: after it only STOP remains
         self.budgets = [int(max_actions)] * len(self.episodes) if isinstance(max_actions, int) else \

@@ -335,9 +335,10 @@ class ExplainedEpisode:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "ExplainedEpisode":
+        from ..arguments import require_path
         from ..files import read_json
 
-        path = Path(path)
+        path = require_path(path, "path", "ExplainedEpisode.load")
         d = read_json(path, "explained episode", DataError)
         arrays = None
         npz = path.with_suffix(".npz")

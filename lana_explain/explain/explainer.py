@@ -57,6 +57,13 @@ class ExplainSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        from ..arguments import require_names
+
+        self.attributions = require_names(self.attributions, "attributions", "ExplainSettings")
+        self.subjects = require_names(self.subjects, "subjects", "ExplainSettings")
+        for name in ("decode", "report_mode", "policy"):
+            if not isinstance(getattr(self, name), str):
+                raise ConfigError(f"ExplainSettings field {name!r} must be a str, not {getattr(self, name)!r}")
         if self.decode not in ("cached", "full"):
             raise ConfigError(f"decode must be 'cached' or 'full', not {self.decode!r}")
         if self.report_mode not in REPORT_MODES:
@@ -137,13 +144,12 @@ class Explainer:
     # ------------------------------------------------------------------ runs
     def start(self, episodes: Episode | Sequence[Episode]) -> "ExplanationRun":
         """A run advanced by `.step()`; one episode or several (batched)."""
+        from ..arguments import require_episodes
+
         single = isinstance(episodes, Episode)
-        eps = [episodes] if single else list(episodes)
+        eps = [episodes] if single else require_episodes(episodes, "episodes", "Explainer.start")
         if not eps:
             raise DataError("no episodes to explain")
-        for e in eps:
-            if not isinstance(e, Episode):
-                raise ConfigError(f"expected Episode objects, got {type(e).__name__}")
         return ExplanationRun(self, eps, single)
 
     def run(self, episode: Episode) -> ExplainedEpisode:

@@ -58,11 +58,13 @@ class World:
         return list(self._scans)
 
     def _check_scan(self, scan: str) -> None:
-        if scan not in self._scan_set:
+        if not isinstance(scan, str) or scan not in self._scan_set:
             raise UnknownScanError(f"world {self.name}: unknown scan {scan!r}")
 
     def graph(self, scan: str) -> NavGraph:
-        self._check_scan(scan)
+        from ..arguments import require_str
+
+        self._check_scan(require_str(scan, "scan", f"world {self.name}.graph"))
         g = self._graphs.get(scan)
         if g is None:
             g = self._graphs[scan] = self._graph_loader(scan)
@@ -108,7 +110,9 @@ class World:
         return list(self._split_loaders)
 
     def episodes(self, split: str) -> list[Episode]:
-        if split not in self._split_loaders:
+        from ..arguments import require_str
+
+        if require_str(split, "split", f"world {self.name}.episodes") not in self._split_loaders:
             raise DataError(f"world {self.name}: unknown split {split!r} (has {', '.join(self.splits) or 'none'})")
         if split not in self._episodes:
             eps = self._split_loaders[split]()
