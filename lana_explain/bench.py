@@ -16,7 +16,9 @@ here); the work is the Explainer's own.
 from __future__ import annotations
 
 import gc
+import os
 import resource
+import threading
 import time
 from typing import Callable
 
@@ -26,13 +28,56 @@ import torch
 __all__ = ["run_benchmarks", "decode_flops_per_token", "format_table", "bench_step_cost"]
 
 
-def _best(fn: Callable[[], object], repeats: int) -> float:
-    times = []
+class PeakRSS:
+    """Peak resident memory while a block runs, above the RSS at its start (MB), sampled every 2 ms
+    from /proc/self/statm by a thread (ru_maxrss is the process's lifetime peak: not per case)."""
+
+    def __init__(self, interval: float = 0.002) -> None:
+        self.interval, self.start_mb, self.peak_mb = interval, 0.0, 0.0
+        self._stop = threading.Event()
+
+    @staticmethod
+    def rss_mb() -> float:
+        try:
+            with open("/proc/self/statm") as f:
+                return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+        except (OSError, ValueError, IndexError):
+            return _peak_mb()
+
+    def _poll(self) -> None:
+        while not self._stop.is_set():
+            self.peak_mb = max(self.peak_mb, self.rss_mb())
+            self._stop.wait(self.interval)
+
+    def __enter__(self) -> "PeakRSS":
+        gc.collect()
+        self.start_mb = self.peak_mb = self.rss_mb()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak_mb = max(self.peak_mb, self.rss_mb())
+
+    @property
+    def above_start_mb(self) -> float:
+        return round(self.peak_mb - self.start_mb, 1)
+
+
+def _best(fn: Callable[[], object], repeats: int, memory: dict | None = None, key: str = "") -> float:
+    """Fastest of `repeats` runs; with `memory`, memory[key] = the largest peak RSS above start (MB)."""
+    times, peaks = [], []
     for _ in range(repeats):
         gc.collect()
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
+        with PeakRSS() as m:
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        peaks.append(m.above_start_mb)
+    if memory is not None:
+        memory[key] = max(peaks)
     return min(times)
 
 
@@ -61,14 +106,16 @@ def bench_report(world, vocab, preset: str, steps: int = 15, words: int = 30, re
     agent = _random_agent(preset, vocab)
     ep = max(world.episodes("val_unseen")[:50], key=lambda e: len(e.path))
     out = {}
-    reports = {}
+    reports: dict = {}
+    mem: dict = {}
     for decode in ("cached", "full"):
         ex = Explainer(agent, world, attention=False, max_actions=steps, max_report_words=words, decode=decode)
         ex.settings.policy = _never_stop        # a callable policy: the rollout accepts one
 
         def run():
             reports[decode] = ex.run(ep)
-        out[f"{decode}_s"] = round(_best(run, repeats), 4)
+        out[f"{decode}_s"] = round(_best(run, repeats, mem, decode), 4)
+    out["peak_mb_above_start"] = mem
     a, b = reports["cached"], reports["full"]
     out["steps"] = len(a.steps)
     out["words"] = int(sum(len(s.report.words) for s in a.steps))
@@ -100,11 +147,12 @@ def bench_decode(vocab, batch_sizes=(1, 16), words: int = 30, route_steps: int =
         def run():
             ds = describe_states(agent.model, agent.vocab, states, max_len=words)
             n_tokens["steps"] = max(len(d.words) + (d.eos_log_prob is not None) for d in ds)   # the longest row
-        t = _best(run, repeats)
+        mem: dict = {}
+        t = _best(run, repeats, mem, "run")
         steps = n_tokens["steps"]
         flops = sum(decode_flops_per_token(cfg, i + 1, route_steps) for i in range(steps)) * b
         out[f"b{b}"] = {"seconds": round(t, 4), "tokens_per_s": round(b * steps / t, 1),
-                        "gflops": round(flops / t / 1e9, 2)}
+                        "gflops": round(flops / t / 1e9, 2), "peak_mb_above_start": mem["run"]}
     x = torch.randn(16, cfg.d_model)
     w = torch.randn(cfg.d_model, cfg.d_ff)
 
@@ -137,8 +185,10 @@ def bench_ig(world, agent, n_steps: int = 50, repeats: int = 2) -> dict:
 
     def one():
         res["o"] = attribute(problem, target, "integrated_gradients", n_steps=n_steps, internal_batch_size=1)
-    tb, to = _best(batched, repeats), _best(one, repeats)
+    mem: dict = {}
+    tb, to = _best(batched, repeats, mem, "batched"), _best(one, repeats, mem, "one_point")
     return {"batched_s": round(tb, 4), "one_point_s": round(to, 4), "speedup": round(to / tb, 2),
+            "peak_mb_above_start": mem,
             "same_scores": bool(np.allclose(res["b"].scores, res["o"].scores, atol=1e-4))}
 
 
@@ -148,14 +198,11 @@ def bench_batch(world, agent, n: int = 100, dask_workers: int = 2) -> dict:
 
     eps = world.episodes("val_unseen")[:n]
     ex = Explainer(agent, world, attention=False)
-    out = {}
-    t0 = time.perf_counter()
-    ex.run_batch(eps, batch_size=16)
-    out["batched_s"] = round(time.perf_counter() - t0, 2)
-    t0 = time.perf_counter()
-    for e in eps:
-        ex.run(e)
-    out["one_at_a_time_s"] = round(time.perf_counter() - t0, 2)
+    out: dict = {}
+    mem: dict = {}
+    out["batched_s"] = round(_best(lambda: ex.run_batch(eps, batch_size=16), 1, mem, "batched"), 2)
+    out["one_at_a_time_s"] = round(_best(lambda: [ex.run(e) for e in eps], 1, mem, "one_at_a_time"), 2)
+    out["peak_mb_above_start"] = mem
     out["batched_episodes_per_s"] = round(n / out["batched_s"], 2)
     out["speedup"] = round(out["one_at_a_time_s"] / out["batched_s"], 2)
     try:
@@ -165,9 +212,8 @@ def bench_batch(world, agent, n: int = 100, dask_workers: int = 2) -> dict:
     except ImportError:
         return out
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        explain_split({agent.name: ex}, eps, f"{tmp}/one", batch_size=16, progress=False)
-        out["single_process_s"] = round(time.perf_counter() - t0, 2)
+        out["single_process_s"] = round(_best(lambda: explain_split({agent.name: ex}, eps, f"{tmp}/one", batch_size=16,
+                                                                   progress=False), 1, mem, "single_process"), 2)
         with LocalCluster(n_workers=dask_workers, threads_per_worker=1, processes=True,
                           dashboard_address=None) as cluster, Client(cluster) as client:
             spec = {agent.name: explainer_spec(ex, "mt", "toy")}
@@ -224,24 +270,30 @@ def format_table(r: dict) -> str:
             row(f"explained episode, {x['steps']} steps, a report at every step ({preset}): full / cached",
                 x["speedup"], 10 if preset == "paper" else None,
                 f"cached {x['cached_s']} s, full {x['full_s']} s; {x['words']} words; tokens identical: "
-                f"{x['tokens_identical']}")
+                f"{x['tokens_identical']}; peak +MB cached {x['peak_mb_above_start']['cached']}, "
+                f"full {x['peak_mb_above_start']['full']}")
     d = r.get("decode_paper")
     if d:
         for b in ("b1", "b16"):
             row(f"report decoding at batch {b[1:]} (paper): GFLOP/s / torch.matmul GFLOP/s", d[b]["matmul_fraction"],
                 0.3 if b == "b16" else None,
-                f"{d[b]['tokens_per_s']} tokens/s, {d[b]['gflops']} GFLOP/s; matmul {d['matmul_gflops_b16']} GFLOP/s")
+                f"{d[b]['tokens_per_s']} tokens/s, {d[b]['gflops']} GFLOP/s; matmul {d['matmul_gflops_b16']} GFLOP/s; "
+                f"peak +{d[b]['peak_mb_above_start']} MB")
     ig = r["ig"]
     row("IG over instruction words, n_steps = 50: one point at a time / batched", ig["speedup"], 5,
-        f"batched {ig['batched_s']} s, one point {ig['one_point_s']} s; same scores: {ig['same_scores']}")
+        f"batched {ig['batched_s']} s, one point {ig['one_point_s']} s; same scores: {ig['same_scores']}; "
+        f"peak +MB batched {ig['peak_mb_above_start']['batched']}, one point {ig['peak_mb_above_start']['one_point']}")
     b = r["batch"]
     row("explaining toy val_unseen episodes: one at a time / batched (16)", b["speedup"], None,
-        f"batched {b['batched_s']} s ({b['batched_episodes_per_s']} episodes/s), one at a time {b['one_at_a_time_s']} s")
+        f"batched {b['batched_s']} s ({b['batched_episodes_per_s']} episodes/s), one at a time {b['one_at_a_time_s']} s; "
+        f"peak +MB batched {b['peak_mb_above_start']['batched']}, one at a time "
+        f"{b['peak_mb_above_start']['one_at_a_time']}")
     if "dask_speedup" in b:
         row(f"batch explanation: 1 process / Dask LocalCluster of {b['dask_workers']} workers", b["dask_speedup"],
             None, f"1 process {b['single_process_s']} s, Dask {b['dask_s']} s")
     rows.append("")
-    rows.append(f"torch threads {r['torch_threads']}; peak RSS {r['peak_rss_mb']} MB.")
+    rows.append(f"torch threads {r['torch_threads']}; peak RSS of the whole run {r['peak_rss_mb']} MB; \"peak +MB\": "
+                "the largest resident memory while a case ran above the memory at its start (sampled every 2 ms).")
     return "\n".join(rows) + "\n"
 
 

@@ -13,3 +13,20 @@ def test_bench_quick_prints_every_key(capsys):
               "batch_explain_speedup", "dask_speedup"):
         assert k in r
     assert r["report_tokens_identical"] is True and r["ig"]["same_scores"] is True
+    for case, variants in (("report_tiny", ("cached", "full")), ("ig", ("batched", "one_point")),
+                           ("batch", ("batched", "one_at_a_time"))):
+        assert set(variants) <= set(r[case]["peak_mb_above_start"]), case
+
+
+def test_peak_rss_sees_a_block_that_allocates():
+    import numpy as np
+
+    from lana_explain.bench import PeakRSS
+
+    with PeakRSS() as m:
+        a = np.ones((64, 2**20 // 8))        # 64 MB, touched
+        del a
+    assert 50 <= m.above_start_mb <= 200
+    with PeakRSS() as idle:
+        pass
+    assert idle.above_start_mb < 20
