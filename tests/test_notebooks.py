@@ -212,7 +212,16 @@ def test_04_mt_vs_st(tmp_path, kernel_path, monkeypatch):
     for name in s["agents"]:
         assert 0.0 <= table[name]["success_rate"] <= 1.0 and table[name]["episodes"] == s["split_episodes"]
     assert 0.0 <= s["agreement"] <= 1.0
-    assert table["LANA_mt"]["success_rate"] >= table["LANA_st"]["success_rate"]   # the README's claim, small slice
+    from lana_explain.agent import load_agent
+    from lana_explain.agent.evaluate import evaluate_follow
+    from lana_explain.world import load_world
+
+    world = load_world("toy")
+    episodes = world.episodes("val_unseen")[:s["split_episodes"]]
+    for name, follower in (("LANA_mt", "mt"), ("LANA_st", "st-follower")):   # the notebook's numbers are right
+        nav, _ = evaluate_follow(load_agent(follower), world, episodes)
+        assert table[name]["success_rate"] == pytest.approx(nav["success_rate"]), name
+        assert table[name]["nav_error"] == pytest.approx(nav["nav_error"]), name
     assert any(m["model_name"] == "VBoxModel" and run.images_with_data(m) >= 3 for m in run.widget_models())
     assert len(run.pngs()) >= 2
 
