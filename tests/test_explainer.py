@@ -224,3 +224,14 @@ def test_bad_arguments_are_named(world, mt):
     ep = Explainer(mt, world, attention=False).run(world.episodes("val_unseen")[0])
     with pytest.raises(DataError, match="no step 99"):
         Explainer(mt, world).attribute(ep, 99)
+
+
+def test_room_lexicon_is_deterministic_where_names_collide():
+    """Toy labels "study" and "family room" are also synonyms of "office" and "living room": the label
+    itself wins, whatever order the labels come in (set order varied with PYTHONHASHSEED)."""
+    labels = ["office", "study", "living room", "family room", "hallway"]
+    a, b = room_lexicon(labels), room_lexicon(list(reversed(labels)))
+    assert a == b
+    assert [lab for _, lab in a.mentions("the study and the family room".split())] == ["study", "family room"]
+    assert [lab for _, lab in room_lexicon(["office", "living room"]).mentions("the study , the family room".split())] \
+        == ["office", "living room"]

@@ -51,7 +51,7 @@ class ExplainSettings:
     max_actions: int = 15
     beam_size: int = 1
     max_report_words: int | None = None
-    report_guard: bool = False                # decode a route that has not ended with no stop claim, no unreached room
+    report_guard: bool = True                 # decode a route that has not ended with no stop claim, no unreached room
     decode: str = "cached"                    # cached: reuse r_t and the K/V cache; full: recompute both (reference)
     policy: str = "greedy"
     seed: int = 0

@@ -73,13 +73,16 @@ class RoomLexicon:
 
 
 def room_lexicon(labels: Iterable[str]) -> RoomLexicon:
-    """A lexicon for the region labels of a world (unknown labels match as themselves)."""
-    pairs: dict[tuple[str, ...], str] = {}
-    for raw in set(labels):
-        label = MATTERPORT_REGIONS.get(raw, raw).replace("_", " ")
+    """A lexicon for the region labels of a world (unknown labels match as themselves).
+
+    Deterministic: a name shared by two labels goes to the label it is (else to the first label in
+    sorted order), never to whichever a set happens to iterate first."""
+    names = sorted({MATTERPORT_REGIONS.get(raw, raw).replace("_", " ") for raw in labels})
+    pairs: dict[tuple[str, ...], str] = {tuple(tokenize(label)): label for label in names}
+    for label in names:
         for name in ROOM_SYNONYMS.get(label, (label,)):
-            pairs[tuple(tokenize(name))] = label
-    return RoomLexicon(tuple(sorted(pairs.items(), key=lambda kv: -len(kv[0]))))
+            pairs.setdefault(tuple(tokenize(name)), label)
+    return RoomLexicon(tuple(sorted(pairs.items(), key=lambda kv: (-len(kv[0]), kv[0]))))
 
 
 def world_lexicon(world: World, scans: Iterable[str]) -> RoomLexicon | None:
@@ -179,7 +182,7 @@ def visited_regions(world: World, scan: str, path: Sequence[str]) -> list[str | 
 
 
 def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, batch_size: int = 32,
-                   progress: bool = False, spice: bool = False, guard: bool = False) -> dict:
+                   progress: bool = False, spice: bool = False, guard: bool = True) -> dict:
     """The numbers of `lana-explain reports` over `episodes`.
 
     Mid-route reports come from two sources, both described by `speaker` (default: the agent): the
@@ -187,8 +190,8 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
     each reference path. For each: does it claim a stop, does it name a room the route has not visited
     (regions of the viewpoints so far). Prefixes that end at a sub-instruction boundary are scored with
     BLEU-4 / CIDEr against the sub-instructions they cover (`prefix_references`); whole reference routes
-    (ending with STOP) against their full instructions. `guard=True` measures guarded decoding
-    (`guard_bans`); the default measures what the decoder says unconstrained.
+    (ending with STOP) against their full instructions. `guard` (default, as the Explainer's
+    `report_guard`) measures guarded decoding (`guard_bans`); `guard=False` what the decoder says unconstrained.
     """
     from ..metrics.language import language_metrics
     from .explainer import Explainer
