@@ -23,14 +23,12 @@ def require_str(value: Any, name: str, where: str) -> str:
 
 
 def require_path(value: Any, name: str, where: str) -> Path:
-    """`value` as a Path if it is a str or os.PathLike (not bytes, not an int file descriptor)."""
+    """`value` as a Path if it is a non-empty str or an os.PathLike (not bytes, not a file descriptor)."""
     if not isinstance(value, (str, os.PathLike)) or isinstance(value, bytes):
         raise ArgumentError(f"{where}: argument {name!r} must be a path (str or os.PathLike), got {_what(value)}")
-    p = Path(value)
-    if not str(p) or str(p) == ".":
-        if not str(value):
-            raise ArgumentError(f"{where}: argument {name!r} is an empty path")
-    return p
+    if not str(value):
+        raise ArgumentError(f"{where}: argument {name!r} is an empty path")
+    return Path(value)
 
 
 def require_sequence(value: Any, name: str, where: str, item_types: type | tuple[type, ...],

@@ -310,7 +310,12 @@ def test_stairs_rooms_and_doorways_are_true(world, episodes):
 
 def test_stops_just_inside_are_true(world, episodes):
     """"stop just inside the kitchen": the goal is the first viewpoint of the kitchen past its doorway."""
-    inside = re.compile(r"(?:just inside|as soon as you enter|right after you enter|one step into) the ("
+    from lana_explain.world.toy2.language import _STOP
+
+    stops = "|".join(sorted((re.escape(w) for w, _ in _STOP), key=len, reverse=True))
+    # the stop clause only ("stop just inside the kitchen"); "As soon as you enter the kitchen, walk to ..."
+    # opens a leg that goes on, and is checked by the leg tests
+    inside = re.compile(rf"\b(?:{stops}) (?:just inside|as soon as you enter|right after you enter|one step into) the ("
                         + "|".join(sorted(map(re.escape, _ROOM_FORMS), key=len, reverse=True)) + r")\b")
     n = 0
     for e in episodes:

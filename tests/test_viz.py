@@ -235,7 +235,9 @@ def test_faithfulness_and_failure_charts_show_the_table_values():
 def test_comparison_marks_the_divergence_and_shows_both_reports(explained, wrong_turn, graph, scene):
     fig = viz.draw_comparison([explained, wrong_turn], graph, scene)
     (ring,) = _gids(fig, "divergence")
-    np.testing.assert_allclose(ring.get_offsets()[0], _xy(graph, explained.path[1]))    # they part after p_1
+    a, b = explained.path, wrong_turn.path          # the ring sits on the last viewpoint both share
+    shared = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+    np.testing.assert_allclose(ring.get_offsets()[0], _xy(graph, a[shared - 1]))
     assert len({a.get_gid() for a in _gids(fig, "agent1-move-")}) == 2
     texts = {a.get_gid(): a.get_text() for a in _gids(fig, "report-")}
     assert set(texts) == {"report-LANA_mt", "report-constructed"}

@@ -144,7 +144,9 @@ class LanaAgent:
 
 def load_agent(name_or_path: str | os.PathLike) -> LanaAgent:
     """`"mt"`, `"st-follower"`, `"st-speaker"` (shipped toy agents) or a checkpoint directory."""
-    s = str(name_or_path)
+    from ..arguments import require_path
+
+    s = str(require_path(name_or_path, "name_or_path", "load_agent"))
     if s in SHIPPED_AGENTS:
         if Path(s).exists():
             import warnings
@@ -157,7 +159,11 @@ def load_agent(name_or_path: str | os.PathLike) -> LanaAgent:
                                   "(produce it with `lana-explain train --ship`)")
         return LanaAgent.load(d, name=f"LANA_{s}")
     p = Path(s)
-    if not p.exists():
+    try:
+        exists = p.exists()
+    except (OSError, ValueError) as exc:     # a name too long for the file system, a NUL byte
+        raise CheckpointError(f"{s[:80]!r}: not a checkpoint directory ({exc.__class__.__name__}: {exc})") from None
+    if not exists:
         raise CheckpointError(f"{p}: no such checkpoint (and not a shipped agent: {', '.join(SHIPPED_AGENTS)})")
     return LanaAgent.load(p)
 
