@@ -67,17 +67,18 @@ class PeakRSS:
 
 
 def _best(fn: Callable[[], object], repeats: int, memory: dict | None = None, key: str = "") -> float:
-    """Fastest of `repeats` runs; with `memory`, memory[key] = the largest peak RSS above start (MB)."""
-    times, peaks = [], []
+    """Fastest of `repeats` runs; with `memory`, one more run under `PeakRSS` (kept out of the timed runs:
+    the sampling thread costs time) gives memory[key] = its peak RSS above start (MB)."""
+    times = []
     for _ in range(repeats):
         gc.collect()
-        with PeakRSS() as m:
-            t0 = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t0)
-        peaks.append(m.above_start_mb)
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
     if memory is not None:
-        memory[key] = max(peaks)
+        with PeakRSS(interval=0.01) as m:
+            fn()
+        memory[key] = m.above_start_mb
     return min(times)
 
 
@@ -109,7 +110,8 @@ def bench_report(world, vocab, preset: str, steps: int = 15, words: int = 30, re
     reports: dict = {}
     mem: dict = {}
     for decode in ("cached", "full"):
-        ex = Explainer(agent, world, attention=False, max_actions=steps, max_report_words=words, decode=decode)
+        ex = Explainer(agent, world, attention=False, max_actions=steps, max_report_words=words, decode=decode,
+                       report_guard=False)      # the two decoding paths themselves (the guard costs both alike)
         ex.settings.policy = _never_stop        # a callable policy: the rollout accepts one
 
         def run():
@@ -293,7 +295,8 @@ def format_table(r: dict) -> str:
             None, f"1 process {b['single_process_s']} s, Dask {b['dask_s']} s")
     rows.append("")
     rows.append(f"torch threads {r['torch_threads']}; peak RSS of the whole run {r['peak_rss_mb']} MB; \"peak +MB\": "
-                "the largest resident memory while a case ran above the memory at its start (sampled every 2 ms).")
+                "the largest resident memory of one more run of a case, after its timed runs, above the memory at its "
+                "start (sampled every 10 ms).")
     return "\n".join(rows) + "\n"
 
 
