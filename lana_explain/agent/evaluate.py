@@ -90,7 +90,7 @@ def instruction_use(agent: LanaAgent, world: World, episodes: Sequence[Episode],
     import numpy as np
     import torch
 
-    from .follow import FollowRollout, action_targets, teacher_actions
+    from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
 
     if "follow" not in agent.tasks:
         raise ConfigError(f"{agent.name} (recipe {agent.recipe}) was trained for {' and '.join(agent.tasks)}, "
@@ -128,9 +128,12 @@ def instruction_use(agent: LanaAgent, world: World, episodes: Sequence[Episode],
                 out[f"{name}_accuracy"] = right / max(total, 1)
             cos = []
             for i in range(0, len(episodes), batch_size):
-                r = FollowRollout(model, vocab, world, episodes[i:i + batch_size], keep_steps=False)
-                h = torch.nn.functional.normalize(r.instruction, dim=-1)
-                for row, m in zip(h, r.instruction_mask):
+                cfg = model.config
+                tokens = instruction_tensors(vocab, [e.instruction for e in episodes[i:i + batch_size]],
+                                             cfg.max_words, cfg.pad_id, device=next(model.parameters()).device)
+                enc = model.encode_instruction(tokens)              # x̄, as a rollout encodes it
+                h = torch.nn.functional.normalize(enc.hidden, dim=-1)
+                for row, m in zip(h, enc.mask):
                     x = row[m]
                     n = len(x)
                     if n > 1:
