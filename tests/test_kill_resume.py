@@ -27,6 +27,17 @@ def _start(out):
                             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
 
 
+def _lines(path) -> int:
+    return path.read_bytes().count(b"\n") if path.exists() else 0
+
+
+def _wait_for_new_record(p, path, total: float) -> None:
+    """Until `path` has a line more than when `p` started (or `p` ends, or twice the reference run)."""
+    before, t0 = _lines(path), time.monotonic()
+    while p.poll() is None and _lines(path) <= before and time.monotonic() - t0 < 2 * total:
+        time.sleep(0.02)
+
+
 def test_sigkill_at_ten_points_then_resume(tmp_path):
     t0 = time.monotonic()
     ref = _start(tmp_path / "ref")
@@ -43,7 +54,11 @@ def test_sigkill_at_ten_points_then_resume(tmp_path):
         runs += 1
         assert runs < 40, f"could not land 10 kills ({kills} in {runs} runs)"
         p = _start(out)
-        time.sleep(rng.uniform(0.15, 0.9) * total)
+        if kills % 2:       # a random moment of the run (often start-up, on a slow machine)
+            time.sleep(rng.uniform(0.15, 0.9) * total)
+        else:               # just after a new record lands, so some kills cut the writer mid-run
+            _wait_for_new_record(p, out / "episodes.jsonl", total)
+            time.sleep(rng.uniform(0.0, 0.05) * total)
         if p.poll() is None:
             p.send_signal(signal.SIGKILL)
             p.wait()

@@ -7,6 +7,7 @@ after the action a_t, r_t = a_t + cross_att(a_t, O_t) is computed once and kept.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -14,6 +15,7 @@ import numpy as np
 import torch
 
 from ..data.episodes import Episode
+from ..data.vocab import TruncationWarning
 from ..errors import DataError, RolloutError
 from ..world.world import World
 from .observation import N_VIEWS, Observation, action_features, collate, observe
@@ -275,7 +277,17 @@ def instruction_tensors(vocab, texts: Sequence[str], max_words: int, pad_id: int
     cut to `max_words - 1`).
     """
     cut = max_words - 1 if decoder else max_words
-    ids = [vocab.encode(t, max_len=cut) or ([] if decoder else [vocab.unk_id]) for t in texts]
+    with warnings.catch_warnings(record=True) as cuts:       # one warning for the batch, not one per text
+        warnings.simplefilter("always", TruncationWarning)
+        ids = [vocab.encode(t, max_len=cut) or ([] if decoder else [vocab.unk_id]) for t in texts]
+    cut_texts = [w for w in cuts if issubclass(w.category, TruncationWarning)]
+    for w in cuts:
+        if not issubclass(w.category, TruncationWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if cut_texts:
+        longest = max(len(vocab.encode(t)) for t in texts)
+        warnings.warn(f"{len(cut_texts)} of {len(texts)} instructions cut to the first {cut} words "
+                      f"(the longest has {longest})", TruncationWarning, stacklevel=2)
     rows = [([vocab.bos_id] + x, x + [vocab.eos_id]) if decoder else (x,) for x in ids]
     n = max(len(r[0]) for r in rows)
     out = []
