@@ -181,6 +181,25 @@ def test_batched_run_equals_one_at_a_time(world, mt):
         assert [s.report.words for s in one.steps] == [s.report.words for s in b.steps]
 
 
+def test_run_decodes_the_step_reports_together_with_the_words_of_stepping(world, mt):
+    """run() queues each step's report and decodes them in one padded batch when the agent stops; a
+    notebook's start()/step() decodes each at its step. Same words, same spans, same log-probs."""
+    for e in world.episodes("val_unseen")[10:13]:
+        ex = Explainer(mt, world, attention=False)
+        r = ex.start(e)
+        stepped = []
+        while not r.finished:
+            rec = r.step()
+            assert rec.report is not None and rec.report.steps == [0, rec.t]     # reported at its own step
+            stepped.append(rec.report)
+        whole = ex.run(e)
+        assert len(whole.steps) == len(stepped) > 1
+        for a, b in zip(stepped, (s.report for s in whole.steps)):
+            assert a.words == b.words and a.steps == b.steps and a.mode == b.mode
+            assert np.allclose(a.log_probs, b.log_probs, atol=1e-4)
+        assert not any(w == "stop" for s in whole.steps[:-1] for w in s.report.words)
+
+
 def test_st_speaker_describes_the_route_st_follower_walked(world):
     follower, speaker = load_agent("st-follower"), load_agent("st-speaker")
     with pytest.raises(ConfigError, match="does not describe routes"):

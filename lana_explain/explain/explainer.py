@@ -153,19 +153,28 @@ class Explainer:
         return ExplanationRun(self, eps, single)
 
     def run(self, episode: Episode) -> ExplainedEpisode:
-        r = self.start(episode)
+        """The whole episode; its step reports are decoded together once the agent has stopped."""
+        r = self._start(episode, defer_reports=True)
         while not r.finished:
             r.step()
         return r.result()
 
     def run_batch(self, episodes: Sequence[Episode], batch_size: int = 16) -> list[ExplainedEpisode]:
+        """Episodes `batch_size` at a time: rollouts batched, then every step report of the batch decoded
+        in batches of `REPORT_BATCH`."""
         out: list[ExplainedEpisode] = []
         for i in range(0, len(episodes), batch_size):
-            r = self.start(list(episodes[i:i + batch_size]))
+            r = self._start(list(episodes[i:i + batch_size]), defer_reports=True)
             while not r.finished:
                 r.step()
             out.extend(r.results())
         return out
+
+    def _start(self, episodes, defer_reports: bool) -> "ExplanationRun":
+        r = self.start(episodes)
+        # the naive reference (decode="full") stays one decoding per step, as LANA's code does
+        r.defer_reports = defer_reports and self.settings.decode == "cached"
+        return r
 
     # --------------------------------------------------------- on demand
     def attribute(self, ep: ExplainedEpisode, t: int, method: str = "integrated_gradients", subject: str = "words",
@@ -254,11 +263,28 @@ class Explainer:
 def _eval(model):
     """Eval mode (no dropout) for the duration; restores the previous mode."""
     was = model.training
+    if not was:                 # already in eval mode: no walk over the modules (a few ms at paper size)
+        yield
+        return
     model.eval()
     try:
         yield
     finally:
         model.train(was)
+
+
+REPORT_BATCH = 32       # routes decoded together when reports are deferred (run, run_batch)
+
+
+@dataclass
+class _ReportRequest:
+    """One step's report to decode: the record it goes to, its span, its bans and its route states (T, d)."""
+
+    record: StepRecord
+    span: tuple[int, int]
+    ended: bool
+    bans: list | None
+    states: torch.Tensor
 
 
 class ExplanationRun:
@@ -275,6 +301,8 @@ class ExplanationRun:
         self.infos = [episode_info(ex.world, e, mw) for e in episodes]
         self.records: list[list[StepRecord]] = [[] for _ in episodes]
         self._results: list[ExplainedEpisode] | None = None
+        self.defer_reports = False        # True: queue each step's report, decode all when the run ends
+        self._pending: list[_ReportRequest] = []
 
     @property
     def finished(self) -> bool:
@@ -298,7 +326,9 @@ class ExplanationRun:
             self.records[i].append(rec)
             new[i] = rec
         if s.report_mode != "none":
-            self._reports(active)
+            self._pending.extend(self._report_requests(active))
+            if not self.defer_reports or self.finished:
+                self._decode_reports()
         if s.attributions:
             for i in active:
                 self._attributions(i)
@@ -347,30 +377,43 @@ class ExplanationRun:
         vps = [p[0] for p in traj[first:]]
         return first, t, vps, float(traj[first][1]), stopped
 
-    def _reports(self, active: list[int]) -> None:
+    def _report_requests(self, active: list[int]) -> list["_ReportRequest"]:
+        """What the report of each active agent's latest step needs, taken now (the route so far)."""
         ex, s, ro = self.explainer, self.explainer.settings, self.rollout
-        speaker = ex.speaker
+        reuse = ex.speaker is ex.agent and s.report_mode == "cumulative" and s.decode == "cached"
         spans = [self._report_span(i) for i in active]
-        if speaker is ex.agent and s.report_mode == "cumulative" and s.decode == "cached":
+        if reuse:
             states = [ro.route_so_far(i) for i in active]          # r_1..r_t reused from the rollout
-        else:
+        else:           # another speaker, a segment, or the reference: E^r over the span's observations
             routes = [path_observations(ex.world, self.episodes[i].scan, vps, h, stop=ended)
                       for i, (_, _, vps, h, ended) in zip(active, spans)]
-            states = routes_states(speaker.model, routes)
-        bans = None
-        if s.report_guard:
-            bans = [guard_bans(speaker.vocab, ex.lexicon(self.episodes[i].scan),
-                               visited_regions(ex.world, self.episodes[i].scan, [p[0] for p in ro.trajectories[i]]),
-                               ended)
-                    for i, (_, _, _, _, ended) in zip(active, spans)]
-        with _eval(speaker.model):
-            descs = describe_states(speaker.model, speaker.vocab, states, beam_size=s.beam_size,
-                                    max_len=s.max_report_words, bans=bans, decode=s.decode)
-        name = None if speaker is ex.agent else speaker.name
-        for i, (a, b, _, _, ended), d in zip(active, spans, descs):
-            mode = "final" if ended and a == 0 else s.report_mode
-            self.records[i][-1].report = to_report(d, (a, b), mode, name, guarded=bool(bans and bans[active.index(i)]),
-                                                   heads=s.attention)
+            with _eval(ex.speaker.model), torch.no_grad():
+                states = routes_states(ex.speaker.model, routes)
+        out = []
+        for i, (first, last, _, _, ended), st in zip(active, spans, states):
+            bans = None
+            if s.report_guard:
+                visited = visited_regions(ex.world, self.episodes[i].scan, [p[0] for p in ro.trajectories[i]])
+                bans = guard_bans(ex.speaker.vocab, ex.lexicon(self.episodes[i].scan), visited, ended)
+            out.append(_ReportRequest(self.records[i][-1], (first, last), ended, bans, st))
+        return out
+
+    def _decode_reports(self) -> None:
+        """Decode the queued reports, `REPORT_BATCH` routes per call (padded, masked)."""
+        ex, s = self.explainer, self.explainer.settings
+        speaker, name = ex.speaker, (None if ex.speaker is ex.agent else ex.speaker.name)
+        queue, self._pending = self._pending, []
+        for k in range(0, len(queue), REPORT_BATCH):
+            chunk = queue[k:k + REPORT_BATCH]
+            bans = [q.bans for q in chunk] if s.report_guard else None
+            with _eval(speaker.model), torch.no_grad():
+                descs = describe_states(speaker.model, speaker.vocab, [q.states for q in chunk],
+                                        beam_size=s.beam_size, max_len=s.max_report_words, bans=bans,
+                                        decode=s.decode)
+            for q, d in zip(chunk, descs):
+                mode = "final" if q.ended and q.span[0] == 0 else s.report_mode
+                q.record.report = to_report(d, q.span, mode, name, guarded=bool(q.bans), heads=s.attention)
+        self._results = None
 
     def _attributions(self, i: int) -> None:
         ex, s = self.explainer, self.explainer.settings
@@ -384,6 +427,8 @@ class ExplanationRun:
 
     # -------------------------------------------------------------- results
     def results(self) -> list[ExplainedEpisode]:
+        if self._pending:             # a deferred run read before its agents stopped
+            self._decode_reports()
         if self._results is None:
             self._results = [self._result(i) for i in range(len(self.episodes))]
         return self._results
