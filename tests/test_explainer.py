@@ -83,9 +83,28 @@ def test_integrated_gradients_is_complete(explained):
         for subject in ("words", "views"):
             a = s.attributions[f"integrated_gradients:{subject}"]
             gap = a.target_value - a.baseline_value
-            assert a.scores.sum() - gap == pytest.approx(a.delta, abs=1e-3)      # Captum's delta is that gap
+            assert a.scores.sum() - gap == pytest.approx(a.delta, abs=1e-3)      # the delta is that gap
             assert abs(a.delta) <= 0.05 * abs(gap) + 0.02                        # and it is small at 64 points
             assert len(a.scores) == len(a.labels) == (len(ep.episode.words) if subject == "words" else 36)
+
+
+def test_convergence_delta_equals_captums(explained, world, mt):
+    """The delta is computed from F(x), F(x') of the one no-grad forward; Captum's own gives the same."""
+    from captum.attr import LayerIntegratedGradients
+
+    from lana_explain.explain.attribution import attribute, words_problem
+
+    _, episode, ep = explained
+    s = ep.steps[1]
+    ctx = step_context(mt.model, mt.vocab, world, episode, ep.trajectory, s.t)
+    problem = words_problem(mt.model, ctx, ep.episode.words)
+    target = candidate_token(ctx, s.chosen)
+    ours = attribute(problem, target, "integrated_gradients", n_steps=16)
+    lig = LayerIntegratedGradients(problem.forward, problem.layer)
+    raw, delta = lig.attribute(problem.inputs, baselines=problem.baseline, target=target,
+                               additional_forward_args=problem.args, n_steps=16, return_convergence_delta=True)
+    assert ours.delta == pytest.approx(float(delta.reshape(-1)[0]), abs=1e-4)
+    assert np.allclose(ours.scores, raw.detach().sum(-1)[0].numpy(), atol=1e-5)
 
 
 def test_word_occlusion_is_the_drop_when_the_word_becomes_pad(explained, world, mt):

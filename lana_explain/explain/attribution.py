@@ -125,10 +125,9 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
     m = get_method(method)
     p = problem
     call = {**m.call_kwargs, **kwargs}
+    target_value, baseline_value = _end_values(p, target, m.family == "path")
     with torch.enable_grad():
-        target_value = float(p.forward(p.inputs, *p.args)[0, target].detach())
         delta = None
-        baseline_value = None
         mask_mean = False
         if m.family == "perturbation":
             algo = m.captum_class(p.forward, **m.init_kwargs)
@@ -149,14 +148,13 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
             else:
                 algo = m.captum_class(p.forward, **m.init_kwargs)
             if m.family == "path":
-                raw, d = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
-                                        n_steps=n_steps, internal_batch_size=internal_batch_size,
-                                        return_convergence_delta=True, **call)
-                delta = float(d.reshape(-1)[0])
+                raw = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
+                                     n_steps=n_steps, internal_batch_size=internal_batch_size, **call)
+                # Captum's convergence delta, sum(attributions) - (F(x) - F(x')), from the F values above
+                # (Captum's return_convergence_delta would run both forwards again)
+                delta = float(raw.detach().double().sum()) - (target_value - baseline_value)
             else:
                 raw = algo.attribute(p.inputs, target=target, additional_forward_args=p.args, **call)
-        if m.family == "path":
-            baseline_value = float(p.forward(_baseline_input(p), *p.args)[0, target].detach())
     if m.absolute:
         raw = raw.abs()
     mask = p.feature_mask
@@ -167,6 +165,18 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
                        baseline=p.baseline_label, scores=scores, labels=list(p.labels), target_value=target_value,
                        baseline_value=baseline_value, delta=delta,
                        n_steps=n_steps if m.family == "path" else None, word=p.word)
+
+
+def _end_values(p: AttributionProblem, target: int, with_baseline: bool) -> tuple[float, float | None]:
+    """F(x)[target] and, for path methods, F(x')[target], in one forward without gradients."""
+    with torch.no_grad():
+        if not with_baseline:
+            return float(p.forward(p.inputs, *p.args)[0, target]), None
+        both = torch.cat([p.inputs, _baseline_input(p)])
+        args = tuple(a.expand(2, *a.shape[1:]) if isinstance(a, torch.Tensor) and a.shape[:1] == (1,) else a
+                     for a in p.args)
+        out = p.forward(both, *args)[:, target]
+        return float(out[0]), float(out[1])
 
 
 def _baseline_input(p: AttributionProblem) -> torch.Tensor:
