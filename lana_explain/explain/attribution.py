@@ -24,6 +24,7 @@ from captum.attr import (FeatureAblation, InputXGradient, IntegratedGradients, L
                          LayerIntegratedGradients, Occlusion, Saliency, ShapleyValueSampling)
 
 from ..errors import ConfigError
+from ..resources import rows_that_fit, saved_bytes_per_row
 from .episode import Attribution
 
 __all__ = ["AttributionMethod", "AttributionProblem", "register_method", "list_methods", "get_method",
@@ -102,6 +103,7 @@ class AttributionProblem:
     labels: list[str]
     layer: torch.nn.Module | None = None         # word embeddings: layer methods attach here
     word: int | None = None
+    model: torch.nn.Module | None = None         # whose parameters a memory estimate leaves out
 
     @property
     def n_features(self) -> int:
@@ -148,8 +150,11 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
             else:
                 algo = m.captum_class(p.forward, **m.init_kwargs)
             if m.family == "path":
+                rows = rows_that_fit(saved_bytes_per_row(p.forward, p.inputs, p.args, p.model),
+                                     min(internal_batch_size or n_steps, n_steps),
+                                     f"{m.id} over {p.subject} (n_steps {n_steps})")
                 raw = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
-                                     n_steps=n_steps, internal_batch_size=internal_batch_size, **call)
+                                     n_steps=n_steps, internal_batch_size=rows, **call)
                 # Captum's convergence delta, sum(attributions) - (F(x) - F(x')), from the F values above
                 # (Captum's return_convergence_delta would run both forwards again)
                 delta = float(raw.detach().double().sum()) - (target_value - baseline_value)
@@ -202,7 +207,7 @@ def words_problem(model, ctx, words: list[str]) -> AttributionProblem:
         baseline_label="<pad> (zero word embedding)",
         args=(ctx.instruction_mask, ctx.history.detach(), ctx.history_mask, obs, ctx.obs_mask, ctx.candidate_mask),
         feature_mask=torch.arange(n, device=ctx.tokens.device)[None], labels=list(words)[:n],
-        layer=model.word_embedding)
+        layer=model.word_embedding, model=model)
 
 
 def views_problem(model, ctx) -> AttributionProblem:
@@ -223,7 +228,7 @@ def views_problem(model, ctx) -> AttributionProblem:
         baseline_label="zero view features",
         args=(ctx.angles, ctx.step, ctx.candidate_mask, ctx.obs_mask, instr, ctx.instruction_mask,
               ctx.history.detach(), ctx.history_mask),
-        feature_mask=mask, labels=view_labels())
+        feature_mask=mask, labels=view_labels(), model=model)
 
 
 def route_problem(model, states: torch.Tensor, token_ids: list[int], word: int, labels: list[str]) -> AttributionProblem:
@@ -243,4 +248,4 @@ def route_problem(model, states: torch.Tensor, token_ids: list[int], word: int, 
     return AttributionProblem(
         subject="route", forward=forward, inputs=x, baseline=torch.zeros_like(x), baseline_label="zero route states",
         args=(route_mask, prev), feature_mask=torch.arange(t, device=device)[None, :, None].expand_as(x).contiguous(),
-        labels=list(labels)[:t], word=word)
+        labels=list(labels)[:t], word=word, model=model)

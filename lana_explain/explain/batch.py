@@ -129,6 +129,8 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out}: --out must be a directory, and this is a file")
+    for ex in explainers.values():         # before anything is written
+        ex.check_batch_memory(min(batch_size, len(episodes)))
     out.mkdir(parents=True, exist_ok=True)
     info = {"agents": {n: ex.agent.identity() | {"speaker": ex.speaker.name if ex.speaker else None}
                        for n, ex in explainers.items()},

@@ -162,6 +162,7 @@ class Explainer:
     def run_batch(self, episodes: Sequence[Episode], batch_size: int = 16) -> list[ExplainedEpisode]:
         """Episodes `batch_size` at a time: rollouts batched, then every step report of the batch decoded
         in batches of `REPORT_BATCH`."""
+        self.check_batch_memory(min(batch_size, len(episodes)))
         out: list[ExplainedEpisode] = []
         for i in range(0, len(episodes), batch_size):
             r = self._start(list(episodes[i:i + batch_size]), defer_reports=True)
@@ -169,6 +170,19 @@ class Explainer:
                 r.step()
             out.extend(r.results())
         return out
+
+    def check_batch_memory(self, batch_size: int) -> None:
+        """ResourceError (before any work) when `batch_size` explained episodes would not fit the memory
+        budget (`lana_explain.resources`): their attention maps and reports, at most max_actions steps."""
+        from ..resources import check_fits, explained_episode_bytes
+
+        s, cfg = self.settings, self.agent.model.config
+        words = s.max_report_words or cfg.max_words - 1
+        need = batch_size * explained_episode_bytes(cfg, s.max_actions, cfg.max_words, s.attention,
+                                                    words if s.report_mode != "none" else 0)
+        check_fits(f"explaining {batch_size} episodes at a time ({self.agent.name}, attention "
+                   f"{'on' if s.attention else 'off'})", need,
+                   "use a smaller batch size (explain --batch-size) or no attention (--no-attention)")
 
     def _start(self, episodes, defer_reports: bool) -> "ExplanationRun":
         r = self.start(episodes)

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import os
 from abc import ABC, abstractmethod
-from pathlib import Path
 from collections import OrderedDict
+from pathlib import Path
 from typing import Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
@@ -183,7 +183,12 @@ class LazyScanFeatureStore(FeatureStore):
         return sum(len(self._viewpoints(s)) for s in self._scans)
 
     def cache_all(self) -> "LazyScanFeatureStore":
-        """Compute and keep every scan's features in memory."""
+        """Compute and keep every scan's features in memory (ResourceError first if they would not fit
+        the memory budget of `lana_explain.resources`)."""
+        from ..resources import check_fits
+
+        check_fits(f"{self.source}: keeping the view features of all {len(self._scans)} scans",
+                   len(self) * N_VIEWS * self.dim * 4, "train on fewer houses or raise the budget")
         self.max_cached_houses = None
         for s in self._scans:
             self.house_features(s)
@@ -200,10 +205,11 @@ class LazyScanFeatureStore(FeatureStore):
 class HDF5FeatureStore(FeatureStore):
     """Lazy reader of an HDF5 feature file with datasets "{scan}_{viewpoint}" of shape (36, D).
 
-    Arrays are read on first access and cached (`cache=True`); each is checked for shape and NaNs.
+    Arrays are read on first access and cached (`cache=True`) up to `max_cache_mb` (default: the memory
+    budget of `lana_explain.resources`), least recently used first out; each is checked for shape and NaNs.
     """
 
-    def __init__(self, path: str | os.PathLike, cache: bool = True) -> None:
+    def __init__(self, path: str | os.PathLike, cache: bool = True, max_cache_mb: float | None = None) -> None:
         import h5py
 
         self.path = as_path(path, "feature file", FeatureError)
@@ -228,7 +234,13 @@ class HDF5FeatureStore(FeatureStore):
             self._file.close()
             raise
         self.dim = int(first.shape[1])
-        self._cache: dict[str, np.ndarray] | None = {} if cache else None
+        self._cache: OrderedDict[str, np.ndarray] | None = OrderedDict() if cache else None
+        self._cache_bytes = 0
+        if max_cache_mb is None and cache:
+            from ..resources import memory_budget_mb
+
+            max_cache_mb = memory_budget_mb()
+        self.max_cache_bytes = int((max_cache_mb or 0) * 2 ** 20)
 
     def _dataset(self, key: str):
         import h5py
@@ -245,6 +257,7 @@ class HDF5FeatureStore(FeatureStore):
     def get(self, scan: str, viewpoint: str) -> np.ndarray:
         key = feature_key(scan, viewpoint)
         if self._cache is not None and key in self._cache:
+            self._cache.move_to_end(key)
             return self._cache[key]
         if key not in self._keys:
             raise self._missing(scan, viewpoint)
@@ -257,9 +270,17 @@ class HDF5FeatureStore(FeatureStore):
         except (OSError, RuntimeError, TypeError, ValueError) as exc:
             raise FeatureError(f"{self.path}: dataset {key!r} cannot be read ({exc})") from None
         arr = _check(raw, self.dim, f"{self.path}: dataset {key!r}")
-        if self._cache is not None:
+        if self._cache is not None and arr.nbytes <= self.max_cache_bytes:
             self._cache[key] = arr
+            self._cache_bytes += arr.nbytes
+            while self._cache_bytes > self.max_cache_bytes:         # bounded: least recently used out
+                self._cache_bytes -= self._cache.popitem(last=False)[1].nbytes
         return arr
+
+    @property
+    def cache_bytes(self) -> int:
+        """Bytes of feature arrays held in the read cache (at most `max_cache_bytes`)."""
+        return self._cache_bytes
 
     def keys(self) -> Iterator[tuple[str, str]]:
         for k in sorted(self._keys):
