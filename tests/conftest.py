@@ -37,6 +37,7 @@ ROBUSTNESS_FILES = {
     "tests/test_cli_arguments.py": "out-of-range and misplaced command-line values",
     "tests/test_fuzz_readers.py": "property-based fuzzing (hypothesis, derandomized)",
     "tests/test_kill_resume.py": "SIGKILL during batch explanation, then resume",
+    "tests/test_resources.py": "work beyond the memory budget (attribution chunks, batches, feature caches)",
 }
 OUT_DIR = Path(__file__).resolve().parent / "out"
 _collected: dict[str, int] = {}
