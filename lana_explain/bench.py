@@ -25,7 +25,8 @@ from typing import Callable
 import numpy as np
 import torch
 
-__all__ = ["run_benchmarks", "decode_flops_per_token", "format_table", "bench_step_cost"]
+__all__ = ["run_benchmarks", "decode_flops_per_token", "format_table", "bench_step_cost", "first_run_mb",
+           "FIRST_RUN_CASES"]
 
 
 class PeakRSS:
@@ -101,21 +102,27 @@ def _never_stop(logits, rollout):
     return torch.full((logits.shape[0],), 36, dtype=torch.long)
 
 
-def bench_report(world, vocab, preset: str, steps: int = 15, words: int = 30, repeats: int = 1) -> dict:
+def _report_runs(world, vocab, preset: str, steps: int = 15, words: int = 30):
+    """{cached, full}: one explained episode each (a random `preset` agent, a report at every step)."""
     from .explain import Explainer
 
     agent = _random_agent(preset, vocab)
     ep = max(world.episodes("val_unseen")[:50], key=lambda e: len(e.path))
-    out = {}
     reports: dict = {}
-    mem: dict = {}
+    runs = {}
     for decode in ("cached", "full"):
         ex = Explainer(agent, world, attention=False, max_actions=steps, max_report_words=words, decode=decode,
                        report_guard=False)      # the two decoding paths themselves (the guard costs both alike)
         ex.settings.policy = _never_stop        # a callable policy: the rollout accepts one
+        runs[decode] = lambda ex=ex, decode=decode: reports.__setitem__(decode, ex.run(ep))
+    return runs, reports
 
-        def run():
-            reports[decode] = ex.run(ep)
+
+def bench_report(world, vocab, preset: str, steps: int = 15, words: int = 30, repeats: int = 1) -> dict:
+    runs, reports = _report_runs(world, vocab, preset, steps, words)
+    out = {}
+    mem: dict = {}
+    for decode, run in runs.items():
         out[f"{decode}_s"] = round(_best(run, repeats, mem, decode), 4)
     out["peak_mb_above_start"] = mem
     a, b = reports["cached"], reports["full"]
@@ -136,19 +143,25 @@ def decode_flops_per_token(cfg, n_words: int, n_steps: int) -> float:
     return float(enc + dec + 2 * d * d + 2 * d * v)
 
 
-def bench_decode(vocab, batch_sizes=(1, 16), words: int = 30, route_steps: int = 8, repeats: int = 2) -> dict:
+def _decode_run(agent, b: int, words: int = 30, route_steps: int = 8):
+    """Greedy decoding of `b` random routes of `route_steps` states, `words` words each."""
     from .agent.describe import describe_states
 
+    states = [torch.randn(route_steps, agent.model.config.d_model) * 0.5 for _ in range(b)]
+    n_tokens: dict = {}
+
+    def run():
+        ds = describe_states(agent.model, agent.vocab, states, max_len=words)
+        n_tokens["steps"] = max(len(d.words) + (d.eos_log_prob is not None) for d in ds)   # the longest row
+    return run, n_tokens
+
+
+def bench_decode(vocab, batch_sizes=(1, 16), words: int = 30, route_steps: int = 8, repeats: int = 2) -> dict:
     agent = _random_agent("paper", vocab)
     cfg = agent.model.config
     out = {}
     for b in batch_sizes:
-        states = [torch.randn(route_steps, cfg.d_model) * 0.5 for _ in range(b)]
-        n_tokens = {}
-
-        def run():
-            ds = describe_states(agent.model, agent.vocab, states, max_len=words)
-            n_tokens["steps"] = max(len(d.words) + (d.eos_log_prob is not None) for d in ds)   # the longest row
+        run, n_tokens = _decode_run(agent, b, words, route_steps)
         mem: dict = {}
         t = _best(run, repeats, mem, "run")
         steps = n_tokens["steps"]
@@ -168,7 +181,8 @@ def bench_decode(vocab, batch_sizes=(1, 16), words: int = 30, route_steps: int =
     return out
 
 
-def bench_ig(world, agent, n_steps: int = 50, repeats: int = 2) -> dict:
+def _ig_runs(world, agent, n_steps: int = 50):
+    """{batched, one_point}: IG over the words of step 2 of val_unseen episode 0."""
     from .explain import Explainer
     from .explain.attribution import attribute, words_problem
     from .explain.context import candidate_token, step_context
@@ -180,30 +194,90 @@ def bench_ig(world, agent, n_steps: int = 50, repeats: int = 2) -> dict:
     ctx = step_context(agent.model, agent.vocab, world, e, ep.trajectory, t)
     problem = words_problem(agent.model, ctx, ep.episode.words)
     target = candidate_token(ctx, ep.steps[t].chosen)
-    res = {}
+    res: dict = {}
 
-    def batched():
-        res["b"] = attribute(problem, target, "integrated_gradients", n_steps=n_steps, internal_batch_size=n_steps)
+    def run(key, chunk):
+        res[key] = attribute(problem, target, "integrated_gradients", n_steps=n_steps, internal_batch_size=chunk)
+    return {"batched": lambda: run("b", n_steps), "one_point": lambda: run("o", 1)}, res
 
-    def one():
-        res["o"] = attribute(problem, target, "integrated_gradients", n_steps=n_steps, internal_batch_size=1)
+
+def bench_ig(world, agent, n_steps: int = 50, repeats: int = 2) -> dict:
+    runs, res = _ig_runs(world, agent, n_steps)
     mem: dict = {}
-    tb, to = _best(batched, repeats, mem, "batched"), _best(one, repeats, mem, "one_point")
+    tb, to = _best(runs["batched"], repeats, mem, "batched"), _best(runs["one_point"], repeats, mem, "one_point")
     return {"batched_s": round(tb, 4), "one_point_s": round(to, 4), "speedup": round(to / tb, 2),
             "peak_mb_above_start": mem,
             "same_scores": bool(np.allclose(res["b"].scores, res["o"].scores, atol=1e-4))}
 
 
-def bench_batch(world, agent, n: int = 100, dask_workers: int = 2) -> dict:
+def _batch_runs(world, agent, n: int = 100):
+    """{batched, one_at_a_time}: the first `n` toy val_unseen episodes explained (no attention)."""
     from .explain import Explainer
-    from .explain.batch import explain_split, explainer_spec, warm_worker
 
     eps = world.episodes("val_unseen")[:n]
     ex = Explainer(agent, world, attention=False)
+    return {"batched": lambda: ex.run_batch(eps, batch_size=16), "one_at_a_time": lambda: [ex.run(e) for e in eps]}, \
+        ex, eps
+
+
+# Each case of the tables, run once in a fresh process for its first-run working memory.
+FIRST_RUN_CASES = ("report_paper.cached", "report_paper.full", "decode_paper.b1", "decode_paper.b16",
+                   "ig.batched", "ig.one_point", "batch.batched", "batch.one_at_a_time")
+
+
+def first_run_mb(case: str) -> dict:
+    """Resident memory of one first run of `case` above the process's memory before it (MB), and the
+    process's peak; the world, agent and inputs are built before the measurement starts."""
+    from .agent import load_agent
+    from .world import load_world
+
+    if case not in FIRST_RUN_CASES:
+        raise ValueError(f"unknown benchmark case {case!r} (one of {', '.join(FIRST_RUN_CASES)})")
+    world, mt = load_world("toy"), load_agent("mt")
+    group, name = case.split(".")
+    if group == "report_paper":
+        run = _report_runs(world, mt.vocab, "paper")[0][name]
+    elif group == "decode_paper":
+        run = _decode_run(_random_agent("paper", mt.vocab), int(name[1:]))[0]
+    elif group == "ig":
+        run = _ig_runs(world, mt)[0][name]
+    else:
+        runs, ex, eps = _batch_runs(world, mt)
+        for e in eps:                      # the houses' features, computed once, are not the case's memory
+            world.features.get(e.scan, e.path[0])
+        run = runs[name]
+    with PeakRSS() as m:
+        run()
+    return {"first_run_mb": m.above_start_mb, "process_peak_mb": round(_peak_mb(), 1)}
+
+
+def _fresh_process_memory(progress: Callable[[str], None]) -> dict:
+    import json
+    import subprocess
+    import sys
+
+    out = {}
+    env = dict(os.environ, OMP_NUM_THREADS=str(torch.get_num_threads()), PYTHONWARNINGS="ignore")
+    code = ("import json, sys, torch; torch.set_num_threads(int(sys.argv[2])); "
+            "from lana_explain.bench import first_run_mb; print(json.dumps(first_run_mb(sys.argv[1])))")
+    for case in FIRST_RUN_CASES:
+        progress(f"first-run memory: {case} (fresh process)")
+        r = subprocess.run([sys.executable, "-c", code, case, str(torch.get_num_threads())], env=env,
+                           capture_output=True, text=True, timeout=1200)
+        if r.returncode != 0:
+            raise RuntimeError(f"first-run memory of {case} failed:\n{r.stderr[-2000:]}")
+        out[case] = json.loads(r.stdout.strip().splitlines()[-1])
+    return out
+
+
+def bench_batch(world, agent, n: int = 100, dask_workers: int = 2) -> dict:
+    from .explain.batch import explain_split, explainer_spec, warm_worker
+
+    runs, ex, eps = _batch_runs(world, agent, n)
     out: dict = {}
     mem: dict = {}
-    out["batched_s"] = round(_best(lambda: ex.run_batch(eps, batch_size=16), 1, mem, "batched"), 2)
-    out["one_at_a_time_s"] = round(_best(lambda: [ex.run(e) for e in eps], 1, mem, "one_at_a_time"), 2)
+    out["batched_s"] = round(_best(runs["batched"], 1, mem, "batched"), 2)
+    out["one_at_a_time_s"] = round(_best(runs["one_at_a_time"], 1, mem, "one_at_a_time"), 2)
     out["peak_mb_above_start"] = mem
     out["batched_episodes_per_s"] = round(n / out["batched_s"], 2)
     out["speedup"] = round(out["one_at_a_time_s"] / out["batched_s"], 2)
@@ -249,6 +323,8 @@ def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print)
     progress("batch explanation")
     r["batch"] = bench_batch(world, mt, n=6 if quick else 100)
     r["peak_rss_mb"] = round(_peak_mb(), 1)
+    if not quick:
+        r["first_run_memory"] = _fresh_process_memory(progress)
     paper = r.get("report_paper", r["report_tiny"])
     r["report_speedup_paper"] = paper["speedup"]
     r["report_tokens_identical"] = paper["tokens_identical"] and r["report_tiny"]["tokens_identical"]
@@ -297,6 +373,12 @@ def format_table(r: dict) -> str:
     rows.append(f"torch threads {r['torch_threads']}; peak RSS of the whole run {r['peak_rss_mb']} MB; \"peak +MB\": "
                 "the largest resident memory of one more run of a case, after its timed runs, above the memory at its "
                 "start (sampled every 10 ms).")
+    fresh = r.get("first_run_memory")
+    if fresh:
+        rows += ["", "First-run working memory, each case once in a fresh process (world, agent and inputs built "
+                 "first; sampled every 2 ms):", "", "| case | first run, MB above the process before it | "
+                 "process peak, MB |", "| --- | ---: | ---: |"]
+        rows += [f"| {case} | {v['first_run_mb']} | {v['process_peak_mb']} |" for case, v in fresh.items()]
     return "\n".join(rows) + "\n"
 
 

@@ -30,3 +30,15 @@ def test_peak_rss_sees_a_block_that_allocates():
     with PeakRSS() as idle:
         pass
     assert idle.above_start_mb < 20
+
+
+def test_first_run_memory_of_a_case():
+    import pytest
+
+    from lana_explain.bench import FIRST_RUN_CASES, first_run_mb
+
+    r = first_run_mb("ig.one_point")
+    assert 0 <= r["first_run_mb"] < r["process_peak_mb"]
+    assert len(FIRST_RUN_CASES) == 8
+    with pytest.raises(ValueError, match="unknown benchmark case 'ig.nope'"):
+        first_run_mb("ig.nope")
