@@ -84,6 +84,15 @@ def _best(fn: Callable[[], object], repeats: int, memory: dict | None = None, ke
 
 
 def _peak_mb() -> float:
+    """This process's peak resident memory: VmHWM (reset by exec; ru_maxrss of a child started by
+    subprocess starts at its parent's peak), else ru_maxrss."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except (OSError, ValueError):
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
@@ -205,7 +214,7 @@ def bench_ig(world, agent, n_steps: int = 50, repeats: int = 2) -> dict:
     runs, res = _ig_runs(world, agent, n_steps)
     mem: dict = {}
     tb, to = _best(runs["batched"], repeats, mem, "batched"), _best(runs["one_point"], repeats, mem, "one_point")
-    return {"batched_s": round(tb, 4), "one_point_s": round(to, 4), "speedup": round(to / tb, 2),
+    return {"n_steps": n_steps, "batched_s": round(tb, 4), "one_point_s": round(to, 4), "speedup": round(to / tb, 2),
             "peak_mb_above_start": mem,
             "same_scores": bool(np.allclose(res["b"].scores, res["o"].scores, atol=1e-4))}
 
@@ -320,6 +329,9 @@ def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print)
         r["decode_paper"] = bench_decode(mt.vocab)
     progress("integrated gradients")
     r["ig"] = bench_ig(world, mt, n_steps=8 if quick else 50, repeats=1 if quick else 2)
+    if not quick:
+        progress("integrated gradients (paper)")
+        r["ig_paper"] = bench_ig(world, _random_agent("paper", mt.vocab), n_steps=50, repeats=1)
     progress("batch explanation")
     r["batch"] = bench_batch(world, mt, n=6 if quick else 100)
     r["peak_rss_mb"] = round(_peak_mb(), 1)
@@ -357,10 +369,14 @@ def format_table(r: dict) -> str:
                 0.3 if b == "b16" else None,
                 f"{d[b]['tokens_per_s']} tokens/s, {d[b]['gflops']} GFLOP/s; matmul {d['matmul_gflops_b16']} GFLOP/s; "
                 f"peak +{d[b]['peak_mb_above_start']} MB")
-    ig = r["ig"]
-    row("IG over instruction words, n_steps = 50: one point at a time / batched", ig["speedup"], 5,
-        f"batched {ig['batched_s']} s, one point {ig['one_point_s']} s; same scores: {ig['same_scores']}; "
-        f"peak +MB batched {ig['peak_mb_above_start']['batched']}, one point {ig['peak_mb_above_start']['one_point']}")
+    for key, size in (("ig", "tiny, the shipped LANA_mt"), ("ig_paper", "paper")):
+        ig = r.get(key)
+        if ig:
+            row(f"IG over instruction words, n_steps = {ig['n_steps']} ({size}): "
+                "one point at a time / batched", ig["speedup"], 5,
+                f"batched {ig['batched_s']} s, one point {ig['one_point_s']} s; same scores: {ig['same_scores']}; "
+                f"peak +MB batched {ig['peak_mb_above_start']['batched']}, one point "
+                f"{ig['peak_mb_above_start']['one_point']}")
     b = r["batch"]
     row("explaining toy val_unseen episodes: one at a time / batched (16)", b["speedup"], None,
         f"batched {b['batched_s']} s ({b['batched_episodes_per_s']} episodes/s), one at a time {b['one_at_a_time_s']} s; "
