@@ -8,7 +8,7 @@ from typing import Any, Sequence
 
 from .errors import ArgumentError
 
-__all__ = ["require_str", "require_path", "require_sequence", "require_episodes", "require_names"]
+__all__ = ["require_str", "require_path", "require_sequence", "require_episodes", "require_names", "check_device"]
 
 
 def _what(value: Any) -> str:
@@ -55,3 +55,24 @@ def require_names(value: Any, name: str, where: str) -> tuple[str, ...]:
     if isinstance(value, str):
         return (value,)
     return tuple(require_sequence(value, name, where, str, "str"))
+
+
+def check_device(device: Any) -> str:
+    """`device` ("cpu", "cuda", "cuda:N" or a torch.device) as a string torch accepts; ConfigError for
+    anything else, and for CUDA where this torch has none."""
+    import re
+
+    import torch
+
+    from .errors import ConfigError
+
+    text = str(device) if isinstance(device, torch.device) else device
+    if not isinstance(text, str) or not re.fullmatch(r"cpu|cuda(:\d{1,2})?", text):
+        raise ConfigError(f"device {device!r}: expected cpu, cuda or cuda:N")
+    if text.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ConfigError(f"device {text}: CUDA is not available to this torch (a CPU build, or no GPU)")
+        index = int(text.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            raise ConfigError(f"device {text}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    return text

@@ -67,14 +67,22 @@ class PeakRSS:
         return round(self.peak_mb - self.start_mb, 1)
 
 
+def _sync() -> None:
+    """Wait for queued GPU work (timings on a CUDA device), a no-op on CPU."""
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        torch.cuda.synchronize()
+
+
 def _best(fn: Callable[[], object], repeats: int, memory: dict | None = None, key: str = "") -> float:
     """Fastest of `repeats` runs; with `memory`, one more run under `PeakRSS` (kept out of the timed runs:
     the sampling thread costs time) gives memory[key] = its peak RSS above start (MB)."""
     times = []
     for _ in range(repeats):
         gc.collect()
+        _sync()
         t0 = time.perf_counter()
         fn()
+        _sync()
         times.append(time.perf_counter() - t0)
     if memory is not None:
         with PeakRSS(interval=0.01) as m:
@@ -96,6 +104,9 @@ def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+_DEVICE = "cpu"           # where run_benchmarks puts every model (--device)
+
+
 def _random_agent(preset: str, vocab, seed: int = 0):
     from .agent import LanaAgent
     from .model import LanaConfig, LanaModel
@@ -103,7 +114,7 @@ def _random_agent(preset: str, vocab, seed: int = 0):
     torch.manual_seed(seed)
     cfg = getattr(LanaConfig, preset)(len(vocab), 512, dropout=0.0)
     model = LanaModel(cfg).eval()
-    return LanaAgent(model, vocab, name=f"random-{preset}", recipe="mt")
+    return LanaAgent(model, vocab, name=f"random-{preset}", recipe="mt").to(_DEVICE)
 
 
 def _never_stop(logits, rollout):
@@ -156,7 +167,7 @@ def _decode_run(agent, b: int, words: int = 30, route_steps: int = 8):
     """Greedy decoding of `b` random routes of `route_steps` states, `words` words each."""
     from .agent.describe import describe_states
 
-    states = [torch.randn(route_steps, agent.model.config.d_model) * 0.5 for _ in range(b)]
+    states = [torch.randn(route_steps, agent.model.config.d_model, device=agent.device) * 0.5 for _ in range(b)]
     n_tokens: dict = {}
 
     def run():
@@ -177,8 +188,8 @@ def bench_decode(vocab, batch_sizes=(1, 16), words: int = 30, route_steps: int =
         flops = sum(decode_flops_per_token(cfg, i + 1, route_steps) for i in range(steps)) * b
         out[f"b{b}"] = {"seconds": round(t, 4), "tokens_per_s": round(b * steps / t, 1),
                         "gflops": round(flops / t / 1e9, 2), "peak_mb_above_start": mem["run"]}
-    x = torch.randn(16, cfg.d_model)
-    w = torch.randn(cfg.d_model, cfg.d_ff)
+    x = torch.randn(16, cfg.d_model, device=agent.device)
+    w = torch.randn(cfg.d_model, cfg.d_ff, device=agent.device)
 
     def mm():
         for _ in range(200):
@@ -312,14 +323,18 @@ def bench_batch(world, agent, n: int = 100, dask_workers: int = 2) -> dict:
     return out
 
 
-def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print) -> dict:
-    """All measurements; `quick` shrinks them (a smoke run, not for the table)."""
+def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print, device: str = "cpu") -> dict:
+    """All measurements on `device`; `quick` shrinks them (a smoke run, not for the table)."""
+    global _DEVICE
     from .agent import load_agent
+    from .arguments import check_device
     from .world import load_world
 
+    _DEVICE = check_device(device)
     world = load_world("toy")
-    mt = load_agent("mt")
-    r = {"torch_threads": torch.get_num_threads()}
+    mt = load_agent("mt").to(_DEVICE)
+    r = {"torch_threads": torch.get_num_threads(), "device": _DEVICE,
+         "device_name": torch.cuda.get_device_name(_DEVICE) if _DEVICE.startswith("cuda") else "cpu"}
     progress("report: tiny")
     r["report_tiny"] = bench_report(world, mt.vocab, "tiny", steps=4 if quick else 15, words=8 if quick else 30)
     if not quick:
@@ -335,7 +350,7 @@ def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print)
     progress("batch explanation")
     r["batch"] = bench_batch(world, mt, n=6 if quick else 100)
     r["peak_rss_mb"] = round(_peak_mb(), 1)
-    if not quick:
+    if not quick and _DEVICE == "cpu":       # resident (host) memory: a CPU measurement
         r["first_run_memory"] = _fresh_process_memory(progress)
     paper = r.get("report_paper", r["report_tiny"])
     r["report_speedup_paper"] = paper["speedup"]
@@ -386,7 +401,7 @@ def format_table(r: dict) -> str:
         row(f"batch explanation: 1 process / Dask LocalCluster of {b['dask_workers']} workers", b["dask_speedup"],
             None, f"1 process {b['single_process_s']} s, Dask {b['dask_s']} s")
     rows.append("")
-    rows.append(f"torch threads {r['torch_threads']}; peak RSS of the whole run {r['peak_rss_mb']} MB; \"peak +MB\": "
+    rows.append(f"device {r.get('device_name', 'cpu')}; torch threads {r['torch_threads']}; peak RSS of the whole run {r['peak_rss_mb']} MB; \"peak +MB\": "
                 "the largest resident memory of one more run of a case, after its timed runs, above the memory at its "
                 "start (sampled every 10 ms).")
     fresh = r.get("first_run_memory")

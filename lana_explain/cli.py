@@ -196,16 +196,20 @@ def _overrides(items: list[str]) -> dict:
     return out
 
 
+def _device(args) -> str:
+    """--device checked before any work (ConfigError naming it)."""
+    from .arguments import check_device
+
+    try:
+        return check_device(args.device)
+    except ConfigError as exc:
+        raise ConfigError(f"--device: {exc}") from None
+
+
 def cmd_train(args) -> int:
     from .agent.train import expand_recipes, train_recipes
 
-    if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
-        raise ConfigError(f"--device {args.device!r}: cpu, cuda or cuda:N")
-    if args.device.startswith("cuda"):
-        import torch
-
-        if not torch.cuda.is_available():
-            raise ConfigError(f"--device {args.device}: CUDA is not available to this torch")
+    _device(args)
     results = train_recipes(expand_recipes(args.recipe), world=args.world, out_dir=args.out, seed=args.seed,
                             steps=args.steps, jobs=args.jobs, threads=args.threads, ship=args.ship,
                             restart=args.restart, progress=not args.no_progress, echo=print, device=args.device,
@@ -229,7 +233,8 @@ def cmd_evaluate(args) -> int:
         from .agent import load_agent
         from .agent.evaluate import evaluate_agent
 
-        agent = load_agent(args.agent)
+        device = _device(args)
+        agent = load_agent(args.agent).to(device)
         out = evaluate_agent(agent, world, args.split, task=args.task, limit=args.limit, beam_size=args.beam,
                              progress=not args.json)
     _print_record(out, args.json, 22)
@@ -284,8 +289,9 @@ def _explainer(agent_spec: str, world, args, speaker_spec: str | None = None):
     from .explain import ExplainSettings, Explainer
 
     agent_spec, speaker_spec = _agent_pair(agent_spec, speaker_spec)
-    agent = load_agent(agent_spec)
-    speaker = load_agent(speaker_spec) if speaker_spec else None
+    device = getattr(args, "device", "cpu")
+    agent = load_agent(agent_spec).to(device)
+    speaker = load_agent(speaker_spec).to(device) if speaker_spec else None
     settings = ExplainSettings(report_mode=getattr(args, "report", "cumulative"),
                                segment_every=getattr(args, "segment_every", 3),
                                attention=getattr(args, "attention", True),
@@ -310,6 +316,7 @@ def cmd_explain(args) -> int:
 
     from .explain.batch import explainer_spec
 
+    _device(args)
     world = load_world(args.world, features=args.features)
     explainers, specs = {}, {}
     for spec in [args.agent] + ([c for c in args.compare.split(",") if c] if args.compare else []):
@@ -403,9 +410,14 @@ def cmd_bench(args) -> int:
     """The explanation engine's performance ratios (each measured side by side in this run)."""
     from .bench import format_table, run_benchmarks
 
-    r = run_benchmarks(quick=args.quick, progress=lambda m: print(m, file=sys.stderr))
+    r = run_benchmarks(quick=args.quick, progress=lambda m: print(m, file=sys.stderr), device=_device(args))
     print(json.dumps(r) if args.json else format_table(r), end="\n" if args.json else "")
     return 0
+
+
+def _device_arg(p) -> None:
+    p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N: where the model, rollouts, reports "
+                                                   "and attributions run (default cpu)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -436,7 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="tiny", choices=("tiny", "paper"), help="model size")
     p.add_argument("--model", action="append", default=[], metavar="KEY=VALUE",
                    help="LanaConfig override, e.g. --model d_model=192 --model d_ff=768 (repeatable)")
-    p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N (model and batches)")
+    _device_arg(p)
     p.add_argument("--pretrained", default=None,
                    help="the pre-trained checkpoint to fine-tune from (default: OUT/pretrain/final, trained first)")
     p.add_argument("--prefix-share", type=_share, default=None,
@@ -460,6 +472,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trajectories", default=None, help="an R2R results file to score instead of an agent")
     p.add_argument("--limit", type=_int_in(1), default=None, help="first N episodes only")
     p.add_argument("--beam", type=_int_in(1, 50), default=1, help="beam size for describing")
+    _device_arg(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_evaluate)
 
@@ -504,11 +517,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_int_in(1, 256), default=None,
                    help="run the chunks on a local Dask cluster of N worker processes")
     p.add_argument("--scheduler", default=None, help="run the chunks on an existing Dask cluster (tcp://HOST:PORT)")
+    _device_arg(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_explain)
 
     p = sub.add_parser("bench", help="performance ratios of the explanation engine, measured side by side")
     p.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
+    _device_arg(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 

@@ -67,3 +67,29 @@ def test_a_local_directory_named_like_a_shipped_agent_is_named_in_a_warning(tmp_
     with pytest.warns(UserWarning, match="pass ./mt to load it"):
         agent = load_agent("mt")
     assert agent.name == "LANA_mt"
+
+
+@pytest.mark.parametrize("argv", [["evaluate", "--agent", "mt", "--limit", "1"], ["bench", "--quick"],
+                                  ["explain", "--out", "never-written", "--limit", "1"],
+                                  ["train", "--recipe", "mt", "--steps", "1", "--out", "never-written"]])
+@pytest.mark.parametrize("device, needle", [("tpu", "expected cpu, cuda or cuda:N"),
+                                            ("cuda:x", "expected cpu, cuda or cuda:N")]
+                         + ([("cuda", "CUDA is not available to this torch")]
+                            if not __import__("torch").cuda.is_available() else []))
+def test_a_device_that_cannot_run_is_refused_before_any_work(argv, device, needle, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main([*argv, "--device", device]) == 2
+    err = capsys.readouterr().err
+    assert "--device: device " in err and device in err and needle in err
+    assert not (tmp_path / "never-written").exists()
+
+
+def test_device_cpu_runs_and_moves_the_agent(capsys):
+    import json
+
+    from lana_explain.agent import load_agent
+
+    assert main(["evaluate", "--agent", "mt", "--limit", "2", "--task", "follow", "--device", "cpu", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 2
+    agent = load_agent("mt").to("cpu")
+    assert str(agent.device) == "cpu"

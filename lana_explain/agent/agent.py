@@ -9,6 +9,7 @@ import torch
 from tqdm.auto import tqdm
 
 from ..data.episodes import Episode
+from ..arguments import check_device
 from ..errors import CheckpointError
 from ..world.world import World
 from .describe import Description, describe_states, path_observations, routes_states
@@ -52,6 +53,16 @@ class LanaAgent:
 
     def __repr__(self) -> str:
         return f"LanaAgent({self.name!r}, recipe={self.recipe!r}, vocab={len(self.vocab)})"
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.model.parameters()).device
+
+    def to(self, device: str | torch.device) -> "LanaAgent":
+        """Move the model to `device` ("cpu", "cuda", "cuda:N"); rollouts, reports and attributions follow
+        it. A CUDA device on a machine without one is a ConfigError."""
+        self.model.to(check_device(device))
+        return self
 
     def _check_features(self, world: World) -> None:
         """A world's view features must have the model's view_dim: a named FeatureError, not a matmul error."""

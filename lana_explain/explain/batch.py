@@ -87,8 +87,9 @@ def _worker_explainer(spec: dict):
 
         torch.set_num_threads(spec["threads"])
         world = load_world(spec["world"], features=spec.get("features"))
-        speaker = load_agent(spec["speaker"]) if spec.get("speaker") else None
-        _WORKER_EXPLAINERS[key] = Explainer(load_agent(spec["agent"]), world, speaker=speaker,
+        device = spec.get("device", "cpu")
+        speaker = load_agent(spec["speaker"]).to(device) if spec.get("speaker") else None
+        _WORKER_EXPLAINERS[key] = Explainer(load_agent(spec["agent"]).to(device), world, speaker=speaker,
                                             settings=ExplainSettings(**spec["settings"]))
     return _WORKER_EXPLAINERS[key]
 
@@ -113,7 +114,7 @@ def explainer_spec(ex, agent: str, world: str, speaker: str | None = None, featu
     s = ex.settings.to_dict()
     s = {k: (tuple(v) if isinstance(v, list) else v) for k, v in s.items()}
     return {"agent": agent, "speaker": speaker, "world": world, "features": features, "settings": s,
-            "threads": torch.get_num_threads()}
+            "threads": torch.get_num_threads(), "device": str(ex.agent.device)}
 
 
 def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode], out_dir: str | os.PathLike, *,
