@@ -10,6 +10,22 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_R2R = REPO.parent / "shared" / "data" / "r2r"
 
 
+@pytest.fixture(scope="module")
+def world():
+    """The embedded toy world (a test file may define its own `world`)."""
+    from lana_explain.world import load_world
+
+    return load_world("toy")
+
+
+@pytest.fixture(scope="module")
+def mt():
+    """The shipped LANA_mt."""
+    from lana_explain.agent import load_agent
+
+    return load_agent("mt")
+
+
 @pytest.fixture(scope="session")
 def r2r_dir() -> Path:
     if not (SHARED_R2R / "connectivity").is_dir():

@@ -14,17 +14,7 @@ from lana_explain.explain import Explainer, ExplainedEpisode, list_methods, regi
 from lana_explain.explain.attention import attention_rollout
 from lana_explain.explain.context import candidate_token, step_context
 from lana_explain.explain.reports import STOP_WORDS, report_checks, room_lexicon, segment_starts, world_lexicon
-from lana_explain.world import load_world
 
-
-@pytest.fixture(scope="module")
-def world():
-    return load_world("toy")
-
-
-@pytest.fixture(scope="module")
-def mt():
-    return load_agent("mt")
 
 
 @pytest.fixture(scope="module")

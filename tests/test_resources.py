@@ -11,7 +11,6 @@ import pytest
 import torch
 
 from conftest import REPO
-from lana_explain.agent import load_agent
 from lana_explain.explain import Explainer
 from lana_explain.explain.attribution import attribute, words_problem
 from lana_explain.explain.context import candidate_token, step_context
@@ -20,15 +19,6 @@ from lana_explain.resources import (BACKWARD_FACTOR, MEMORY_ENV, MemoryBudgetWar
 from lana_explain.world import load_world
 from lana_explain.world.features import HDF5FeatureStore, LazyScanFeatureStore, write_hdf5_features
 
-
-@pytest.fixture(scope="module")
-def world():
-    return load_world("toy")
-
-
-@pytest.fixture(scope="module")
-def mt():
-    return load_agent("mt")
 
 
 @pytest.fixture(scope="module")

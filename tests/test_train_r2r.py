@@ -81,7 +81,7 @@ def test_unknown_recipe_and_device_are_named(capsys):
     assert main(["train", "--recipe", "st", "--steps", "2"]) == 2
     assert "unknown recipe 'st'" in capsys.readouterr().err
     assert main(["train", "--device", "tpu", "--steps", "2"]) == 2
-    assert "--device 'tpu'" in capsys.readouterr().err
+    assert "--device: device 'tpu': expected cpu, cuda or cuda:N" in capsys.readouterr().err
 
 
 def test_all_trains_the_pretraining_once_then_three_finetunings_in_parallel(small_r2r, tmp_path, capsys):
