@@ -10,5 +10,7 @@ from lana_explain.agent.train import Stage, TrainConfig, train
 torch.set_num_threads(1)
 steps = int(sys.argv[2]) if len(sys.argv) > 2 else 3300
 stages = [Stage("pretrain", 600, (4, 1), 1.0, "constant"), Stage("finetune", steps - 600, (1, 4), 0.75)]
-cfg = TrainConfig(recipe="mt", world="toy", stages=stages, eval_every=600, eval_episodes=200, checkpoint_every=600)
+overrides = {"dropout": 0.0, **{k: int(v) for k, v in (a.split("=") for a in sys.argv[3:])}}   # e.g. d_model=160 d_ff=640
+cfg = TrainConfig(recipe="mt", world="toy", stages=stages, eval_every=600, eval_episodes=200, checkpoint_every=600,
+                  model_overrides=overrides)
 train(cfg, sys.argv[1], progress=False, log=lambda r: print(json.dumps(r), flush=True))
