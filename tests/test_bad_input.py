@@ -495,3 +495,15 @@ def test_odd_instructions_never_crash_the_agent(text):
         warnings.simplefilter("ignore", TruncationWarning)
         (res,) = agent.follow(world, [odd], max_actions=15)
     assert 1 <= len(res.trajectory) <= 16 and res.path[0] == ep.start
+
+
+def test_a_batch_of_long_instructions_gives_one_warning_with_the_count():
+    from lana_explain.agent.follow import instruction_tensors
+
+    vocab = Vocabulary(["walk", "left"])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        t = instruction_tensors(vocab, ["walk " * 100, "walk left", "left " * 90], 80, 0)
+    cuts = [w for w in caught if issubclass(w.category, TruncationWarning)]
+    assert len(cuts) == 1 and "2 of 3 instructions cut to the first 80 words (the longest has 100)" in str(cuts[0].message)
+    assert t.shape == (3, 80) and t[1, :2].tolist() == [4, 5] and int(t[1, 2]) == 0

@@ -277,17 +277,12 @@ def instruction_tensors(vocab, texts: Sequence[str], max_words: int, pad_id: int
     cut to `max_words - 1`).
     """
     cut = max_words - 1 if decoder else max_words
-    with warnings.catch_warnings(record=True) as cuts:       # one warning for the batch, not one per text
-        warnings.simplefilter("always", TruncationWarning)
-        ids = [vocab.encode(t, max_len=cut) or ([] if decoder else [vocab.unk_id]) for t in texts]
-    cut_texts = [w for w in cuts if issubclass(w.category, TruncationWarning)]
-    for w in cuts:
-        if not issubclass(w.category, TruncationWarning):
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    if cut_texts:
-        longest = max(len(vocab.encode(t)) for t in texts)
-        warnings.warn(f"{len(cut_texts)} of {len(texts)} instructions cut to the first {cut} words "
-                      f"(the longest has {longest})", TruncationWarning, stacklevel=2)
+    full = [vocab.encode(t) for t in texts]
+    long = [len(x) for x in full if len(x) > cut]
+    if long:                  # one warning for the batch, not one per text
+        warnings.warn(f"{len(long)} of {len(texts)} instructions cut to the first {cut} words "
+                      f"(the longest has {max(long)})", TruncationWarning, stacklevel=2)
+    ids = [x[:cut] or ([] if decoder else [vocab.unk_id]) for x in full]
     rows = [([vocab.bos_id] + x, x + [vocab.eos_id]) if decoder else (x,) for x in ids]
     n = max(len(r[0]) for r in rows)
     out = []
