@@ -214,7 +214,8 @@ def cmd_train(args) -> int:
                             steps=args.steps, jobs=args.jobs, threads=args.threads, ship=args.ship,
                             restart=args.restart, progress=not args.no_progress, echo=print, device=args.device,
                             features=args.features, preset=args.preset, pretrained=args.pretrained,
-                            model_overrides=_overrides(args.model), prefix_share=args.prefix_share)
+                            model_overrides=_overrides(args.model), prefix_share=args.prefix_share,
+                            augment_paths=args.augment_paths)
     return 0 if all(results.values()) else 1
 
 
@@ -453,6 +454,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the pre-trained checkpoint to fine-tune from (default: OUT/pretrain/final, trained first)")
     p.add_argument("--prefix-share", type=_share, default=None,
                    help="share of IG routes that are prefixes (default 0.5; episodes with sub-instructions)")
+    p.add_argument("--augment-paths", type=_int_in(0, 999), default=None, metavar="N",
+                   help="toy worlds: N generated paths per train house added to the training data (default 150 "
+                        "on toy, 0 on r2r)")
     p.add_argument("--out", default="out/train", help="directory for checkpoints and logs")
     p.add_argument("--seed", type=_int_in(0), default=0)
     p.add_argument("--steps", type=_int_in(1), default=None,

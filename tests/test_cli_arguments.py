@@ -14,6 +14,7 @@ from lana_explain.cli import main
     (["evaluate", "--agent", "mt", "--beam", "0"], "--beam: 0 is outside 1..50"),
     (["train", "--recipe", "mt", "--steps", "0"], "--steps: 0 is outside 1..any"),
     (["train", "--recipe", "mt", "--prefix-share", "1.5"], "--prefix-share: 1.5 is outside 0..1"),
+    (["train", "--recipe", "mt", "--augment-paths", "1000"], "--augment-paths: 1000 is outside 0..999"),
     (["map", "--scan", "toyhouse000", "--out", "x.png", "--dpi", "0"], "--dpi: 0 is outside 10..1200"),
     (["map", "--scan", "toyhouse000", "--out", "x.png", "--dpi", "100000"], "--dpi: 100000 is outside 10..1200"),
     (["demo", "--index", "-3"], "--index: -3 is outside 0..any"),

@@ -327,3 +327,31 @@ def test_stops_just_inside_are_true(world, episodes):
             assert h.scene.room(goal.room).type in names, (e.instr_id, m.group(0))
             n += 1
     assert n >= 10
+
+
+def test_augmented_training_paths_are_new_train_house_paths():
+    from lana_explain.errors import ConfigError
+    from lana_explain.world.toy2 import toy2_world
+    from lana_explain.world.toy2.world import AUG_PATH_ID_BASE, toy2_augmented_episodes
+
+    w = toy2_world(3, n_train=2, n_val_unseen=1, n_test=1, train_paths=10, val_seen_paths=4)
+    aug = toy2_augmented_episodes(w, 25)
+    assert len(aug) == 2 * 25 * 3 and {e.scan for e in aug} == set(w.split_scans("train"))
+    held = {(e.scan, e.path[0], e.path[-1]) for s in ("train", "val_seen") for e in w.episodes(s)}
+    assert not held & {(e.scan, e.path[0], e.path[-1]) for e in aug}       # never a train / val_seen pair
+    assert all(AUG_PATH_ID_BASE <= e.path_id < AUG_PATH_ID_BASE + 10_000_000 for e in aug)
+    test_alignment_exact(aug)
+    again = toy2_augmented_episodes(toy2_world(3, n_train=2, n_val_unseen=1, n_test=1, train_paths=10,
+                                               val_seen_paths=4), 25)
+    assert [e.instruction for e in again] == [e.instruction for e in aug]    # from the seed alone
+    assert toy2_augmented_episodes(w, 0) == []
+    with pytest.raises(ConfigError, match=r"\[0, 999\]"):
+        toy2_augmented_episodes(w, 1000)
+    with pytest.raises(ConfigError, match="world plain is not a toy2 world"):
+        toy2_augmented_episodes(_not_toy2(), 5)
+
+
+def _not_toy2():
+    from lana_explain.world.world import World
+
+    return World(name="plain", scans=[], graph_loader=lambda scan: None, splits={})

@@ -38,7 +38,7 @@ def test_recipe_schedules_share_per_task_updates():
     cfg = TrainConfig(recipe="mt")
     fine = [cfg.task_at(i) for i in range(mt[0].steps, cfg.total_steps)]
     assert fol[1].steps == fine.count("follow") and spk[1].steps == fine.count("describe")
-    assert fol[1].steps + spk[1].steps == mt[1].steps and 0.6 < fol[1].steps / mt[1].steps < 0.8   # 2:5
+    assert fol[1].steps + spk[1].steps == mt[1].steps and 0.7 < fol[1].steps / mt[1].steps < 0.9   # 1:4
     first = [cfg.task_at(i) for i in range(mt[0].steps)]
     assert 0.7 < first.count("describe") / len(first) < 0.9                   # 4:1 in the first stage
     st = TrainConfig(recipe="st-speaker")
@@ -139,6 +139,19 @@ def test_mt_and_both_st_agents_start_from_the_shared_pretraining(world, tmp_path
     with pytest.raises(CheckpointError, match="pre-trained with seed = 0"):
         train(_recipe_cfg("mt", pretrained=path, seed=3), tmp_path / "other", world=world, progress=False,
               eval_splits=())
+    with pytest.raises(CheckpointError, match="pre-trained with augment_paths = 0"):
+        train(_recipe_cfg("mt", pretrained=path, augment_paths=2), tmp_path / "aug", world=world, progress=False,
+              eval_splits=())
+
+
+def test_augmented_paths_join_the_training_data(world, tmp_path):
+    agent = train(_cfg(stages=[Stage("pretrain", 1, (4, 1), 1.0)], augment_paths=2), tmp_path / "aug",
+                  world=world, progress=False, eval_splits=())
+    n_train = len(world.episodes("train"))
+    assert agent.metadata["training_episodes"] == n_train + len(world.split_scans("train")) * 2 * 3
+    assert agent.metadata["train_config"]["augment_paths"] == 2
+    with pytest.raises(ConfigError, match="augment_paths"):
+        _cfg(augment_paths=-1)
 
 
 def test_a_finished_run_is_returned_not_retrained(world, tmp_path):

@@ -4,7 +4,8 @@ One task per mini-batch, drawn from the stage's IG:IF ratio. Recipes (`RECIPES`)
 
 - `pretrain`: the shared joint pre-training, IG:IF 4:1, teacher forcing; trained once, saved with its
   optimizer state.
-- `mt` (LANA_mt): fine-tunes jointly from `pretrain` (IG:IF 2:5, half the IF batches student-forced).
+- `mt` (LANA_mt): fine-tunes jointly from `pretrain` (IG:IF 1:4, a quarter of the IF batches
+  student-forced).
 - `st-follower`, `st-speaker` (LANA_st, §4: "jointly pre-train on the two tasks, but fine-tune on each
   task individually"): fine-tune from the same `pretrain` checkpoint on one task, with exactly as many
   updates of it as `mt` draws in its fine-tuning.
@@ -15,7 +16,9 @@ IF loss: imitation of the expert (the next viewpoint on the reference path, else
 to the goal, STOP at the goal) under teacher or student forcing (actions sampled from p_t). IG loss:
 teacher-forced language-model loss of q_l with BOS/EOS (Eq. 12-13) for D^l given r̄ = E^r(r_1..r_T):
 a share `prefix_share` of the routes are prefixes (see `ig_examples`), so that a report of the route
-so far describes what happened and claims no stop.
+so far describes what happened and claims no stop. On toy worlds `train_recipes` adds
+`DEFAULT_AUGMENT_PATHS` generated paths per train house to the data (`augment_paths`; EnvDrop-style
+augmentation, written by the toy generator; never a train or val_seen (start, goal) pair).
 
 Every step draws its randomness from (seed, step), so a run resumed from a checkpoint, and a fine-tuning
 started from the pre-trained checkpoint, draw the same batches, tasks and samples as one uninterrupted
@@ -45,7 +48,7 @@ from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
 from .observation import Observation
 
-__all__ = ["Stage", "DEFAULT_STAGES", "FINETUNED", "recipe_stages", "TrainConfig", "train", "train_recipes",
+__all__ = ["Stage", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages", "TrainConfig", "train", "train_recipes",
            "if_loss", "ig_loss", "ig_examples", "prefix_reference", "quick_eval", "expand_recipes",
            "recipe_config", "scaled_stages"]
 
@@ -79,8 +82,11 @@ class Stage:
                               f"(got {self.lr_schedule!r})")
 
 
+#: generated paths per train house added to the training data by `train_recipes` on toy worlds
+DEFAULT_AUGMENT_PATHS = 150
+
 #: the multi-task schedule: stage 0 is the shared pre-training, the rest mt's fine-tuning
-DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0, "constant"), Stage("finetune", 2700, (2, 5), 0.5))
+DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0, "constant"), Stage("finetune", 2700, (1, 4), 0.75))
 
 
 def _draw_task(seed: int, step: int, ratio: tuple[int, int]) -> str:
@@ -123,6 +129,7 @@ class TrainConfig:
     world: str = "toy"
     features: str | None = None       # HDF5 view features of an r2r world (default: DIR/features.hdf5)
     split: str = "train"
+    augment_paths: int = 0            # toy worlds: further paths per train house (toy2_augmented_episodes)
     preset: str = "tiny"
     stages: list[Stage] | None = None   # default: recipe_stages(recipe, seed=seed)
     pretrained: str | None = None     # fine-tuning: the `pretrain` checkpoint to start from
@@ -150,6 +157,9 @@ class TrainConfig:
         self.stages = [s if isinstance(s, Stage) else Stage(**{**s, "steps": int(s["steps"])}) for s in self.stages]
         if self.preset not in ("tiny", "paper"):
             raise ConfigError(f"unknown model preset {self.preset!r} (tiny or paper)")
+        if int(self.augment_paths) != self.augment_paths or not 0 <= self.augment_paths <= 999:
+            raise ConfigError(f"TrainConfig field 'augment_paths' must be an integer in [0, 999], "
+                              f"got {self.augment_paths!r}")
         if not 0.0 <= self.prefix_share <= 1.0:
             raise ConfigError(f"TrainConfig field 'prefix_share' must be in [0, 1], got {self.prefix_share!r}")
 
@@ -187,7 +197,7 @@ class TrainConfig:
 
 
 #: fields a fine-tuning must share with the pre-training it starts from
-_SHARED_FIELDS = ("world", "features", "split", "preset", "prefix_share", "batch_size", "lr", "weight_decay",
+_SHARED_FIELDS = ("world", "features", "split", "augment_paths", "preset", "prefix_share", "batch_size", "lr", "weight_decay",
                   "warmup_steps", "label_smoothing", "grad_clip", "seed", "max_actions", "extra_actions",
                   "model_overrides")
 
@@ -416,6 +426,9 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         raise ConfigError(f"world {world.name}: no view features to train on (an r2r world needs DIR/features.hdf5 "
                           "or --features FILE)")
     train_eps = world.episodes(cfg.split)
+    if cfg.augment_paths:
+        from ..world.toy2.world import toy2_augmented_episodes
+        train_eps = train_eps + toy2_augmented_episodes(world, cfg.augment_paths)
     if hasattr(world.features, "cache_all"):
         world.features.cache_all()      # lazily computed features (toy houses): keep them for the run
     torch.manual_seed(cfg.seed)
@@ -490,7 +503,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     model.eval()
     if start >= cfg.total_steps:     # resumed a finished run: measure it now
         final_eval = {s: quick_eval(agent, world, s, eps, tasks) for s, eps in evals.items()}
-    agent.metadata.update(_metadata(cfg, cfg.total_steps, world, final_eval))
+    agent.metadata.update(_metadata(cfg, cfg.total_steps, world, final_eval), training_episodes=len(train_eps))
     agent.save(final, overwrite=True)
     if cfg.recipe == PRETRAIN:       # fine-tunings continue its optimizer state
         _save_optimizer(final / "optimizer.pt", opt)
@@ -585,13 +598,15 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
                   ship: bool = False, restart: bool = False, progress: bool = True,
                   echo: Callable[[str], None] = print, device: str = "cpu", features: str | None = None,
                   preset: str = "tiny", pretrained: str | None = None, model_overrides: dict | None = None,
-                  prefix_share: float | None = None) -> dict[str, bool]:
+                  prefix_share: float | None = None, augment_paths: int | None = None) -> dict[str, bool]:
     """Train several recipes and optionally ship mt / st-follower / st-speaker into the package
     (`lana_explain/agents/{recipe}`). Returns {recipe: succeeded}.
 
     The fine-tuned recipes need the shared pre-training: it is trained first, once, in this process
     (`out_dir/pretrain`; with `jobs` torch threads), unless `pretrained` names a checkpoint. The other
     recipes then train in `jobs` parallel processes (one torch thread each) or one after the other.
+    `augment_paths` (default: DEFAULT_AUGMENT_PATHS on toy worlds, 0 elsewhere) adds generated paths
+    of the train houses to the training data of every recipe.
     """
     import subprocess
     import sys
@@ -599,7 +614,9 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     recipes = list(recipes)
-    fields = dict(world=world, features=features, preset=preset, seed=seed)
+    if augment_paths is None:
+        augment_paths = DEFAULT_AUGMENT_PATHS if world.split(":")[0] == "toy" else 0
+    fields = dict(world=world, features=features, preset=preset, seed=seed, augment_paths=augment_paths)
     if model_overrides:
         fields["model_overrides"] = {"dropout": 0.0, **model_overrides}
     if prefix_share is not None:
@@ -618,7 +635,7 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
         pre = pretrained or str(out / PRETRAIN / "final")
         cmd = [sys.executable, "-m", "lana_explain.cli", "train", "--world", world, "--out", str(out),
                "--seed", str(seed), "--threads", "1", "--jobs", "1", "--no-progress", "--device", device,
-               "--preset", preset, "--pretrained", pre]
+               "--preset", preset, "--pretrained", pre, "--augment-paths", str(augment_paths)]
         cmd += (["--ship"] if ship else []) + (["--restart"] if restart else []) + \
             (["--steps", str(steps)] if steps else []) + (["--features", features] if features else []) + \
             (["--prefix-share", str(prefix_share)] if prefix_share is not None else [])

@@ -6,6 +6,10 @@
     test        `n_test` new houses, `eval_paths` paths per house
     r4r_*       R4R-style joined paths of each split (data/r4r.py)
 
+`toy2_augmented_episodes` adds training data on demand: further paths of the train houses with
+instructions from the same generator (EnvDrop's speaker-augmented "aug" data; here the generator is the
+ground truth), never a (start, goal) pair of train or val_seen.
+
 Everything follows from `seed` (house i's seed is SeedSequence([seed, i])); scans are
 "{kind}house000", ... (seed 0) or "{kind}s{seed}house000", ...; path ids
 `10_000_000 * (split number + 1) + 1000 * house + j`. Houses, episodes and features are built lazily;
@@ -27,16 +31,17 @@ from .houses import House, generate_house
 from .language import make_episodes, sample_paths
 from .views import CONCEPT_SEED, DEFAULT_FEATURE_DIM, compute_view_features
 
-__all__ = ["toy2_world", "toy2_house", "SPLITS"]
+__all__ = ["toy2_world", "toy2_house", "toy2_augmented_episodes", "SPLITS", "AUG_PATH_ID_BASE"]
 
 SPLITS = ("train", "val_seen", "val_unseen", "test")
 R4R_PATHS = 100
+AUG_PATH_ID_BASE = 90_000_000       # path ids of augmented episodes: AUG_PATH_ID_BASE + 1000 * house + j
 
 
 class _Houses:
     def __init__(self, kind: str, seed: int, n_train: int, n_val_unseen: int, n_test: int) -> None:
         prefix = f"{kind}house" if seed == 0 else f"{kind}s{seed}house"
-        self.seed, self.source = seed, kind if seed == 0 else f"{kind}:{seed}"
+        self.kind, self.seed, self.source = kind, seed, kind if seed == 0 else f"{kind}:{seed}"
         self.scans = [f"{prefix}{i:03d}" for i in range(n_train + n_val_unseen + n_test)]
         self.index = {s: i for i, s in enumerate(self.scans)}
         self.split_scans = {"train": self.scans[:n_train], "val_seen": self.scans[:n_train],
@@ -108,6 +113,7 @@ def toy2_world(seed: int = 0, kind: str = "toy2", n_train: int = 60, n_val_unsee
         return lambda: build_r4r(world_ref[0].episodes(split), world_ref[0].graph, max_paths=R4R_PATHS, seed=seed)
 
     splits: dict[str, Callable[[], list[Episode]]] = {s: split_loader(s) for s in SPLITS}
+    houses.instructions_per_path = instructions_per_path
     splits.update({f"r4r_{s}": r4r_loader(s) for s in SPLITS})
     world = World(name=name, scans=houses.scans, graph_loader=lambda scan: houses(scan).graph, splits=splits,
                   features=LazyScanFeatureStore(
@@ -119,3 +125,26 @@ def toy2_world(seed: int = 0, kind: str = "toy2", n_train: int = 60, n_val_unsee
     _REGISTRY[world] = houses
     world_ref.append(world)
     return world
+
+
+def toy2_augmented_episodes(world: World, paths_per_house: int) -> list[Episode]:
+    """Up to `paths_per_house` further paths of every train house of a toy2 world (3 instructions each,
+    by the toy generator, with their alignment), none with the (start, goal) of a train or val_seen path;
+    seeded by the world's seed alone, so a run that asks for the same number gets the same episodes."""
+    houses = _REGISTRY.get(world)
+    if houses is None:
+        raise ConfigError(f"world {world.name} is not a toy2 world: augmented episodes exist for toy worlds only")
+    if not 0 <= int(paths_per_house) <= 999:
+        raise ConfigError(f"augmented paths per house must be in [0, 999], got {paths_per_house!r}")
+    taken: dict[str, set] = {}
+    for split in ("train", "val_seen"):
+        for e in world.episodes(split):
+            taken.setdefault(e.scan, set()).add((e.path[0], e.path[-1]))
+    out: list[Episode] = []
+    for scan in houses.split_scans["train"]:
+        h, i = houses(scan), houses.index[scan]
+        paths = sample_paths(h, int(paths_per_house), f"{houses.kind}/{houses.seed}/aug/{i}",
+                             exclude=taken.get(scan, set()))
+        out += make_episodes(h, paths, [AUG_PATH_ID_BASE + 1000 * i + j for j in range(len(paths))],
+                             seed=f"{houses.kind}/{houses.seed}/aug", n_instructions=houses.instructions_per_path)
+    return out

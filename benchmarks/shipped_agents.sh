@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Re-measure every number that depends on the shipped agents, from the repository root:
+#   the README results table, the report-quality and faithfulness JSONs, the language-use bench, figures/.
+# Usage: bash benchmarks/shipped_agents.sh   (PY=... to use another interpreter; about 15-25 minutes on 2 cores)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+R=benchmarks/results
+lx() { "$PY" -m lana_explain.cli "$@"; }
+into() { local out=$1; shift; "$@" > "$out.tmp" && mv "$out.tmp" "$out"; }   # nothing half-written
+
+lx table --readme README.md
+into $R/reports_mt_val_unseen_200.json lx reports --agent mt --split val_unseen --limit 200 --json
+into $R/reports_mt_val_unseen_200_noguard.json lx reports --agent mt --split val_unseen --limit 200 --no-guard --json
+into $R/faithfulness_mt_val_unseen_20.json lx faithfulness --agent mt --split val_unseen --limit 20 --json
+OMP_NUM_THREADS=1 "$PY" benchmarks/bench_language_use.py --out $R/language_use.json
+lx figures --out figures/
+echo "done: README.md results table, $R/{reports,faithfulness,language_use}*.json, figures/"
