@@ -25,7 +25,8 @@ def explained(world, mt):
 
 def test_every_step_has_a_decision_a_report_and_labelled_views(explained):
     _, episode, ep = explained
-    assert ep.steps and ep.path[0] == episode.path[0] and len(ep.trajectory) == len(ep.steps) + (0 if ep.stopped else 1)
+    # one step per viewpoint of the trajectory: the last is the STOP, chosen or imposed by the budget
+    assert ep.steps and ep.path[0] == episode.path[0] and len(ep.trajectory) == len(ep.steps)
     n_words = len(ep.episode.words)
     for t, s in enumerate(ep.steps):
         assert s.t == t and s.viewpoint == ep.path[t]
@@ -53,7 +54,8 @@ def test_every_step_has_a_decision_a_report_and_labelled_views(explained):
     assert words.array.shape[2:] == (n_words, n_words) and words.labels["query"] == ep.episode.words
     assert np.allclose(words.array.sum(-1), 1.0, atol=1e-4)
     assert "instruction_self" not in ep.steps[-1].attention or len(ep.steps) == 1
-    assert ep.steps[-1].stopped == ep.stopped and ep.final_report is ep.steps[-1].report
+    assert ep.steps[-1].stopped and ep.steps[-1].forced == (not ep.stopped)
+    assert not any(s.forced for s in ep.steps[:-1]) and ep.final_report is ep.steps[-1].report
     assert ep.final_report.mode == "final"
 
 
@@ -161,6 +163,20 @@ def test_json_round_trip_is_lossless(explained, tmp_path):
     del d["steps"][0]["chosen"]
     with pytest.raises(DataError, match="StepRecord"):
         ExplainedEpisode.from_dict(d, source="x.json")
+
+
+def test_a_stop_imposed_by_the_budget_is_marked_forced(world, mt):
+    eps = world.episodes("val_unseen")[:40]
+    ran = Explainer(mt, world, attention=False, report_mode="none").run_batch(eps, batch_size=20)
+    chosen = next(ep for ep in ran if ep.stopped)           # the agent chose STOP
+    assert chosen.steps[-1].stopped and not any(s.forced for s in chosen.steps)
+    assert chosen.steps[-1].action_label == "STOP"
+    cut = Explainer(mt, world, attention=False, report_mode="none", max_actions=2).run(eps[0])
+    assert len(cut.steps) == 3 and not cut.stopped           # moves at t = 0, 1; STOP imposed at t = 2
+    assert [s.forced for s in cut.steps] == [False, False, True] and cut.steps[-1].stopped
+    assert cut.steps[-1].action_label == "STOP (action budget spent)"
+    assert "timeout" in {t.kind for t in cut.failure_tags}
+    assert ExplainedEpisode.from_json(cut.to_json()).steps[-1].forced          # survives the round trip
 
 
 def test_the_same_seed_gives_the_same_json(world, mt):

@@ -210,6 +210,7 @@ class StepRecord:
     margin: float                             # top-1 minus top-2 probability
     on_reference: bool
     action: str = ""                          # the chosen candidate's viewpoint, or "STOP"
+    forced: bool = False                      # STOP imposed by the action budget (max_actions), not chosen
     report: Report | None = None
     attention: dict[str, AttentionView] = field(default_factory=dict)
     attributions: dict[str, Attribution] = field(default_factory=dict)
@@ -228,7 +229,9 @@ class StepRecord:
 
     @property
     def action_label(self) -> str:
-        return "STOP" if self.stopped else self.candidates[self.chosen].viewpoint
+        if self.stopped:
+            return "STOP (action budget spent)" if self.forced else "STOP"
+        return self.candidates[self.chosen].viewpoint
 
 
 @dataclass

@@ -375,7 +375,8 @@ class ExplanationRun:
         return StepRecord(t=so.t, viewpoint=so.viewpoint, heading=float(so.heading), elevation=float(so.elevation),
                           region=region, candidates=cands, stop_prob=float(so.stop_prob), chosen=int(so.chosen),
                           entropy=float(so.entropy), margin=margin, on_reference=so.viewpoint in set(info.path),
-                          action="STOP" if so.chosen == len(cands) else cands[so.chosen].viewpoint, attention=views)
+                          action="STOP" if so.chosen == len(cands) else cands[so.chosen].viewpoint,
+                          forced=bool(so.forced), attention=views)
 
     def _report_span(self, i: int) -> tuple[int, int, list[str], float, bool]:
         """(first step, last step, viewpoints, heading at the first, ended) of agent i's current report."""
