@@ -32,6 +32,13 @@ def test_features_on_a_toy_world_are_refused(capsys):
     assert "applies to r2r:DIR worlds only" in capsys.readouterr().err
 
 
+def test_augmented_paths_on_an_r2r_world_are_refused_before_any_work(capsys, tmp_path):
+    out = tmp_path / "never-written"
+    assert main(["train", "--world", "r2r:somewhere", "--augment-paths", "5", "--out", str(out)]) == 2
+    assert "--augment-paths 5: generated training paths exist for toy worlds only" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_map_into_a_directory_is_refused_and_a_file_is_written_atomically(tmp_path, capsys):
     assert main(["map", "--scan", "toyhouse000", "--out", str(tmp_path)]) == 2
     assert "names a directory" in capsys.readouterr().err

@@ -611,11 +611,15 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
     import subprocess
     import sys
 
+    toy = world.split(":")[0] in ("toy", "toy2")
+    if augment_paths is None:
+        augment_paths = DEFAULT_AUGMENT_PATHS if toy else 0
+    if augment_paths and not toy:
+        raise ConfigError(f"--augment-paths {augment_paths}: generated training paths exist for toy worlds only, "
+                          f"not {world!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     recipes = list(recipes)
-    if augment_paths is None:
-        augment_paths = DEFAULT_AUGMENT_PATHS if world.split(":")[0] == "toy" else 0
     fields = dict(world=world, features=features, preset=preset, seed=seed, augment_paths=augment_paths)
     if model_overrides:
         fields["model_overrides"] = {"dropout": 0.0, **model_overrides}
