@@ -69,7 +69,7 @@ def test_map_has_one_line_per_move_step_numbers_and_the_heading(explained, graph
     t = 2
     fig = viz.draw_episode_map(explained, graph, scene, t)
     moves = {a.get_gid(): a for a in _gids(fig, "agent0-move-")}
-    assert sorted(moves) == [f"agent0-move-{i}" for i in range(len(explained.path) - 1)]
+    assert set(moves) == {f"agent0-move-{i}" for i in range(len(explained.path) - 1)}
     for i, line in moves.items():
         k = int(i.rsplit("-", 1)[1])
         xs, ys = line.get_data()
@@ -81,8 +81,9 @@ def test_map_has_one_line_per_move_step_numbers_and_the_heading(explained, graph
     assert labels == {str(i) for i in range(len(explained.path))}
     (cur,) = _gids(fig, "current")
     np.testing.assert_allclose(cur.get_offsets()[0], _xy(graph, explained.steps[t].viewpoint))
-    (stop,) = _gids(fig, "stop")
-    np.testing.assert_allclose(stop.get_offsets()[0], _xy(graph, explained.path[-1]))
+    (end,) = _gids(fig, "stop" if explained.stopped else "timeout")     # where it chose STOP or ran out
+    np.testing.assert_allclose(end.get_offsets()[0], _xy(graph, explained.path[-1]))
+    assert not _gids(fig, "timeout" if explained.stopped else "stop")
     with pytest.raises(DataError, match="no step 99"):
         viz.draw_episode_map(explained, graph, scene, 99)
 
@@ -93,6 +94,8 @@ def test_map_marks_the_wrong_turn_of_a_constructed_episode(wrong_turn, graph, sc
     fig = viz.draw_episode_map(wrong_turn, graph, scene)
     (mark,) = _gids(fig, "failure-wrong_turn")
     np.testing.assert_allclose(mark.get_offsets()[0], _xy(graph, wrong_turn.path[1]))
+    (stop,) = _gids(fig, "stop")                       # this one chose STOP
+    np.testing.assert_allclose(stop.get_offsets()[0], _xy(graph, wrong_turn.path[-1]))
     assert "wrong turn (step 1)" in [t.get_text() for ax in fig.axes for t in ax.get_legend().get_texts()]
     strip = viz.draw_step_strip(wrong_turn)
     (x,) = _gids(strip, "failure-wrong_turn")
