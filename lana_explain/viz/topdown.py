@@ -6,6 +6,7 @@ call `plt.show()`. Input is plain data (a NavGraph, an optional Scene, viewpoint
 from __future__ import annotations
 
 import math
+import weakref
 from typing import Sequence
 
 import numpy as np
@@ -83,7 +84,9 @@ def _draw_base(a, fl: int, graph: NavGraph, scene: Scene | None, pos, vp_floor, 
                 continue
             a.add_patch(Rectangle((r.x0, r.y0), r.x1 - r.x0, r.y1 - r.y0, facecolor=room_color(r.type),
                                   edgecolor="#555555", lw=1.0, zorder=0))
-            a.text((r.x0 + r.x1) / 2, r.y1 - 0.25, r.type, ha="center", va="top", fontsize=6, color="#333333")
+            name = a.text((r.x0 + r.x1) / 2, r.y1 - 0.25, r.type, ha="center", va="top", fontsize=6, color="#333333")
+            name.set_gid("room-label")
+            _ROOM_WIDTH[name] = r.x1 - r.x0
         for d in scene.doors:
             if floor_of(d.position[2]) != fl:
                 continue
@@ -132,6 +135,26 @@ def _draw_route(a, seq: Sequence[str], on_floor: set[str], pos, color: str, lw: 
             labelled = True
 
 
+#: room-name Text -> the room's width in metres, for `_fit_room_labels`
+_ROOM_WIDTH: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _fit_room_labels(a) -> None:
+    """A room's name wider than its room goes one word per line, then to smaller type (down to 4 pt),
+    so that neighbouring names do not run into each other (measured at the axes' scale now)."""
+    labels = [(t, _ROOM_WIDTH[t]) for t in a.texts if t in _ROOM_WIDTH]
+    if not labels:
+        return
+    a.apply_aspect()
+    per_metre = abs(a.transData.transform((1.0, 0.0))[0] - a.transData.transform((0.0, 0.0))[0])
+    for t, width in labels:
+        room = 0.92 * width * per_metre
+        if t.get_window_extent().width > room and " " in t.get_text():
+            t.set_text(t.get_text().replace(" ", "\n"))
+        while t.get_window_extent().width > room and t.get_fontsize() > 4.0:
+            t.set_fontsize(t.get_fontsize() - 0.5)
+
+
 def _finish(a, title: str, fl: int, several: bool, legend: bool = True) -> None:
     a.set_aspect("equal")
     a.set_xlabel("x (m)")
@@ -139,6 +162,7 @@ def _finish(a, title: str, fl: int, several: bool, legend: bool = True) -> None:
     a.set_title(title + (f" — floor {fl}" if several else ""))
     if legend and a.get_legend_handles_labels()[0]:
         a.legend(loc="best", fontsize=6, frameon=True, framealpha=0.8)
+    _fit_room_labels(a)
 
 
 @styled
