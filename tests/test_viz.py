@@ -314,3 +314,25 @@ def test_3d_scene_is_one_self_contained_page_with_the_house(explained, graph, sc
     bare = viz.scene3d(graph)                                                 # a scan with no geometry: the graph
     assert bare.recorder.count("house") == 0 and bare.recorder.count("graph/viewpoints") == len(graph.viewpoints)
     assert 'iframe srcdoc="' in s._repr_html_()
+
+
+def test_room_names_fit_their_rooms_and_do_not_overlap(world):
+    """Narrow rooms (closets, laundry rooms) get their names wrapped or in smaller type, not spilled over."""
+    from matplotlib.figure import Figure
+
+    from lana_explain.viz.topdown import _ROOM_WIDTH
+
+    scan = world.split_scans("val_unseen")[0]
+    a = Figure(figsize=(3.5, 3.5)).add_subplot()       # a panel's size: unfitted, 6 names overflow, 3 overlap
+    viz.draw_topdown(world.graph(scan), world.scene(scan), floor=0, ax=a)
+    names = [t for t in a.texts if t.get_gid() == "room-label"]
+    assert len(names) >= 8
+    per_metre = abs(a.transData.transform((1.0, 0.0))[0] - a.transData.transform((0.0, 0.0))[0])
+    boxes = []
+    for t in names:
+        box = t.get_window_extent()
+        assert box.width <= 0.92 * _ROOM_WIDTH[t] * per_metre + 0.5 or t.get_fontsize() == 4.0, t.get_text()
+        boxes.append(box)
+    assert any("\n" in t.get_text() for t in names)
+    for i, b in enumerate(boxes):
+        assert not any(b.overlaps(c) for c in boxes[i + 1:]), names[i].get_text()
