@@ -48,8 +48,8 @@ from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
 from .observation import Observation
 
-__all__ = ["Stage", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages", "TrainConfig", "train", "train_recipes",
-           "if_loss", "ig_loss", "ig_examples", "prefix_reference", "quick_eval", "expand_recipes",
+__all__ = ["Stage", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages", "TrainConfig", "train",
+           "train_recipes", "if_loss", "ig_loss", "ig_examples", "prefix_reference", "quick_eval", "expand_recipes",
            "recipe_config", "scaled_stages"]
 
 PRETRAIN = "pretrain"
@@ -197,8 +197,8 @@ class TrainConfig:
 
 
 #: fields a fine-tuning must share with the pre-training it starts from
-_SHARED_FIELDS = ("world", "features", "split", "augment_paths", "preset", "prefix_share", "batch_size", "lr", "weight_decay",
-                  "warmup_steps", "label_smoothing", "grad_clip", "seed", "max_actions", "extra_actions",
+_SHARED_FIELDS = ("world", "features", "split", "augment_paths", "preset", "prefix_share", "batch_size", "lr",
+                  "weight_decay", "warmup_steps", "label_smoothing", "grad_clip", "seed", "max_actions", "extra_actions",
                   "model_overrides")
 
 
