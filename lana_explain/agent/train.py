@@ -611,7 +611,9 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
     import subprocess
     import sys
 
-    toy = world.split(":")[0] in ("toy", "toy2")
+    from ..world import TOY_KINDS
+
+    toy = world.split(":")[0] in TOY_KINDS
     if augment_paths is None:
         augment_paths = DEFAULT_AUGMENT_PATHS if toy else 0
     if augment_paths and not toy:

@@ -39,7 +39,9 @@ AUG_PATH_ID_BASE = 90_000_000       # path ids of augmented episodes: AUG_PATH_I
 
 
 class _Houses:
-    def __init__(self, kind: str, seed: int, n_train: int, n_val_unseen: int, n_test: int) -> None:
+    def __init__(self, kind: str, seed: int, n_train: int, n_val_unseen: int, n_test: int,
+                 instructions_per_path: int) -> None:
+        self.instructions_per_path = instructions_per_path
         prefix = f"{kind}house" if seed == 0 else f"{kind}s{seed}house"
         self.kind, self.seed, self.source = kind, seed, kind if seed == 0 else f"{kind}:{seed}"
         self.scans = [f"{prefix}{i:03d}" for i in range(n_train + n_val_unseen + n_test)]
@@ -83,7 +85,7 @@ def toy2_world(seed: int = 0, kind: str = "toy2", n_train: int = 60, n_val_unsee
     if train_paths + val_seen_paths > 999 or eval_paths > 999:
         raise ConfigError(f"{kind} world: at most 999 paths per house and split")
     seed = int(seed)
-    houses = _Houses(kind, seed, n_train, n_val_unseen, n_test)
+    houses = _Houses(kind, seed, n_train, n_val_unseen, n_test, instructions_per_path)
     name = houses.source
     per_house: dict[str, dict[str, list[Episode]]] = {}
     train_set, unseen_set = set(houses.split_scans["train"]), set(houses.split_scans["val_unseen"])
@@ -113,7 +115,6 @@ def toy2_world(seed: int = 0, kind: str = "toy2", n_train: int = 60, n_val_unsee
         return lambda: build_r4r(world_ref[0].episodes(split), world_ref[0].graph, max_paths=R4R_PATHS, seed=seed)
 
     splits: dict[str, Callable[[], list[Episode]]] = {s: split_loader(s) for s in SPLITS}
-    houses.instructions_per_path = instructions_per_path
     splits.update({f"r4r_{s}": r4r_loader(s) for s in SPLITS})
     world = World(name=name, scans=houses.scans, graph_loader=lambda scan: houses(scan).graph, splits=splits,
                   features=LazyScanFeatureStore(
