@@ -69,7 +69,9 @@ def test_round_trip_is_bit_identical(saved):
         assert torch.equal(a, b)
     for (n1, p1), (n2, p2) in zip(model.state_dict().items(), loaded.state_dict().items()):
         assert n1 == n2 and torch.equal(p1, p2) and p2.device.type == "cpu"
-    assert all(p.requires_grad for p in loaded.parameters())  # can be fine-tuned
+    # can be fine-tuned: everything but F^r's output bias (softmax-invariant, frozen by the model itself)
+    frozen = {n for n, p in loaded.named_parameters() if not p.requires_grad}
+    assert frozen == {"action_head.2.bias"} == {n for n, p in model.named_parameters() if not p.requires_grad}
     assert read_config(path) == model.config
 
 

@@ -126,6 +126,42 @@ def test_follow_step_shapes_stop_last_and_masking(model):
         assert out.hidden.shape == (B, K + 1, d)
 
 
+def test_follow_step_skips_view_queries_in_the_last_layer_with_the_same_logits_and_gradients(model):
+    """D^r's last layer computes only the candidate and STOP rows; logits and parameter gradients equal the
+    full layer's, and hidden covers the tokens from the first candidate on."""
+    tokens, mask = _instruction()
+    d = model.config.d_model
+    cand = torch.zeros(B, K, dtype=torch.bool)
+    cand[0, [3, 5]] = True
+    cand[1, [4]] = True
+    cand[2, [6]] = True
+    hist, hist_mask = torch.randn(B, 2, d), torch.tensor([[True, True], [True, False], [True, True]])
+    results = []
+    for all_tokens in (True, False):
+        model.zero_grad(set_to_none=True)
+        _, _, obs, obs_mask, _ = _observation(model, 2)
+        out = model.follow_step(model.encode_instruction(tokens, mask).hidden, mask, hist, hist_mask, obs, obs_mask,
+                                cand, all_tokens=all_tokens)
+        out.logits[torch.isfinite(out.logits)].square().sum().backward()
+        grads = {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}
+        results.append((out, grads))
+    model.zero_grad(set_to_none=True)
+    (full, g_full), (trim, g_trim) = results
+    assert full.hidden_from == 0 and full.hidden.shape == (B, K + 1, d)
+    assert trim.hidden_from == 3 and trim.hidden.shape == (B, K + 1 - 3, d)
+    assert torch.equal(torch.isneginf(trim.logits), torch.isneginf(full.logits))
+    assert torch.isneginf(trim.logits[:, :3]).all()
+    assert torch.allclose(trim.logits, full.logits, atol=1e-5)
+    assert torch.allclose(trim.hidden, full.hidden[:, 3:], atol=1e-5)
+    assert set(g_trim) == set(g_full)
+    for name in g_full:
+        assert torch.allclose(g_trim[name], g_full[name], atol=1e-5, rtol=1e-4), name
+    # attention maps need every token: return_attention runs the full layer
+    att = model.follow_step(model.encode_instruction(tokens, mask).hidden, mask, hist, hist_mask, obs, obs_mask,
+                            cand, return_attention=True)
+    assert att.hidden_from == 0 and att.attentions["route_decoder.1.self"].shape[-2] == 2 + K + 1
+
+
 def test_following_ignores_padding(model):
     """Padded instruction words, padded views and padded history entries do not change the logits."""
     tokens, mask = _instruction()

@@ -134,7 +134,7 @@ def test_mt_and_both_st_agents_start_from_the_shared_pretraining(world, tmp_path
     # mt fine-tuned from the checkpoint is mt trained in one go (same batches, optimizer state carried over)
     straight = train(_cfg(stages=SMALL), tmp_path / "straight", world=world, progress=False, eval_splits=())
     for k, v in _weights(straight).items():
-        torch.testing.assert_close(v, _weights(agents["mt"])[k], atol=1e-5, rtol=0), k
+        torch.testing.assert_close(v, _weights(agents["mt"])[k], atol=1e-5, rtol=0, msg=k)
     # a fine-tuning refuses a pre-training of another configuration
     with pytest.raises(CheckpointError, match="pre-trained with seed = 0"):
         train(_recipe_cfg("mt", pretrained=path, seed=3), tmp_path / "other", world=world, progress=False,

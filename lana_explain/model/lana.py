@@ -148,12 +148,22 @@ class DecoderLayer(nn.Module):
         self.dropout = nn.Dropout(cfg.dropout)
 
     def forward(self, x: Tensor, memory: Optional[Tensor], memory_mask: Tensor, self_mask: Tensor,
-                past: Optional[KV] = None, memory_kv: Optional[KV] = None
+                past: Optional[KV] = None, memory_kv: Optional[KV] = None, query_from: int = 0
                 ) -> tuple[Tensor, Tensor, Tensor, KV, KV]:
+        """With ``query_from`` > 0 only positions query_from.. leave the layer (their self-attention still
+        sees every position, so they equal the full layer's rows); the last layer of a stack whose
+        earlier outputs nobody reads skips their self-attention queries and FFN."""
         h, cross_w, cross_kv = self.cross_attention(self.cross_norm(x), memory=memory, mask=memory_mask,
                                                     kv=memory_kv)
         x = x + self.dropout(h)
-        h, self_w, self_kv = self.self_attention(self.self_norm(x), mask=self_mask, past=past)
+        normed = self.self_norm(x)
+        if query_from:
+            # contiguous: a strided view's BLAS results can depend on its address (run-to-run round-off)
+            h, self_w, self_kv = self.self_attention(normed[:, query_from:].contiguous(), memory=normed,
+                                                     mask=self_mask)
+            x = x[:, query_from:].contiguous()
+        else:
+            h, self_w, self_kv = self.self_attention(normed, mask=self_mask, past=past)
         x = x + self.dropout(h)
         x = x + self.dropout(self.ffn(self.ffn_norm(x)))
         return x, cross_w, self_w, cross_kv, self_kv
@@ -232,9 +242,11 @@ class RouteDecoder(nn.Module):
         self.norm = nn.LayerNorm(cfg.d_model)
 
     def forward(self, x: Tensor, instr: Tensor, instr_mask: Tensor, mask: Tensor,
-                attentions: Optional[Attentions] = None) -> Tensor:
+                attentions: Optional[Attentions] = None, output_from: int = 0) -> Tensor:
+        """D^r over x (B, L, d); returns positions output_from.. (the last layer computes only those)."""
+        last = len(self.layers) - 1
         for i, layer in enumerate(self.layers):
-            x, cw, sw, _, _ = layer(x, instr, instr_mask, mask)
+            x, cw, sw, _, _ = layer(x, instr, instr_mask, mask, query_from=output_from if i == last else 0)
             if attentions is not None:
                 attentions[f"route_decoder.{i}.cross"] = cw
                 attentions[f"route_decoder.{i}.self"] = sw
@@ -317,6 +329,9 @@ class LanaModel(nn.Module):
         self.route_decoder = RouteDecoder(cfg)
         self.language_decoder = LanguageDecoder(cfg)
         self.action_head = TwoLayerHead(d, 1)
+        # F^r's output bias adds the same number to every logit of a step, which the softmax ignores: its
+        # exact gradient is 0, so it is frozen (Adam would turn round-off into lr-sized random steps)
+        self.action_head[2].bias.requires_grad_(False)
         self.word_head = TwoLayerHead(d, cfg.vocab_size)
         self.apply(self._init_weights)
         # τ^t, τ^{O,A}, τ^N and STOP sit beside the LayerNorm'd F^v(v), F^θ(θ) (unit scale per feature):
@@ -433,7 +448,7 @@ class LanaModel(nn.Module):
 
     def follow_step(self, instr: Tensor, instr_mask: Tensor, history: Tensor, history_mask: Tensor,
                     obs_tokens: Tensor, obs_mask: Tensor, candidate_mask: Tensor,
-                    return_attention: bool = False) -> ActionOutput:
+                    return_attention: bool = False, all_tokens: bool = False) -> ActionOutput:
         """One instruction-following step.
 
         instr x̄ (B, L, d) and instr_mask (B, L) from ``encode_instruction``; history [r_1..r_{t-1}]
@@ -441,22 +456,32 @@ class LanaModel(nn.Module):
         candidate_mask (B, K) bool: which tokens of O_t are navigable actions. The STOP token is
         appended after O_t. Returns logits (B, K+1): STOP last (always allowed), tokens that are not
         (valid) candidates at -inf.
+
+        Only the candidate tokens and STOP are scored, so D^r's last layer computes queries and FFN for
+        the tokens from the first candidate on (history and the 36 view tokens stay keys): the same logits at
+        about 4/5 of the cost. ``all_tokens`` (implied by ``return_attention``, whose maps cover
+        every token) runs it for all, and ``hidden`` then covers all of Ō_t.
         """
         b, h, k = history.shape[0], history.shape[1], obs_tokens.shape[1]
         stop = self.stop_token.expand(b, 1, -1)
         seq = torch.cat([history, obs_tokens, stop], dim=1)
         ones = torch.ones(b, 1, dtype=torch.bool, device=seq.device)
         mask = torch.cat([history_mask.bool(), obs_mask.bool(), ones], dim=1)
+        valid = torch.cat([candidate_mask.bool() & obs_mask.bool(), ones], dim=1)
+        full = all_tokens or return_attention
+        first = 0 if full else int(valid.any(0).nonzero()[0])   # history and earlier tokens are never scored
         attentions: Optional[Attentions] = {} if return_attention else None
         enc = self.route_encoder(seq, _key_mask(mask), attentions=attentions)
-        dec = self.route_decoder(enc, instr, _key_mask(instr_mask.bool()), _key_mask(mask),
-                                 attentions=attentions)
-        hidden = dec[:, h:]
+        hidden = self.route_decoder(enc, instr, _key_mask(instr_mask.bool()), _key_mask(mask),
+                                    attentions=attentions, output_from=0 if full else h + first)
+        if full:
+            hidden = hidden[:, h:]
         logits = self.action_head(hidden).squeeze(-1)
-        valid = torch.cat([candidate_mask.bool() & obs_mask.bool(), ones], dim=1)
+        if first:
+            logits = torch.cat([logits.new_full((b, first), float("-inf")), logits], dim=1)
         logits = logits.masked_fill(~valid, float("-inf"))
         assert logits.shape == (b, k + 1)
-        return ActionOutput(logits, hidden, attentions)
+        return ActionOutput(logits, hidden, attentions, hidden_from=first)
 
     # -- generation: E^l (causal) + D^l + F^l ----------------------------------------------------
 

@@ -34,12 +34,14 @@ class RouteStateOutput:
 class ActionOutput:
     """One following step: logits (B, K+1) over O_t's tokens then STOP (last); non-candidates -inf.
 
-    hidden (B, K+1, d) is D^r's output for Ō_t and STOP (what F^r scored).
+    hidden (B, K+1-hidden_from, d) is D^r's output for tokens hidden_from..K of Ō_t and STOP (what F^r
+    scored; `follow_step` computes it from the first candidate token on unless asked for all).
     """
 
     logits: Tensor
     hidden: Tensor
     attentions: Optional[Attentions] = None
+    hidden_from: int = 0
 
     @property
     def stop_index(self) -> int:
