@@ -6,15 +6,20 @@ fresh model (student-forced IF then wanders to its budget: an upper bound). The 
 the default schedule's exact task counts (`recipe_stages`): the shared pre-training alone, then the
 longer of mt and st-follower + st-speaker (two processes), plus their quick evaluations.
 
+With `--last-layer`, the IF steps of each size are also timed with D^r's last layer run for every token
+(`follow_step(all_tokens=True)`, the cost before it computed only the scored ones), side by side.
+
 Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_train.py [--sizes 128,192,256] [--steps 12]
-       [--world toy] [--out benchmarks/results/train.json]
+       [--world toy] [--last-layer] [--out benchmarks/results/train.json]
 """
 from __future__ import annotations
 
 import argparse
 import json
 import time
+from functools import partialmethod
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import torch
@@ -22,6 +27,7 @@ import torch
 from lana_explain.agent import LanaAgent
 from lana_explain.agent.train import TrainConfig, _build_model, _eval_subset, if_loss, ig_loss, quick_eval, recipe_stages
 from lana_explain.data.vocab import Vocabulary
+from lana_explain.model import LanaModel
 from lana_explain.world import load_world
 
 
@@ -61,6 +67,8 @@ def main() -> None:
     ap.add_argument("--sizes", default="128,192,256", help="d_model values (d_ff = 4 d, 4 heads)")
     ap.add_argument("--steps", type=int, default=12, help="timed steps per kind")
     ap.add_argument("--world", default="toy")
+    ap.add_argument("--last-layer", action="store_true",
+                    help="also time IF steps with D^r's last layer over every token (all_tokens=True)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -76,6 +84,13 @@ def main() -> None:
         torch.manual_seed(0)
         model = _build_model(cfg, vocab, world.features.dim).train()
         s = {k: _time_steps(model, vocab, world, eps, k, args.steps, cfg) for k in ("if_tf", "if_sf", "ig")}
+        if args.last_layer:
+            with mock.patch.object(LanaModel, "follow_step", partialmethod(LanaModel.follow_step, all_tokens=True)):
+                full = {k: _time_steps(model, vocab, world, eps, k, args.steps, cfg) for k in ("if_tf", "if_sf")}
+            out.setdefault("last_layer", {})[str(d)] = {
+                k: {"all_tokens_s": round(full[k], 3), "scored_tokens_s": round(s[k], 3),
+                    "speedup": round(full[k] / s[k], 2)} for k in full}
+            print(json.dumps({"last_layer": {d: out["last_layer"][str(d)]}}), flush=True)
         model.eval()
         agent = LanaAgent(model, vocab, recipe="mt")
         evals = {}
