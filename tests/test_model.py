@@ -162,6 +162,29 @@ def test_follow_step_skips_view_queries_in_the_last_layer_with_the_same_logits_a
     assert att.hidden_from == 0 and att.attentions["route_decoder.1.self"].shape[-2] == 2 + K + 1
 
 
+def test_follow_step_with_a_shared_encode_step_equals_the_plain_step(model):
+    """E^r's part of a step (encode_step), computed once at batch 1 and broadcast over several
+    instructions, gives the logits of the plain step; with return_attention its maps are recorded."""
+    tokens, mask = _instruction()
+    d = model.config.d_model
+    _, _, obs, obs_mask, cand = _observation(model, 2)
+    hist = torch.randn(1, 2, d)
+    one = lambda x: x[:1]
+    plain = model.follow_step(model.encode_instruction(tokens, mask).hidden, mask, hist.expand(B, -1, -1),
+                              torch.ones(B, 2, dtype=torch.bool), one(obs).expand(B, -1, -1),
+                              one(obs_mask).expand(B, -1), one(cand).expand(B, -1))
+    shared = model.encode_step(hist, torch.ones(1, 2, dtype=torch.bool), one(obs), one(obs_mask))
+    assert shared.hidden.shape == (1, 2 + K + 1, d)
+    out = model.follow_step(model.encode_instruction(tokens, mask).hidden, mask, hist, torch.ones(1, 2, dtype=torch.bool),
+                            one(obs), one(obs_mask), one(cand).expand(B, -1), encoded=shared)
+    assert torch.allclose(out.logits, plain.logits, atol=1e-5)
+    assert len({tuple(r) for r in plain.logits.tolist()}) == B      # the instructions do differ
+    att = model.follow_step(model.encode_instruction(tokens, mask).hidden, mask, hist.expand(B, -1, -1),
+                            torch.ones(B, 2, dtype=torch.bool), one(obs).expand(B, -1, -1),
+                            one(obs_mask).expand(B, -1), one(cand).expand(B, -1), return_attention=True)
+    assert {"route_encoder.0.self", "route_decoder.0.cross"} <= set(att.attentions)
+
+
 def test_following_ignores_padding(model):
     """Padded instruction words, padded views and padded history entries do not change the logits."""
     tokens, mask = _instruction()

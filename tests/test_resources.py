@@ -36,8 +36,12 @@ def test_saved_bytes_grow_with_the_rows(step):
                      for a in problem.args)
     two = saved_bytes_per_row(problem.forward, problem.inputs.expand(2, -1), two_args, problem.model)
     assert 1.8 < two / one < 2.2
+    # without the model, the weight matrices the forward multiplies by (E^l, D^r, F^r: E^r's part of the
+    # step is computed beforehand) are counted too
     with_weights = saved_bytes_per_row(problem.forward, problem.inputs, problem.args)
-    assert with_weights > one + 0.5 * sum(p.numel() * 4 for p in problem.model.parameters() if p.dim() == 2)
+    m = problem.model
+    used = [q for part in (m.language_encoder, m.route_decoder, m.action_head) for q in part.parameters() if q.dim() == 2]
+    assert with_weights > one + 0.9 * sum(q.numel() * 4 for q in used)
 
 
 def test_ig_chunks_are_cut_to_the_budget_with_the_same_scores(step, monkeypatch):

@@ -192,13 +192,18 @@ def _baseline_input(p: AttributionProblem) -> torch.Tensor:
 
 # ------------------------------------------------------------------------ the three problems
 def words_problem(model, ctx, words: list[str]) -> AttributionProblem:
-    """Instruction words -> action logits (1, K+1) at step t; layer methods on `model.word_embedding`."""
+    """Instruction words -> action logits (1, K+1) at step t; layer methods on `model.word_embedding`.
+
+    E^r over [r_1..r_{t-1}, O_t, STOP] does not read the words: it is computed once and shared by every
+    point (Captum's interpolation points, perturbations) instead of once per point."""
     obs = model.embed_observation(ctx.features, ctx.angles, ctx.step, navigable=ctx.candidate_mask).detach()
+    with torch.no_grad():
+        step_tokens = model.encode_step(ctx.history.detach(), ctx.history_mask, obs, ctx.obs_mask)
 
     def forward(tokens, instr_mask, history, history_mask, obs_tokens, obs_mask, candidate_mask):
         enc = model.encode_instruction(tokens, mask=instr_mask)
         return model.follow_step(enc.hidden, instr_mask, history, history_mask, obs_tokens, obs_mask,
-                                 candidate_mask).logits
+                                 candidate_mask, encoded=step_tokens).logits
 
     n = ctx.tokens.shape[1]
     pad = model.config.pad_id

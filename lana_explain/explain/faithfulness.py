@@ -39,9 +39,9 @@ def deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int) 
     with torch.no_grad():
         enc = model.encode_instruction(rows, mask=ctx.instruction_mask.expand(n, -1))
         obs = model.embed_observation(ctx.features, ctx.angles, ctx.step, navigable=ctx.candidate_mask)
-        out = model.follow_step(enc.hidden, ctx.instruction_mask.expand(n, -1), ctx.history.expand(n, -1, -1),
-                                ctx.history_mask.expand(n, -1), obs.expand(n, -1, -1), ctx.obs_mask.expand(n, -1),
-                                ctx.candidate_mask.expand(n, -1))
+        step_tokens = model.encode_step(ctx.history, ctx.history_mask, obs, ctx.obs_mask)   # shared by the n rows
+        out = model.follow_step(enc.hidden, ctx.instruction_mask.expand(n, -1), ctx.history, ctx.history_mask,
+                                obs, ctx.obs_mask, ctx.candidate_mask.expand(n, -1), encoded=step_tokens)
         p = torch.softmax(out.logits.float(), -1)[:, target]
     return p.cpu().numpy()
 

@@ -446,33 +446,47 @@ class LanaModel(nn.Module):
 
     # -- following: E^r + D^r + F^r --------------------------------------------------------------
 
+    def encode_step(self, history: Tensor, history_mask: Tensor, obs_tokens: Tensor, obs_mask: Tensor,
+                    return_attention: bool = False) -> EncoderOutput:
+        """E^r self-attention over [r_1..r_{t-1}, O_t, STOP] (B, H+K+1, d): the part of a following step
+        that does not read the instruction, so the points of a word attribution can share it."""
+        b = history.shape[0]
+        seq = torch.cat([history, obs_tokens, self.stop_token.expand(b, 1, -1)], dim=1)
+        mask = torch.cat([history_mask.bool(), obs_mask.bool(), torch.ones(b, 1, dtype=torch.bool,
+                                                                          device=seq.device)], dim=1)
+        attentions: Optional[Attentions] = {} if return_attention else None
+        return EncoderOutput(self.route_encoder(seq, _key_mask(mask), attentions=attentions), mask, attentions)
+
     def follow_step(self, instr: Tensor, instr_mask: Tensor, history: Tensor, history_mask: Tensor,
                     obs_tokens: Tensor, obs_mask: Tensor, candidate_mask: Tensor,
-                    return_attention: bool = False, all_tokens: bool = False) -> ActionOutput:
+                    return_attention: bool = False, all_tokens: bool = False, *,
+                    encoded: Optional[EncoderOutput] = None) -> ActionOutput:
         """One instruction-following step.
 
         instr x̄ (B, L, d) and instr_mask (B, L) from ``encode_instruction``; history [r_1..r_{t-1}]
         (B, H, d) (H may be 0) with history_mask (B, H); obs_tokens O_t (B, K, d), obs_mask (B, K);
         candidate_mask (B, K) bool: which tokens of O_t are navigable actions. The STOP token is
         appended after O_t. Returns logits (B, K+1): STOP last (always allowed), tokens that are not
-        (valid) candidates at -inf.
+        (valid) candidates at -inf. ``encoded``: ``encode_step`` of these inputs computed beforehand
+        (its batch may be 1 for any B: it is broadcast).
 
         Only the candidate tokens and STOP are scored, so D^r's last layer computes queries and FFN for
         the tokens from the first candidate on (history and the 36 view tokens stay keys): the same logits at
         about 4/5 of the cost. ``all_tokens`` (implied by ``return_attention``, whose maps cover
         every token) runs it for all, and ``hidden`` then covers all of Ō_t.
         """
-        b, h, k = history.shape[0], history.shape[1], obs_tokens.shape[1]
-        stop = self.stop_token.expand(b, 1, -1)
-        seq = torch.cat([history, obs_tokens, stop], dim=1)
-        ones = torch.ones(b, 1, dtype=torch.bool, device=seq.device)
-        mask = torch.cat([history_mask.bool(), obs_mask.bool(), ones], dim=1)
-        valid = torch.cat([candidate_mask.bool() & obs_mask.bool(), ones], dim=1)
+        b, h, k = instr.shape[0], history.shape[1], obs_tokens.shape[1]
+        ones = torch.ones(b, 1, dtype=torch.bool, device=instr.device)
+        valid = torch.cat([candidate_mask.bool() & obs_mask.bool(), ones], dim=1).expand(b, -1)
         full = all_tokens or return_attention
         first = 0 if full else int(valid.any(0).nonzero()[0])   # history and earlier tokens are never scored
         attentions: Optional[Attentions] = {} if return_attention else None
-        enc = self.route_encoder(seq, _key_mask(mask), attentions=attentions)
-        hidden = self.route_decoder(enc, instr, _key_mask(instr_mask.bool()), _key_mask(mask),
+        if encoded is None:
+            encoded = self.encode_step(history, history_mask, obs_tokens, obs_mask, return_attention)
+            if return_attention:
+                attentions.update(encoded.attentions)
+        seq, mask = encoded.hidden.expand(b, -1, -1), encoded.mask.expand(b, -1)
+        hidden = self.route_decoder(seq, instr, _key_mask(instr_mask.bool()), _key_mask(mask),
                                     attentions=attentions, output_from=0 if full else h + first)
         if full:
             hidden = hidden[:, h:]
