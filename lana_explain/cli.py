@@ -455,12 +455,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prefix-share", type=_share, default=None,
                    help="share of IG routes that are prefixes (default 0.5; episodes with sub-instructions)")
     p.add_argument("--augment-paths", type=_int_in(0, 999), default=None, metavar="N",
-                   help="toy worlds: N generated paths per train house added to the training data (default 150 "
+                   help="toy worlds: N generated paths per train house added to the training data (default 250 "
                         "on toy, 0 on r2r)")
     p.add_argument("--out", default="out/train", help="directory for checkpoints and logs")
     p.add_argument("--seed", type=_int_in(0), default=0)
     p.add_argument("--steps", type=_int_in(1), default=None,
-                   help="mt's total steps, pre-training included (default 3300); other recipes scale with it")
+                   help="mt's total steps, pre-training included (default 4800); other recipes scale with it")
     p.add_argument("--jobs", type=_int_in(1, 64), default=2, help="recipes fine-tuned in parallel processes")
     p.add_argument("--threads", type=_int_in(1, 512), default=None, help="torch threads per process")
     p.add_argument("--ship", action="store_true", help="copy the final agents into the package")

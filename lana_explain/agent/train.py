@@ -83,10 +83,10 @@ class Stage:
 
 
 #: generated paths per train house added to the training data by `train_recipes` on toy worlds
-DEFAULT_AUGMENT_PATHS = 150
+DEFAULT_AUGMENT_PATHS = 250
 
 #: the multi-task schedule: stage 0 is the shared pre-training, the rest mt's fine-tuning
-DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0, "constant"), Stage("finetune", 2700, (1, 4), 0.75))
+DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0, "constant"), Stage("finetune", 4200, (1, 4), 0.75))
 
 
 def _draw_task(seed: int, step: int, ratio: tuple[int, int]) -> str:
