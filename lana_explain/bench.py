@@ -127,6 +127,8 @@ def _report_runs(world, vocab, preset: str, steps: int = 15, words: int = 30):
     from .explain import Explainer
 
     agent = _random_agent(preset, vocab)
+    with torch.no_grad():      # every report runs to `words` words: a random model's EOS would make the
+        agent.model.word_head[2].bias[agent.model.config.eos_id] = -1e4      # lengths, and so the ratio, a draw
     ep = max(world.episodes("val_unseen")[:50], key=lambda e: len(e.path))
     reports: dict = {}
     runs = {}

@@ -13,6 +13,8 @@ def test_bench_quick_prints_every_key(capsys):
               "batch_explain_speedup", "dask_speedup"):
         assert k in r
     assert r["report_tokens_identical"] is True and r["ig"]["same_scores"] is True
+    # every timed report runs to its full length (8 words in the quick run), whatever the random weights
+    assert r["report_tiny"]["words"] == 8 * r["report_tiny"]["steps"]
     for case, variants in (("report_tiny", ("cached", "full")), ("ig", ("batched", "one_point")),
                            ("batch", ("batched", "one_at_a_time"))):
         assert set(variants) <= set(r[case]["peak_mb_above_start"]), case
