@@ -70,9 +70,9 @@ def test_changing_t_updates_map_candidates_instruction_report_and_tags(ep, world
     here = [tag for tag in ep.failure_tags if t in tag.steps]
     assert x.tags_html.value.count("<small>") == len(here)
     assert all(html.escape(tag.message) in x.tags_html.value for tag in here)
+    x.back_button.click()                # t > 0, and t may be the last step: back first, then forward
+    assert x.t == t - 1 and html.escape(ep.steps[t - 1].report.text) in x.report_html.value
     x.forward_button.click()
-    assert x.t == t + 1 and html.escape(ep.steps[t + 1].report.text) in x.report_html.value
-    x.back_button.click()
     assert x.t == t and x.map_image.value != before["map_image"] and not x.errors.value
 
 
