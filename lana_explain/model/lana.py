@@ -158,7 +158,7 @@ class DecoderLayer(nn.Module):
         x = x + self.dropout(h)
         normed = self.self_norm(x)
         if query_from:
-            # contiguous: a strided view's BLAS results can depend on its address (run-to-run round-off)
+            # the kept rows as contiguous copies (dense inputs for the matmuls that follow)
             h, self_w, self_kv = self.self_attention(normed[:, query_from:].contiguous(), memory=normed,
                                                      mask=self_mask)
             x = x[:, query_from:].contiguous()
