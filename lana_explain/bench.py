@@ -1,7 +1,7 @@
 """Performance measurements of the explanation engine (`lana-explain bench`, benchmarks/bench_explain.py).
 
 Every figure is a ratio of two ways of doing the same work measured side by side in one run, with the
-absolute times beside it. Random weights are fine for timing (the paper preset has no trained weights
+absolute times beside it: each way's fastest of a few runs, the two taken in turns (`_best_interleaved`). Random weights are fine for timing (the paper preset has no trained weights
 here); the work is the Explainer's own.
 
 - `report`: an explained episode of 15 steps with a report (30 words) at every step: cached (r_t reused,
@@ -73,22 +73,43 @@ def _sync() -> None:
         torch.cuda.synchronize()
 
 
-def _best(fn: Callable[[], object], repeats: int, memory: dict | None = None, key: str = "") -> float:
-    """Fastest of `repeats` runs; with `memory`, one more run under `PeakRSS` (kept out of the timed runs:
-    the sampling thread costs time) gives memory[key] = its peak RSS above start (MB)."""
-    times = []
-    for _ in range(repeats):
-        gc.collect()
-        _sync()
-        t0 = time.perf_counter()
+def _timed(fn: Callable[[], object]) -> float:
+    gc.collect()
+    _sync()
+    t0 = time.perf_counter()
+    fn()
+    _sync()
+    return time.perf_counter() - t0
+
+
+def _peak_above_start(fn: Callable[[], object]) -> float:
+    """One more run under `PeakRSS` (kept out of the timed runs: the sampling thread costs time)."""
+    with PeakRSS(interval=0.01) as m:
         fn()
-        _sync()
-        times.append(time.perf_counter() - t0)
+    return m.above_start_mb
+
+
+def _best(fn: Callable[[], object], repeats: int, memory: dict | None = None, key: str = "") -> float:
+    """Fastest of `repeats` runs; with `memory`, memory[key] = the peak RSS above start of one more run (MB)."""
+    times = [_timed(fn) for _ in range(repeats)]
     if memory is not None:
-        with PeakRSS(interval=0.01) as m:
-            fn()
-        memory[key] = m.above_start_mb
+        memory[key] = _peak_above_start(fn)
     return min(times)
+
+
+def _best_interleaved(runs: dict[str, Callable[[], object]], repeats: int, memory: dict | None = None
+                      ) -> dict[str, float]:
+    """Fastest of `repeats` runs of each way, taken in turns (a, b, a, b, ...): a slow spell of a shared
+    machine falls on both sides of a ratio instead of on one (one machine here gave one IG case 0.16 s and
+    0.52 s minutes apart). With `memory`, memory[name] as in `_best`."""
+    times: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, fn in runs.items():
+            times[name].append(_timed(fn))
+    if memory is not None:
+        for name, fn in runs.items():
+            memory[name] = _peak_above_start(fn)
+    return {name: min(t) for name, t in times.items()}
 
 
 def _peak_mb() -> float:
@@ -142,10 +163,8 @@ def _report_runs(world, vocab, preset: str, steps: int = 15, words: int = 30):
 
 def bench_report(world, vocab, preset: str, steps: int = 15, words: int = 30, repeats: int = 1) -> dict:
     runs, reports = _report_runs(world, vocab, preset, steps, words)
-    out = {}
     mem: dict = {}
-    for decode, run in runs.items():
-        out[f"{decode}_s"] = round(_best(run, repeats, mem, decode), 4)
+    out = {f"{decode}_s": round(t, 4) for decode, t in _best_interleaved(runs, repeats, mem).items()}
     out["peak_mb_above_start"] = mem
     a, b = reports["cached"], reports["full"]
     out["steps"] = len(a.steps)
@@ -226,7 +245,8 @@ def _ig_runs(world, agent, n_steps: int = 50):
 def bench_ig(world, agent, n_steps: int = 50, repeats: int = 2) -> dict:
     runs, res = _ig_runs(world, agent, n_steps)
     mem: dict = {}
-    tb, to = _best(runs["batched"], repeats, mem, "batched"), _best(runs["one_point"], repeats, mem, "one_point")
+    best = _best_interleaved(runs, repeats, mem)
+    tb, to = best["batched"], best["one_point"]
     return {"n_steps": n_steps, "batched_s": round(tb, 4), "one_point_s": round(to, 4), "speedup": round(to / tb, 2),
             "peak_mb_above_start": mem,
             "same_scores": bool(np.allclose(res["b"].scores, res["o"].scores, atol=1e-4))}
@@ -292,14 +312,14 @@ def _fresh_process_memory(progress: Callable[[str], None]) -> dict:
     return out
 
 
-def bench_batch(world, agent, n: int = 100, dask_workers: int = 2) -> dict:
+def bench_batch(world, agent, n: int = 100, dask_workers: int = 2, repeats: int = 2) -> dict:
     from .explain.batch import explain_split, explainer_spec, warm_worker
 
     runs, ex, eps = _batch_runs(world, agent, n)
     out: dict = {}
     mem: dict = {}
-    out["batched_s"] = round(_best(runs["batched"], 1, mem, "batched"), 2)
-    out["one_at_a_time_s"] = round(_best(runs["one_at_a_time"], 1, mem, "one_at_a_time"), 2)
+    best = _best_interleaved(runs, repeats, mem)
+    out["batched_s"], out["one_at_a_time_s"] = round(best["batched"], 2), round(best["one_at_a_time"], 2)
     out["peak_mb_above_start"] = mem
     out["batched_episodes_per_s"] = round(n / out["batched_s"], 2)
     out["speedup"] = round(out["one_at_a_time_s"] / out["batched_s"], 2)
@@ -338,19 +358,20 @@ def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print,
     r = {"torch_threads": torch.get_num_threads(), "device": _DEVICE,
          "device_name": torch.cuda.get_device_name(_DEVICE) if _DEVICE.startswith("cuda") else "cpu"}
     progress("report: tiny")
-    r["report_tiny"] = bench_report(world, mt.vocab, "tiny", steps=4 if quick else 15, words=8 if quick else 30)
+    r["report_tiny"] = bench_report(world, mt.vocab, "tiny", steps=4 if quick else 15, words=8 if quick else 30,
+                                   repeats=1 if quick else 3)
     if not quick:
         progress("report: paper")
-        r["report_paper"] = bench_report(world, mt.vocab, "paper")
+        r["report_paper"] = bench_report(world, mt.vocab, "paper", repeats=2)
         progress("decode throughput (paper)")
         r["decode_paper"] = bench_decode(mt.vocab)
     progress("integrated gradients")
-    r["ig"] = bench_ig(world, mt, n_steps=8 if quick else 50, repeats=1 if quick else 2)
+    r["ig"] = bench_ig(world, mt, n_steps=8 if quick else 50, repeats=1 if quick else 7)
     if not quick:
         progress("integrated gradients (paper)")
-        r["ig_paper"] = bench_ig(world, _random_agent("paper", mt.vocab), n_steps=50, repeats=1)
+        r["ig_paper"] = bench_ig(world, _random_agent("paper", mt.vocab), n_steps=50, repeats=2)
     progress("batch explanation")
-    r["batch"] = bench_batch(world, mt, n=6 if quick else 100)
+    r["batch"] = bench_batch(world, mt, n=6 if quick else 100, repeats=1 if quick else 2)
     r["peak_rss_mb"] = round(_peak_mb(), 1)
     if not quick and _DEVICE == "cpu":       # resident (host) memory: a CPU measurement
         r["first_run_memory"] = _fresh_process_memory(progress)

@@ -4,7 +4,8 @@ The budget is `LANA_EXPLAIN_MEMORY_MB` (megabytes) when set, else half of the me
 available (`MemAvailable` in /proc/meminfo) when asked. Three places consult it:
 
 - attribution (`explain.attribution.attribute`): the bytes autograd keeps for one interpolation point are
-  counted on a one-row forward (`saved_bytes_per_row`); Captum's `internal_batch_size` is cut so that a
+  counted on the forward that also gives F at the input and the baseline (`saved_bytes_and_output`, two
+  rows); Captum's `internal_batch_size` is cut so that a
   chunk fits, and a point that alone does not fit is a `ResourceError`;
 - batch explanation (`Explainer.run_batch`, `explain --batch-size`): the recorded attention and reports of
   a batch, estimated from the model's shapes (`explained_episode_bytes`), must fit;
@@ -21,7 +22,7 @@ import torch
 from .errors import LanaExplainError
 
 __all__ = ["ResourceError", "MemoryBudgetWarning", "MEMORY_ENV", "memory_budget_mb", "available_memory_mb",
-           "saved_bytes_per_row", "rows_that_fit", "check_fits", "explained_episode_bytes"]
+           "saved_bytes_per_row", "saved_bytes_and_output", "rows_that_fit", "check_fits", "explained_episode_bytes"]
 
 MEMORY_ENV = "LANA_EXPLAIN_MEMORY_MB"
 MB = 2 ** 20
@@ -72,6 +73,13 @@ def saved_bytes_per_row(forward: Callable[..., torch.Tensor], inputs: torch.Tens
     parameters of `model` left out: a chunk shares them), which is what a chunk of rows multiplies: a
     batched forward keeps the same tensors with a larger batch.
     """
+    return saved_bytes_and_output(forward, inputs, args, model)[0]
+
+
+def saved_bytes_and_output(forward: Callable[..., torch.Tensor], inputs: torch.Tensor, args: tuple,
+                           model: torch.nn.Module | None = None) -> tuple[int, torch.Tensor]:
+    """`saved_bytes_per_row`'s count for all rows of `inputs` together, and the forward's output (detached):
+    a caller that needs F(inputs) anyway gets the memory estimate from the same forward."""
     seen: set[tuple[int, int]] = set()
     if model is not None:
         seen.update((q.untyped_storage().data_ptr(), q.untyped_storage().nbytes()) for q in model.parameters())
@@ -88,7 +96,7 @@ def saved_bytes_per_row(forward: Callable[..., torch.Tensor], inputs: torch.Tens
     with torch.enable_grad(), torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
         x = inputs.detach().float().requires_grad_() if inputs.is_floating_point() else inputs
         out = forward(x, *args)
-    return total + out.numel() * out.element_size()
+    return total + out.numel() * out.element_size(), out.detach()
 
 
 # Backward needs gradient buffers beside the saved activations: at paper size, an IG chunk's first-run

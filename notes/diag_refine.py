@@ -6,7 +6,7 @@
 The optimizer state is not shipped, so Adam restarts (no warm-up: the global step is past it)."""
 import argparse, json, sys
 import torch
-from lana_explain.agent.train import Stage, TrainConfig, train, DEFAULT_STAGES
+from lana_explain.agent.train import Stage, TrainConfig, train, DEFAULT_STAGES, DEFAULT_AUGMENT_PATHS
 p = argparse.ArgumentParser()
 p.add_argument("--steps", type=int, default=300)
 p.add_argument("--ratio", default="0,1")
@@ -18,5 +18,6 @@ torch.set_num_threads(1)
 ratio = tuple(int(x) for x in a.ratio.split(","))
 stages = list(DEFAULT_STAGES) + [Stage("refine", a.steps, ratio, a.tf, a.sched)]
 cfg = TrainConfig(recipe="mt", world="toy", stages=stages, pretrained="lana_explain/agents/mt",
+                  augment_paths=DEFAULT_AUGMENT_PATHS,
                   eval_every=a.steps // 2, eval_episodes=200, checkpoint_every=10**6, log_every=25)
 train(cfg, a.out, progress=False, log=lambda r: print(json.dumps(r), flush=True))

@@ -44,3 +44,16 @@ def test_first_run_memory_of_a_case():
     assert len(FIRST_RUN_CASES) == 8
     with pytest.raises(ValueError, match="unknown benchmark case 'ig.nope'"):
         first_run_mb("ig.nope")
+
+
+def test_interleaved_timing_takes_turns_and_keeps_each_fastest(monkeypatch):
+    """The two ways of a ratio run in turns (a, b, a, b, a, b), each reported by its fastest run: a slow
+    spell of the machine (here: the clock jumping during a's second run) falls on one run, not one side."""
+    from lana_explain import bench
+
+    calls: list[str] = []
+    clock = iter([0.0, 1.0, 1.0, 3.0, 3.0, 13.0, 13.0, 15.0, 15.0, 16.0, 16.0, 18.0])
+    monkeypatch.setattr(bench.time, "perf_counter", lambda: next(clock))
+    best = bench._best_interleaved({"a": lambda: calls.append("a"), "b": lambda: calls.append("b")}, repeats=3)
+    assert calls == ["a", "b", "a", "b", "a", "b"]
+    assert best == {"a": 1.0, "b": 2.0}          # a: 1, 10, 1 s; b: 2, 2, 2 s

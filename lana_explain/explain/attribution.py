@@ -24,7 +24,7 @@ from captum.attr import (FeatureAblation, InputXGradient, IntegratedGradients, L
                          LayerIntegratedGradients, Occlusion, Saliency, ShapleyValueSampling)
 
 from ..errors import ConfigError
-from ..resources import rows_that_fit, saved_bytes_per_row
+from ..resources import rows_that_fit, saved_bytes_and_output
 from .episode import Attribution
 
 __all__ = ["AttributionMethod", "AttributionProblem", "register_method", "list_methods", "get_method",
@@ -127,7 +127,7 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
     m = get_method(method)
     p = problem
     call = {**m.call_kwargs, **kwargs}
-    target_value, baseline_value = _end_values(p, target, m.family == "path")
+    target_value, baseline_value, row_bytes = _end_values(p, target, m.family == "path")
     with torch.enable_grad():
         delta = None
         mask_mean = False
@@ -150,8 +150,7 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
             else:
                 algo = m.captum_class(p.forward, **m.init_kwargs)
             if m.family == "path":
-                rows = rows_that_fit(saved_bytes_per_row(p.forward, p.inputs, p.args, p.model),
-                                     min(internal_batch_size or n_steps, n_steps),
+                rows = rows_that_fit(row_bytes, min(internal_batch_size or n_steps, n_steps),
                                      f"{m.id} over {p.subject} (n_steps {n_steps})")
                 raw = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
                                      n_steps=n_steps, internal_batch_size=rows, **call)
@@ -172,16 +171,17 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
                        n_steps=n_steps if m.family == "path" else None, word=p.word)
 
 
-def _end_values(p: AttributionProblem, target: int, with_baseline: bool) -> tuple[float, float | None]:
-    """F(x)[target] and, for path methods, F(x')[target], in one forward without gradients."""
-    with torch.no_grad():
-        if not with_baseline:
-            return float(p.forward(p.inputs, *p.args)[0, target]), None
-        both = torch.cat([p.inputs, _baseline_input(p)])
-        args = tuple(a.expand(2, *a.shape[1:]) if isinstance(a, torch.Tensor) and a.shape[:1] == (1,) else a
-                     for a in p.args)
-        out = p.forward(both, *args)[:, target]
-        return float(out[0]), float(out[1])
+def _end_values(p: AttributionProblem, target: int, with_baseline: bool) -> tuple[float, float | None, int | None]:
+    """F(x)[target] and, for path methods, F(x')[target] and the bytes autograd keeps per interpolation
+    point (counted on this forward of the two rows, halved), in one forward."""
+    if not with_baseline:
+        with torch.no_grad():
+            return float(p.forward(p.inputs, *p.args)[0, target]), None, None
+    both = torch.cat([p.inputs, _baseline_input(p)])
+    args = tuple(a.expand(2, *a.shape[1:]) if isinstance(a, torch.Tensor) and a.shape[:1] == (1,) else a
+                 for a in p.args)
+    saved, out = saved_bytes_and_output(p.forward, both, args, p.model)
+    return float(out[0, target]), float(out[1, target]), saved // 2
 
 
 def _baseline_input(p: AttributionProblem) -> torch.Tensor:
