@@ -1,8 +1,9 @@
 """Performance measurements of the explanation engine (`lana-explain bench`, benchmarks/bench_explain.py).
 
 Every figure is a ratio of two ways of doing the same work measured side by side in one run, with the
-absolute times beside it: each way's fastest of a few runs, the two taken in turns (`_best_interleaved`). Random weights are fine for timing (the paper preset has no trained weights
-here); the work is the Explainer's own.
+absolute times beside it: each way's fastest of a few runs, the two taken in turns (`_best_interleaved`).
+Random weights are fine for timing (the paper preset has no trained weights here); the work is the
+Explainer's own.
 
 - `report`: an explained episode of 15 steps with a report (30 words) at every step: cached (r_t reused,
   K/V cache) vs `decode="full"` (r_t recomputed per report, E^l/D^l re-run over the prefix per word).
