@@ -5,8 +5,8 @@ available (`MemAvailable` in /proc/meminfo) when asked. Three places consult it:
 
 - attribution (`explain.attribution.attribute`): the bytes autograd keeps for one interpolation point are
   counted on the forward that also gives F at the input and the baseline (`saved_bytes_and_output`, two
-  rows); Captum's `internal_batch_size` is cut so that a
-  chunk fits, and a point that alone does not fit is a `ResourceError`;
+  rows, halved); Captum's `internal_batch_size` is cut so that a chunk fits, and a point that alone does
+  not fit is a `ResourceError`;
 - batch explanation (`Explainer.run_batch`, `explain --batch-size`): the recorded attention and reports of
   a batch, estimated from the model's shapes (`explained_episode_bytes`), must fit;
 - HDF5 view features: the read cache keeps at most the budget (least recently used arrays go first).
