@@ -185,6 +185,31 @@ def test_follow_step_with_a_shared_encode_step_equals_the_plain_step(model):
     assert {"route_encoder.0.self", "route_decoder.0.cross"} <= set(att.attentions)
 
 
+def test_follow_step_with_projected_instruction_kv_gives_the_same_logits_and_gradients(model):
+    """D^r's cross-attention keys/values over x̄ projected once (`route_decoder.instruction_kv`, what a
+    rollout does) give the plain step's logits and the same gradients into E^l; the plain step reads x̄."""
+    tokens, mask = _instruction()
+    _, _, obs, obs_mask, cand = _observation(model, 2)
+    obs = obs.detach()
+    hist, hist_mask = torch.randn(B, 2, model.config.d_model), torch.ones(B, 2, dtype=torch.bool)
+    runs = []
+    for cached in (False, True):
+        model.zero_grad()
+        instr = model.encode_instruction(tokens, mask).hidden
+        kv = model.route_decoder.instruction_kv(instr) if cached else None
+        out = model.follow_step(instr, mask, hist, hist_mask, obs, obs_mask, cand, instr_kv=kv)
+        out.logits[torch.isfinite(out.logits)].sum().backward()
+        runs.append((out.logits.detach(), model.language_encoder.layers[0].ffn[0].weight.grad.clone()))
+    (plain, g_plain), (cached, g_cached) = runs
+    assert len(model.route_decoder.instruction_kv(instr)) == model.config.n_route_decoder_layers
+    assert torch.allclose(cached, plain, atol=1e-6) and torch.equal(torch.isinf(cached), torch.isinf(plain))
+    assert torch.allclose(g_cached, g_plain, atol=1e-6) and float(g_plain.abs().sum()) > 0
+    other = model.route_decoder.instruction_kv(torch.randn_like(instr))   # the K/V are what is read
+    moved = model.follow_step(instr, mask, hist, hist_mask, obs, obs_mask, cand, instr_kv=other).logits
+    assert not torch.allclose(moved[torch.isfinite(moved)], plain[torch.isfinite(plain)], rtol=0, atol=1e-5)
+    model.zero_grad()
+
+
 def test_following_ignores_padding(model):
     """Padded instruction words, padded views and padded history entries do not change the logits."""
     tokens, mask = _instruction()

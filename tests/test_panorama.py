@@ -57,6 +57,20 @@ def test_candidates_relative_to_heading(g):
     np.testing.assert_allclose(by["s"].angle_feature, [0, 1, 1, 0], atol=1e-6)
 
 
+def test_turning_reuses_the_viewpoint_geometry_and_only_the_relative_angles_change(g):
+    """A panorama's heading-independent part (neighbour, absolute direction, nearest view, distance) is
+    computed once per viewpoint (`neighbor_directions`); turning changes only the relative angles."""
+    east, west = panorama(g, "c", heading=math.pi / 2), panorama(g, "c", heading=3 * math.pi / 2)
+    assert g.neighbor_directions("c") is g.neighbor_directions("c")
+    for a, b, (nb, h, e, view, dist) in zip(east.candidates, west.candidates, g.neighbor_directions("c")):
+        assert a.viewpoint == b.viewpoint == nb and a.view_index == b.view_index == view
+        assert (a.abs_heading, a.abs_elevation, a.distance) == (b.abs_heading, b.abs_elevation, b.distance) == (h, e, dist)
+        assert abs(math.remainder(a.rel_heading - b.rel_heading - math.pi, 2 * math.pi)) < 1e-9   # half a turn apart
+    assert g.neighbor_directions("n")[1][3] == view_index(2, 0)     # "up": north, 30 deg above
+    with pytest.raises(WorldError, match="unknown viewpoint 'nowhere' in scan plus"):
+        g.neighbor_directions("nowhere")
+
+
 def test_candidate_elevation_picks_upper_view(g):
     pano = panorama(g, "n", heading=0.0)
     up = pano.candidate("up")

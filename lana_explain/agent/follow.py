@@ -112,6 +112,7 @@ class FollowRollout:
         self.instruction = enc.hidden
         self.instruction_mask = enc.mask
         self.instruction_attentions = enc.attentions
+        self._instruction_kv = model.route_decoder.instruction_kv(self.instruction)   # D^r's, once per rollout
         self._history = torch.zeros(b, 0, cfg.d_model, device=self.device)
 
     # ------------------------------------------------------------------ state
@@ -183,9 +184,11 @@ class FollowRollout:
         tokens = model.embed_observation(batch.features, batch.angles, step, navigable=batch.candidate_mask)
         history = self._history.index_select(0, rows_all)
         hist_mask = torch.ones(a, history.shape[1], dtype=torch.bool, device=self.device)
+        instr_kv = [(k_.index_select(0, rows_all), v_.index_select(0, rows_all)) for k_, v_ in self._instruction_kv]
         out = model.follow_step(self.instruction.index_select(0, rows_all),
                                 self.instruction_mask.index_select(0, rows_all), history, hist_mask, tokens,
-                                batch.obs_mask, batch.candidate_mask, return_attention=self.return_attention)
+                                batch.obs_mask, batch.candidate_mask, return_attention=self.return_attention,
+                                instr_kv=instr_kv)
         logits = out.logits
         k = tokens.shape[1]
         self._check_logits(logits)

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from ..errors import WorldError
-from ..world.panorama import N_VIEWS, Candidate, Panorama
+from ..world.panorama import N_VIEWS, Candidate, Panorama, angle_feature
 from ..world.world import World
 
 __all__ = ["Observation", "observe", "ObservationBatch", "collate", "action_features", "N_VIEWS"]
@@ -53,8 +53,9 @@ def observe(world: World, scan: str, viewpoint: str, heading: float, elevation: 
     views = world.view_features(scan, viewpoint)
     idx = np.array([c.view_index for c in pano.candidates], dtype=np.int64)
     feats = np.concatenate([views, views[idx]], axis=0) if len(idx) else views
-    cand_angles = np.stack([c.angle_feature for c in pano.candidates]) if len(idx) else np.zeros((0, 4), np.float32)
-    angles = np.concatenate([pano.angle_features, cand_angles], axis=0).astype(np.float32)
+    cand_angles = angle_feature([c.rel_heading for c in pano.candidates], [c.rel_elevation for c in pano.candidates]) \
+        if len(idx) else np.zeros((0, 4), np.float32)
+    angles = np.concatenate([pano.angle_features, cand_angles], axis=0)
     token_views = np.concatenate([np.arange(N_VIEWS), idx])
     return Observation(pano, feats, angles, token_views)
 

@@ -241,12 +241,20 @@ class RouteDecoder(nn.Module):
         self.layers = nn.ModuleList(DecoderLayer(cfg) for _ in range(cfg.n_route_decoder_layers))
         self.norm = nn.LayerNorm(cfg.d_model)
 
+    def instruction_kv(self, instr: Tensor) -> list[KV]:
+        """Each layer's cross-attention keys/values over x̄ (B, L, d): they do not change during a rollout,
+        so a rollout projects them once and passes them to every step (``forward(instr_kv=...)``)."""
+        return [layer.cross_attention.project_kv(instr) for layer in self.layers]
+
     def forward(self, x: Tensor, instr: Tensor, instr_mask: Tensor, mask: Tensor,
-                attentions: Optional[Attentions] = None, output_from: int = 0) -> Tensor:
-        """D^r over x (B, L, d); returns positions output_from.. (the last layer computes only those)."""
+                attentions: Optional[Attentions] = None, output_from: int = 0,
+                instr_kv: Optional[list[KV]] = None) -> Tensor:
+        """D^r over x (B, L, d); returns positions output_from.. (the last layer computes only those).
+        ``instr_kv``: ``instruction_kv(instr)`` computed beforehand (then ``instr`` is not re-projected)."""
         last = len(self.layers) - 1
         for i, layer in enumerate(self.layers):
-            x, cw, sw, _, _ = layer(x, instr, instr_mask, mask, query_from=output_from if i == last else 0)
+            x, cw, sw, _, _ = layer(x, instr, instr_mask, mask, memory_kv=None if instr_kv is None else instr_kv[i],
+                                    query_from=output_from if i == last else 0)
             if attentions is not None:
                 attentions[f"route_decoder.{i}.cross"] = cw
                 attentions[f"route_decoder.{i}.self"] = sw
@@ -460,7 +468,7 @@ class LanaModel(nn.Module):
     def follow_step(self, instr: Tensor, instr_mask: Tensor, history: Tensor, history_mask: Tensor,
                     obs_tokens: Tensor, obs_mask: Tensor, candidate_mask: Tensor,
                     return_attention: bool = False, all_tokens: bool = False, *,
-                    encoded: Optional[EncoderOutput] = None) -> ActionOutput:
+                    encoded: Optional[EncoderOutput] = None, instr_kv: Optional[list[KV]] = None) -> ActionOutput:
         """One instruction-following step.
 
         instr x̄ (B, L, d) and instr_mask (B, L) from ``encode_instruction``; history [r_1..r_{t-1}]
@@ -468,7 +476,8 @@ class LanaModel(nn.Module):
         candidate_mask (B, K) bool: which tokens of O_t are navigable actions. The STOP token is
         appended after O_t. Returns logits (B, K+1): STOP last (always allowed), tokens that are not
         (valid) candidates at -inf. ``encoded``: ``encode_step`` of these inputs computed beforehand
-        (its batch may be 1 for any B: it is broadcast).
+        (its batch may be 1 for any B: it is broadcast). ``instr_kv``: D^r's cross-attention keys/values
+        over these rows of x̄ (``route_decoder.instruction_kv``), projected once per rollout.
 
         Only the candidate tokens and STOP are scored, so D^r's last layer computes queries and FFN for
         the tokens from the first candidate on (history and the 36 view tokens stay keys): the same logits at
@@ -487,7 +496,7 @@ class LanaModel(nn.Module):
                 attentions.update(encoded.attentions)
         seq, mask = encoded.hidden.expand(b, -1, -1), encoded.mask.expand(b, -1)
         hidden = self.route_decoder(seq, instr, _key_mask(instr_mask.bool()), _key_mask(mask),
-                                    attentions=attentions, output_from=0 if full else h + first)
+                                    attentions=attentions, output_from=0 if full else h + first, instr_kv=instr_kv)
         if full:
             hidden = hidden[:, h:]
         logits = self.action_head(hidden).squeeze(-1)

@@ -63,6 +63,7 @@ class NavGraph:
         self._adj = [sorted(a) for a in adj]
         self._dist: np.ndarray | None = None
         self._pred: np.ndarray | None = None
+        self._directions: dict[str, tuple] = {}
 
     def _check_positions(self, positions: Mapping[str, Sequence[float]]) -> np.ndarray:
         """(N, 3) float64 array of the positions: each exactly 3 finite numbers, nothing reshaped."""
@@ -115,6 +116,23 @@ class NavGraph:
     def neighbors(self, vp: str) -> list[str]:
         """Navigable neighbours of `vp`, sorted by viewpoint index."""
         return [self._ids[j] for j in self._adj[self._idx(vp)]]
+
+    def neighbor_directions(self, vp: str) -> tuple[tuple[str, float, float, int, float], ...]:
+        """(neighbour, absolute heading, absolute elevation, nearest view, distance) of each navigable
+        neighbour of `vp`, in `neighbors` order: the heading-independent part of a panorama, computed
+        once per viewpoint."""
+        hit = self._directions.get(vp)
+        if hit is None:
+            from .panorama import heading_elevation_to, nearest_view
+
+            here = self.position(vp)
+            rows = []
+            for nb in self.neighbors(vp):
+                there = self.position(nb)
+                h, e = heading_elevation_to(here, there)
+                rows.append((nb, h, e, nearest_view(h, e), float(np.linalg.norm(there - here))))
+            hit = self._directions[vp] = tuple(rows)
+        return hit
 
     def has_edge(self, u: str, v: str) -> bool:
         return self._idx(v) in self._adj[self._idx(u)]

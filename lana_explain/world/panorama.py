@@ -128,22 +128,10 @@ def panorama(graph: "NavGraph", viewpoint: str, heading: float, elevation: float
     abs_h, abs_e = view_angles()
     rel_h = normalize_angle(abs_h - heading)
     rel_e = abs_e - elevation
-    here = graph.position(viewpoint)
-    cands = []
-    for nb in graph.neighbors(viewpoint):
-        there = graph.position(nb)
-        h, e = heading_elevation_to(here, there)
-        cands.append(
-            Candidate(
-                viewpoint=nb,
-                view_index=nearest_view(h, e),
-                abs_heading=h,
-                abs_elevation=e,
-                rel_heading=float(normalize_angle(h - heading)),
-                rel_elevation=e - elevation,
-                distance=float(np.linalg.norm(there - here)),
-            )
-        )
+    cands = tuple(Candidate(viewpoint=nb, view_index=view, abs_heading=h, abs_elevation=e,
+                            rel_heading=float(normalize_angle(h - heading)), rel_elevation=e - elevation,
+                            distance=dist)
+                  for nb, h, e, view, dist in graph.neighbor_directions(viewpoint))
     return Panorama(
         scan=graph.scan,
         viewpoint=viewpoint,
@@ -154,5 +142,5 @@ def panorama(graph: "NavGraph", viewpoint: str, heading: float, elevation: float
         rel_headings=np.asarray(rel_h, dtype=np.float64),
         rel_elevations=rel_e,
         angle_features=angle_feature(rel_h, rel_e),
-        candidates=tuple(cands),
+        candidates=cands,
     )
