@@ -1,8 +1,9 @@
 """Benchmark the explanation engine (issue "Performance and scale"): one run, every ratio side by side.
 
-Usage: .venv/bin/python benchmarks/bench_explain.py [--quick]
+Usage: .venv/bin/python benchmarks/bench_explain.py [--quick | --step-cost | --profile-ig]
 Writes benchmarks/results/explain.json and the table in benchmarks/README.md (between its markers);
-the same numbers are printed by `lana-explain bench --json`.
+the same numbers are printed by `lana-explain bench --json`. `--profile-ig`: the paper-size IG case under
+torch.profiler, and the bound a perfect batch could reach (results/ig_profile.json).
 """
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import re
 import sys
 from pathlib import Path
 
-from lana_explain.bench import bench_step_cost, format_table, run_benchmarks
+from lana_explain.bench import bench_step_cost, format_table, profile_ig, random_agent, run_benchmarks
 from lana_explain.files import atomic_file, atomic_write_json
 
 HERE = Path(__file__).resolve().parent
@@ -23,9 +24,19 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="a smoke run (small sizes), not for the table")
     ap.add_argument("--step-cost", action="store_true", help="only the per-step cost vs t and instruction length "
                                                               "(results/step_cost.json and step_cost.png)")
+    ap.add_argument("--profile-ig", action="store_true", help="only the profile of IG batched vs one point at "
+                                                               "paper size (results/ig_profile.json)")
     args = ap.parse_args()
     if args.step_cost:
         step_cost()
+        return
+    if args.profile_ig:
+        from lana_explain.agent import load_agent
+        from lana_explain.world import load_world
+
+        r = profile_ig(load_world("toy"), random_agent("paper", load_agent("mt").vocab))
+        atomic_write_json(HERE / "results" / "ig_profile.json", r, indent=1)
+        print(json.dumps(r, indent=1))
         return
     r = run_benchmarks(quick=args.quick, progress=lambda m: print(m, file=sys.stderr))
     print(json.dumps(r, indent=1))

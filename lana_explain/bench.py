@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 __all__ = ["run_benchmarks", "decode_flops_per_token", "format_table", "bench_step_cost", "first_run_mb",
-           "FIRST_RUN_CASES"]
+           "FIRST_RUN_CASES", "profile_ig", "random_agent"]
 
 
 class PeakRSS:
@@ -129,7 +129,8 @@ def _peak_mb() -> float:
 _DEVICE = "cpu"           # where run_benchmarks puts every model (--device)
 
 
-def _random_agent(preset: str, vocab, seed: int = 0):
+def random_agent(preset: str, vocab, seed: int = 0):
+    """A LANA agent of `preset` ("tiny" or "paper") with random weights (seeded), for timing."""
     from .agent import LanaAgent
     from .model import LanaConfig, LanaModel
 
@@ -148,7 +149,7 @@ def _report_runs(world, vocab, preset: str, steps: int = 15, words: int = 30):
     """{cached, full}: one explained episode each (a random `preset` agent, a report at every step)."""
     from .explain import Explainer
 
-    agent = _random_agent(preset, vocab)
+    agent = random_agent(preset, vocab)
     with torch.no_grad():      # every report runs to `words` words: a random model's EOS would make the
         agent.model.word_head[2].bias[agent.model.config.eos_id] = -1e4      # lengths, and so the ratio, a draw
     ep = max(world.episodes("val_unseen")[:50], key=lambda e: len(e.path))
@@ -199,7 +200,7 @@ def _decode_run(agent, b: int, words: int = 30, route_steps: int = 8):
 
 
 def bench_decode(vocab, batch_sizes=(1, 16), words: int = 30, route_steps: int = 8, repeats: int = 2) -> dict:
-    agent = _random_agent("paper", vocab)
+    agent = random_agent("paper", vocab)
     cfg = agent.model.config
     out = {}
     for b in batch_sizes:
@@ -236,7 +237,7 @@ def _ig_runs(world, agent, n_steps: int = 50):
     ctx = step_context(agent.model, agent.vocab, world, e, ep.trajectory, t)
     problem = words_problem(agent.model, ctx, ep.episode.words)
     target = candidate_token(ctx, ep.steps[t].chosen)
-    res: dict = {}
+    res: dict = {"words": int(ctx.tokens.shape[1])}
 
     def run(key, chunk):
         res[key] = attribute(problem, target, "integrated_gradients", n_steps=n_steps, internal_batch_size=chunk)
@@ -251,6 +252,52 @@ def bench_ig(world, agent, n_steps: int = 50, repeats: int = 2) -> dict:
     return {"n_steps": n_steps, "batched_s": round(tb, 4), "one_point_s": round(to, 4), "speedup": round(to / tb, 2),
             "peak_mb_above_start": mem,
             "same_scores": bool(np.allclose(res["b"].scores, res["o"].scores, atol=1e-4))}
+
+
+_MATMUL_OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
+
+
+def _matmul_gflops(m: int, k: int, n: int, seconds: float = 0.5) -> float:
+    """torch.matmul (m, k) @ (k, n) GFLOP/s: the best of repeated calls for about `seconds`."""
+    a, b = torch.randn(m, k, device=_DEVICE), torch.randn(k, n, device=_DEVICE)
+    reps = max(1, int(seconds * 50e9 / (2 * m * k * n)))
+    t = _best(lambda: [torch.matmul(a, b) for _ in range(reps)], 3)
+    return 2 * m * k * n * reps / t / 1e9
+
+
+def profile_ig(world, agent, n_steps: int = 50) -> dict:
+    """Why batched IG stops near 2x on a CPU: both ways of `bench_ig` under torch.profiler (matmul FLOPs,
+    matmul and total operator time, the heaviest operators), torch.matmul's rate at E^l's FFN shape for
+    one point (L words) and for the batch (n_steps L), and the bound a perfect batch could reach: the
+    one-point time over the batched run's matmul FLOPs at that rate (nothing else costing anything)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    runs, res = _ig_runs(world, agent, n_steps)
+    timed = _best_interleaved(runs, 2)
+    cfg = agent.model.config
+    words = res["words"]
+    out: dict = {"n_steps": n_steps, "words": words, "d_model": cfg.d_model, "d_ff": cfg.d_ff,
+                 "torch_threads": torch.get_num_threads(),
+                 "matmul_gflops": {"one_point": round(_matmul_gflops(words, cfg.d_model, cfg.d_ff), 2),
+                                   "batched": round(_matmul_gflops(n_steps * words, cfg.d_model, cfg.d_ff), 2)}}
+    for name, fn in runs.items():
+        with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
+            fn()
+        ev = prof.key_averages()
+        self_s = {e.key: e.self_cpu_time_total / 1e6 for e in ev}
+        mm_s = sum(self_s.get(k, 0.0) for k in _MATMUL_OPS)
+        flops = sum(e.flops for e in ev if e.key in _MATMUL_OPS)
+        total = sum(self_s.values())
+        out[name] = {"seconds": round(timed[name], 4), "profiled_operator_s": round(total, 3),
+                     "matmul_share": round(mm_s / total, 3), "matmul_gflop": round(flops / 1e9, 2),
+                     "matmul_gflops": round(flops / mm_s / 1e9, 2) if mm_s else None,
+                     "top_operators": {k: round(v / total, 3) for k, v in
+                                       sorted(self_s.items(), key=lambda kv: -kv[1])[:6]}}
+    out["speedup"] = round(timed["one_point"] / timed["batched"], 2)
+    ideal = out["batched"]["matmul_gflop"] / out["matmul_gflops"]["batched"]
+    out["perfect_batch_s"] = round(ideal, 6)
+    out["speedup_bound"] = round(timed["one_point"] / ideal, 2)
+    return out
 
 
 def _batch_runs(world, agent, n: int = 100):
@@ -281,7 +328,7 @@ def first_run_mb(case: str) -> dict:
     if group == "report_paper":
         run = _report_runs(world, mt.vocab, "paper")[0][name]
     elif group == "decode_paper":
-        run = _decode_run(_random_agent("paper", mt.vocab), int(name[1:]))[0]
+        run = _decode_run(random_agent("paper", mt.vocab), int(name[1:]))[0]
     elif group == "ig":
         run = _ig_runs(world, mt)[0][name]
     else:
@@ -370,7 +417,7 @@ def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print,
     r["ig"] = bench_ig(world, mt, n_steps=8 if quick else 50, repeats=1 if quick else 7)
     if not quick:
         progress("integrated gradients (paper)")
-        r["ig_paper"] = bench_ig(world, _random_agent("paper", mt.vocab), n_steps=50, repeats=2)
+        r["ig_paper"] = bench_ig(world, random_agent("paper", mt.vocab), n_steps=50, repeats=2)
     progress("batch explanation")
     r["batch"] = bench_batch(world, mt, n=6 if quick else 100, repeats=1 if quick else 2)
     r["peak_rss_mb"] = round(_peak_mb(), 1)
@@ -444,7 +491,7 @@ def bench_step_cost(world, vocab, preset: str = "tiny", steps: int = 15,
     from .data.episodes import Episode
     from .explain import Explainer
 
-    agent = _random_agent(preset, vocab) if preset != "tiny" else None
+    agent = random_agent(preset, vocab) if preset != "tiny" else None
     if agent is None:
         from .agent import LanaAgent
         from .model import LanaConfig, LanaModel

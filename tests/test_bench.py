@@ -1,6 +1,8 @@
 """`lana-explain bench --quick`: every key of the performance report, the identity checks hold (no timing asserted)."""
 from __future__ import annotations
 
+import pytest
+
 from lana_explain.cli import main
 
 
@@ -57,3 +59,18 @@ def test_interleaved_timing_takes_turns_and_keeps_each_fastest(monkeypatch):
     best = bench._best_interleaved({"a": lambda: calls.append("a"), "b": lambda: calls.append("b")}, repeats=3)
     assert calls == ["a", "b", "a", "b", "a", "b"]
     assert best == {"a": 1.0, "b": 2.0}          # a: 1, 10, 1 s; b: 2, 2, 2 s
+
+
+def test_ig_profile_counts_the_same_arithmetic_both_ways_and_bounds_the_ratio(world, mt):
+    """profile_ig: batching IG changes how fast the matmuls run, not how many FLOPs they do; the
+    perfect-batch bound is the one-point time over those FLOPs at torch.matmul's rate."""
+    from lana_explain.bench import profile_ig
+
+    r = profile_ig(world, mt, n_steps=6)
+    b, o = r["batched"], r["one_point"]
+    assert b["matmul_gflop"] > 0 and abs(b["matmul_gflop"] - o["matmul_gflop"]) <= 0.01 * o["matmul_gflop"]
+    assert 0 < b["matmul_share"] <= 1 and 0 < o["matmul_share"] <= 1
+    assert r["perfect_batch_s"] == pytest.approx(b["matmul_gflop"] / r["matmul_gflops"]["batched"], rel=1e-2)
+    assert r["speedup_bound"] == pytest.approx(o["seconds"] / r["perfect_batch_s"], rel=1e-2)
+    assert r["speedup"] == pytest.approx(o["seconds"] / b["seconds"], rel=1e-2)
+    assert set(b["top_operators"]) & {"aten::addmm", "aten::mm"}

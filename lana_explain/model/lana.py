@@ -101,7 +101,8 @@ class MultiHeadAttention(nn.Module):
         if mask is not None:
             scores = scores.masked_fill(~mask, torch.finfo(scores.dtype).min)
         weights = scores.softmax(dim=-1)
-        if mask is not None:
+        if mask is not None and not bool(mask.any(-1).all()):
+            # a query with no key left: its row is 0, not uniform (elsewhere exp(finfo.min - max) is already 0)
             weights = weights.masked_fill(~mask, 0.0)
         out = self.dropout(weights) @ v
         b, _, n, _ = out.shape
