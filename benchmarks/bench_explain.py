@@ -2,8 +2,8 @@
 
 Usage: .venv/bin/python benchmarks/bench_explain.py [--quick | --step-cost | --profile-ig]
 Writes benchmarks/results/explain.json and the table in benchmarks/README.md (between its markers);
-the same numbers are printed by `lana-explain bench --json`. `--profile-ig`: the paper-size IG case under
-torch.profiler, and the bound a perfect batch could reach (results/ig_profile.json).
+the same numbers are printed by `lana-explain bench --json`. `--profile-ig [paper|tiny]`: the IG case under
+torch.profiler, and the bound a perfect batch could reach (results/ig_profile.json, ig_profile_tiny.json).
 """
 from __future__ import annotations
 
@@ -24,8 +24,9 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="a smoke run (small sizes), not for the table")
     ap.add_argument("--step-cost", action="store_true", help="only the per-step cost vs t and instruction length "
                                                               "(results/step_cost.json and step_cost.png)")
-    ap.add_argument("--profile-ig", action="store_true", help="only the profile of IG batched vs one point at "
-                                                               "paper size (results/ig_profile.json)")
+    ap.add_argument("--profile-ig", nargs="?", const="paper", choices=("paper", "tiny"),
+                    help="only the profile of IG batched vs one point: paper size, random weights (default; "
+                         "results/ig_profile.json) or tiny, the shipped LANA_mt (results/ig_profile_tiny.json)")
     args = ap.parse_args()
     if args.step_cost:
         step_cost()
@@ -34,8 +35,10 @@ def main() -> None:
         from lana_explain.agent import load_agent
         from lana_explain.world import load_world
 
-        r = profile_ig(load_world("toy"), random_agent("paper", load_agent("mt").vocab))
-        atomic_write_json(HERE / "results" / "ig_profile.json", r, indent=1)
+        mt = load_agent("mt")
+        r = profile_ig(load_world("toy"), mt if args.profile_ig == "tiny" else random_agent("paper", mt.vocab))
+        name = "ig_profile.json" if args.profile_ig == "paper" else "ig_profile_tiny.json"
+        atomic_write_json(HERE / "results" / name, r, indent=1)
         print(json.dumps(r, indent=1))
         return
     r = run_benchmarks(quick=args.quick, progress=lambda m: print(m, file=sys.stderr))
