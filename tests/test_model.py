@@ -441,3 +441,26 @@ def test_embeddings_start_on_the_scale_of_the_projections():
         h = torch.nn.functional.normalize(m.encode_instruction(tokens).hidden[0], dim=-1)
     assert torch.allclose(x.norm(dim=-1), torch.full((40,), 128 ** 0.5), rtol=0.01)
     assert float(((h @ h.T).sum() - 40) / (40 * 39)) < 0.2
+
+
+def test_attention_gives_masked_keys_exactly_zero_and_a_keyless_query_a_zero_row():
+    """Masked keys get probability exactly 0 (whether or not some query has no key left, which takes
+    the explicit zeroing path); a query with no key gets an all-zero row and the output projection's bias."""
+    from lana_explain.model.lana import MultiHeadAttention
+
+    torch.manual_seed(0)
+    att = MultiHeadAttention(16, 4, 0.0).eval()
+    bias = att.out.bias.detach()
+    x = torch.randn(2, 5, 16) * 3
+    keys = torch.tensor([[True, True, False, True, False], [True, False, False, False, False]])
+    every_query = keys[:, None, None, :].expand(2, 1, 5, 5)             # every query keeps a key
+    _, w, _ = att(x, mask=every_query)
+    assert torch.equal(w[~every_query.expand_as(w)], torch.zeros(int((~every_query.expand_as(w)).sum())))
+    torch.testing.assert_close(w.sum(-1), torch.ones(2, 4, 5))
+    keyless = every_query.clone()
+    keyless[1, 0, 3] = False                                           # query 3 of row 1 sees nothing
+    out, w2, _ = att(x, mask=keyless)
+    assert torch.equal(w2[1, :, 3], torch.zeros(4, 5))
+    torch.testing.assert_close(out[1, 3], bias)
+    torch.testing.assert_close(w2[0], w[0])
+    torch.testing.assert_close(w2[1, :, :3], w[1, :, :3])
