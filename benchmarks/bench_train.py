@@ -3,14 +3,15 @@ and per quick evaluation, for model sizes, and the wall time of `train --recipe 
 
 Steps are the training code's own (`if_loss`, `ig_loss`, AdamW, batch 32) on the toy train split, from a
 fresh model (student-forced IF then wanders to its budget: an upper bound). The estimate adds, with
-the default schedule's exact task counts (`recipe_stages`): the shared pre-training alone, then the
-longer of mt and st-follower + st-speaker (two processes), plus their quick evaluations.
+the schedule's exact task draws (the default, or `--stage` as `train --stage` takes it; `recipe_config`)
+and each stage's teacher-forced share: the shared pre-training alone, then the longer of mt and
+st-follower + st-speaker (two processes), plus their quick evaluations.
 
 With `--last-layer`, the IF steps of each size are also timed with D^r's last layer run for every token
 (`follow_step(all_tokens=True)`, the cost before it computed only the scored ones), side by side.
 
 Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_train.py [--sizes 128,192,256] [--steps 12]
-       [--world toy] [--last-layer] [--out benchmarks/results/train.json]
+       [--world toy] [--last-layer] [--stage NAME:STEPS:IG:IF:TF:SCHEDULE ...] [--out benchmarks/results/train.json]
 """
 from __future__ import annotations
 
@@ -24,8 +25,9 @@ from unittest import mock
 import numpy as np
 import torch
 
-from lana_explain.agent import LanaAgent
-from lana_explain.agent.train import TrainConfig, _build_model, _eval_subset, if_loss, ig_loss, quick_eval, recipe_stages
+from lana_explain.agent import RECIPES, LanaAgent
+from lana_explain.agent.train import (TrainConfig, _build_model, _eval_subset, if_loss, ig_loss, parse_stages,
+                                     quick_eval, recipe_config)
 from lana_explain.data.vocab import Vocabulary
 from lana_explain.model import LanaModel
 from lana_explain.world import load_world
@@ -51,15 +53,35 @@ def _time_steps(model, vocab, world, eps, kind: str, steps: int, cfg: TrainConfi
     return float(np.mean(times[2:]))       # the first two steps warm caches up
 
 
-def _counts(seed: int = 0) -> dict:
-    mt = TrainConfig(recipe="mt", seed=seed)
-    n0 = mt.stages[0].steps
-    pre = [mt.task_at(i) for i in range(n0)]
-    fine = [mt.task_at(i) for i in range(n0, mt.total_steps)]
-    return {"pretrain": {"ig": pre.count("describe"), "if_tf": pre.count("follow")},
-            "finetune": {"ig": fine.count("describe"), "if": fine.count("follow")},
-            "st-follower": recipe_stages("st-follower", seed=seed)[1].steps,
-            "st-speaker": recipe_stages("st-speaker", seed=seed)[1].steps}
+def _counts(stages=None, seed: int = 0) -> dict:
+    """Per recipe of `train --recipe all` (mt's schedule `stages`, default DEFAULT_STAGES): its IG steps,
+    its IF steps split by the expected teacher-forced share of their stage, and its quick evaluations."""
+    out = {}
+    start = 0
+    for recipe in ("pretrain", "mt", "st-follower", "st-speaker"):
+        cfg = recipe_config(recipe, "out", stages=stages, seed=seed)
+        first = 0 if recipe == "pretrain" else start
+        c = {"ig": 0, "if_tf": 0.0, "if_sf": 0.0}
+        for step in range(first, cfg.total_steps):
+            if cfg.task_at(step) == "describe":
+                c["ig"] += 1
+            else:
+                tf = cfg.stage_at(step).teacher_forcing
+                c["if_tf"] += tf
+                c["if_sf"] += 1 - tf
+        c["evals"] = sum(1 for done in range(first + 1, cfg.total_steps + 1)
+                         if done % cfg.eval_every == 0 or done == cfg.total_steps)
+        c["eval_tasks"] = list(RECIPES[recipe])
+        if recipe == "pretrain":
+            start = cfg.total_steps
+        out[recipe] = c
+    return out
+
+
+def _minutes(c: dict, s: dict, evals: dict) -> float:
+    """Seconds of one recipe's steps and evaluations, from seconds per step kind and per evaluation task."""
+    return (c["ig"] * s["ig"] + c["if_tf"] * s["if_tf"] + c["if_sf"] * s["if_sf"]
+            + c["evals"] * sum(evals[t] for t in c["eval_tasks"])) / 60
 
 
 def main() -> None:
@@ -69,6 +91,8 @@ def main() -> None:
     ap.add_argument("--world", default="toy")
     ap.add_argument("--last-layer", action="store_true",
                     help="also time IF steps with D^r's last layer over every token (all_tokens=True)")
+    ap.add_argument("--stage", action="append", default=[], metavar="NAME:STEPS:IG:IF[:TF[:SCHEDULE]]",
+                    help="estimate this schedule (as `train --stage`, repeated in order) instead of the default")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -77,7 +101,8 @@ def main() -> None:
         world.features.cache_all()
     eps = world.episodes("train")
     vocab = Vocabulary.build(e.instruction for e in eps)
-    c = _counts()
+    stages = parse_stages(args.stage) if args.stage else None
+    c = _counts(stages)
     out = {"world": world.name, "torch_threads": 1, "task_counts": c, "sizes": {}}
     for d in (int(x) for x in args.sizes.split(",")):
         cfg = TrainConfig(recipe="mt", model_overrides={"dropout": 0.0, "d_model": d, "d_ff": 4 * d})
@@ -99,16 +124,14 @@ def main() -> None:
             for split in ("val_seen", "val_unseen"):
                 quick_eval(agent, world, split, _eval_subset(world, split, cfg), (task,))
             evals[task] = time.perf_counter() - t0
-        if_ = 0.5 * (s["if_tf"] + s["if_sf"])           # the fine-tuning's teacher-forcing share is 0.5
-        pre = c["pretrain"]["ig"] * s["ig"] + c["pretrain"]["if_tf"] * s["if_tf"] + evals["follow"] + evals["describe"]
-        mt = c["finetune"]["ig"] * s["ig"] + c["finetune"]["if"] * if_ + 5 * (evals["follow"] + evals["describe"])
-        st = c["st-follower"] * if_ + 4 * evals["follow"] + c["st-speaker"] * s["ig"] + 2 * evals["describe"]
+        pre, mt = _minutes(c["pretrain"], s, evals), _minutes(c["mt"], s, evals)
+        st = _minutes(c["st-follower"], s, evals) + _minutes(c["st-speaker"], s, evals)
         n_params = sum(p.numel() for p in model.parameters())
         out["sizes"][str(d)] = {"parameters": n_params, "s_per_step": {k: round(v, 3) for k, v in s.items()},
                                 "quick_eval_s": {k: round(v, 1) for k, v in evals.items()},
-                                "estimate_all_jobs2_min": round((pre + max(mt, st)) / 60, 1),
-                                "estimate_parts_min": {"pretrain": round(pre / 60, 1), "mt": round(mt / 60, 1),
-                                                       "st_follower_then_speaker": round(st / 60, 1)}}
+                                "estimate_all_jobs2_min": round(pre + max(mt, st), 1),
+                                "estimate_parts_min": {"pretrain": round(pre, 1), "mt": round(mt, 1),
+                                                       "st_follower_then_speaker": round(st, 1)}}
         print(json.dumps({d: out["sizes"][str(d)]}), flush=True)
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=2) + "\n")

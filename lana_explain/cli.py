@@ -207,7 +207,7 @@ def _device(args) -> str:
 
 
 def cmd_train(args) -> int:
-    from .agent.train import expand_recipes, train_recipes
+    from .agent.train import expand_recipes, parse_stages, train_recipes
 
     _device(args)
     results = train_recipes(expand_recipes(args.recipe), world=args.world, out_dir=args.out, seed=args.seed,
@@ -215,7 +215,7 @@ def cmd_train(args) -> int:
                             restart=args.restart, progress=not args.no_progress, echo=print, device=args.device,
                             features=args.features, preset=args.preset, pretrained=args.pretrained,
                             model_overrides=_overrides(args.model), prefix_share=args.prefix_share,
-                            augment_paths=args.augment_paths)
+                            augment_paths=args.augment_paths, stages=parse_stages(args.stage) if args.stage else None)
     return 0 if all(results.values()) else 1
 
 
@@ -461,6 +461,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_int_in(0), default=0)
     p.add_argument("--steps", type=_int_in(1), default=None,
                    help="mt's total steps, pre-training included (default 4800); other recipes scale with it")
+    p.add_argument("--stage", action="append", default=[], metavar="NAME:STEPS:IG:IF[:TF[:SCHEDULE]]",
+                   help="mt's schedule, one stage per flag in order, the first the shared pre-training (default "
+                        "pretrain:600:4:1:1:constant finetune:4200:1:4:0.75:cosine); IG:IF is the task ratio of "
+                        "its mini-batches, TF the share of IF batches teacher-forced; st-* recipes derive theirs")
     p.add_argument("--jobs", type=_int_in(1, 64), default=2, help="recipes fine-tuned in parallel processes")
     p.add_argument("--threads", type=_int_in(1, 512), default=None, help="torch threads per process")
     p.add_argument("--ship", action="store_true", help="copy the final agents into the package")

@@ -101,3 +101,10 @@ def test_device_cpu_runs_and_moves_the_agent(capsys):
     assert json.loads(capsys.readouterr().out)["episodes"] == 2
     agent = load_agent("mt").to("cpu")
     assert str(agent.device) == "cpu"
+
+
+def test_a_bad_stage_is_named_before_any_work(capsys, tmp_path):
+    out = tmp_path / "never-written"
+    assert main(["train", "--stage", "pretrain:600:4:1", "--stage", "finetune:many:1:4", "--out", str(out)]) == 2
+    assert "stage 'finetune:many:1:4': steps must be an integer (got 'many')" in capsys.readouterr().err
+    assert not out.exists()

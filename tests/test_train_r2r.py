@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from lana_explain.agent import load_agent
+from lana_explain.agent.train import Stage, parse_stages, recipe_stages
 from lana_explain.cli import main
 from lana_explain.data.vocab import tokenize
 from lana_explain.world import load_connectivity, load_world, write_hdf5_features
@@ -85,9 +86,12 @@ def test_unknown_recipe_and_device_are_named(capsys):
 
 
 def test_all_trains_the_pretraining_once_then_three_finetunings_in_parallel(small_r2r, tmp_path, capsys):
+    """With a schedule of three stages given by `--stage` (which the subprocesses receive as text)."""
     out = tmp_path / "all"
+    stages = ["pretrain:2:4:1:1:constant", "finetune:3:1:4:0.5:cosine", "polish:1:1:1:0.75:constant"]
     assert main(["train", "--world", f"r2r:{small_r2r}", "--model", "d_model=64", "--model", "d_ff=128",
-                 "--steps", "6", "--recipe", "all", "--out", str(out), "--jobs", "2", "--no-progress"]) == 0
+                 "--steps", "6", "--recipe", "all", "--out", str(out), "--jobs", "2", "--no-progress"]
+                + [a for s in stages for a in ("--stage", s)]) == 0
     text = capsys.readouterr().out
     assert text.count("pretrain: shared pre-trained checkpoint") == 1
     assert all(f"training {r} in a subprocess" in text and f"{r}: done" in text
@@ -98,3 +102,7 @@ def test_all_trains_the_pretraining_once_then_three_finetunings_in_parallel(smal
         assert agent.recipe == r and agent.tasks == tasks
         assert agent.metadata["pretrained"]["digest"] == pre.digest, r
         assert agent.metadata["train_config"]["pretrained"] == str(out / "pretrain" / "final")
+        got = [Stage(**{**st, "ig_if_ratio": tuple(st["ig_if_ratio"])})
+               for st in agent.metadata["train_config"]["stages"]]
+        assert got == recipe_stages(r, parse_stages(stages)), r
+        assert [st.name for st in got] == ["pretrain", "finetune", "polish"], r

@@ -7,7 +7,8 @@ import math
 import pytest
 import torch
 
-from lana_explain.agent.train import FINETUNED, Stage, TrainConfig, _lr_at, recipe_stages, train
+from lana_explain.agent.train import (DEFAULT_STAGES, FINETUNED, Stage, TrainConfig, _lr_at, parse_stages,
+                                     recipe_stages, train, train_recipes)
 from lana_explain.errors import CheckpointError, ConfigError
 from lana_explain.world import load_world
 
@@ -52,6 +53,28 @@ def test_recipe_schedules_share_per_task_updates():
         TrainConfig(recipe="both")
     with pytest.raises(ConfigError, match="ig_if_ratio"):
         Stage("x", 3, (0, 0))
+
+
+def test_a_stage_reads_back_from_its_text_form_and_a_wrong_part_is_named(tmp_path):
+    assert Stage.parse("finetune:4200:1:4:0.75:cosine") == DEFAULT_STAGES[1]
+    assert Stage.parse("polish:300:1:1") == Stage("polish", 300, (1, 1), 0.5, "cosine")
+    assert parse_stages([s.spec() for s in DEFAULT_STAGES]) == list(DEFAULT_STAGES)
+    for spec, needle in [("finetune:4200", "expected NAME:STEPS:IG:IF"), (":10:1:1", "expected NAME:STEPS:IG:IF"),
+                         ("a:ten:1:4", r"steps must be an integer \(got 'ten'\)"),
+                         ("a:10:1:x", r"IF must be an integer \(got 'x'\)"),
+                         ("a:10:1:4:1.5", r"teacher_forcing must be in \[0, 1\] \(got 1.5\)"),
+                         ("a:10:0:0", "field 'ig_if_ratio' must be two non-negative integers"),
+                         ("a:0:1:1", "field 'steps' must be >= 1"),
+                         ("a:10:1:1:0.5:linear", "field 'lr_schedule' must be 'constant' or 'cosine'"),
+                         ("a:10:1:1:0.5:cosine:extra", "expected NAME:STEPS:IG:IF")]:
+        with pytest.raises(ConfigError, match=needle):
+            Stage.parse(spec)
+    with pytest.raises(ConfigError, match="each stage needs its own name .pretrain repeated"):
+        parse_stages(["pretrain:10:4:1", "pretrain:10:1:4"])
+    # the fine-tuned recipes need a stage after the shared pre-training; refused before any work
+    with pytest.raises(ConfigError, match="need at least one stage after it"):
+        train_recipes(["mt"], out_dir=tmp_path / "never", stages=parse_stages(["pretrain:10:4:1"]))
+    assert not (tmp_path / "never").exists()
 
 
 def test_lr_schedule_constant_in_pretraining_cosine_in_finetuning():

@@ -48,7 +48,7 @@ from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
 from .observation import Observation
 
-__all__ = ["Stage", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages", "TrainConfig", "train",
+__all__ = ["Stage", "parse_stages", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages", "TrainConfig", "train",
            "train_recipes", "if_loss", "ig_loss", "ig_examples", "prefix_reference", "quick_eval", "expand_recipes",
            "recipe_config", "scaled_stages"]
 
@@ -80,6 +80,44 @@ class Stage:
         if self.lr_schedule not in ("constant", "cosine"):
             raise ConfigError(f"stage {self.name!r}: field 'lr_schedule' must be 'constant' or 'cosine' "
                               f"(got {self.lr_schedule!r})")
+
+
+    #: the text form of a stage: NAME:STEPS:IG:IF[:TEACHER_FORCING[:LR_SCHEDULE]]
+    SPEC = "NAME:STEPS:IG:IF[:TEACHER_FORCING[:LR_SCHEDULE]]"
+
+    @classmethod
+    def parse(cls, spec: str) -> "Stage":
+        """A stage from its text form, e.g. ``finetune:4200:1:4:0.75:cosine`` (teacher forcing 0.5, cosine
+        by default); ConfigError naming the part that is wrong."""
+        parts = spec.split(":")
+        if not 4 <= len(parts) <= 6 or not parts[0]:
+            raise ConfigError(f"stage {spec!r}: expected {cls.SPEC}, e.g. finetune:4200:1:4:0.75:cosine")
+        fields = ("steps", "IG", "IF", "teacher_forcing")
+        values = []
+        for name, text in zip(fields, parts[1:5]):
+            try:
+                values.append(float(text) if name == "teacher_forcing" else int(text))
+            except ValueError:
+                kind = "a number in [0, 1]" if name == "teacher_forcing" else "an integer"
+                raise ConfigError(f"stage {spec!r}: {name} must be {kind} (got {text!r})") from None
+        if len(values) == 4 and not 0.0 <= values[3] <= 1.0:
+            raise ConfigError(f"stage {spec!r}: teacher_forcing must be in [0, 1] (got {values[3]})")
+        return cls(parts[0], values[0], (values[1], values[2]), *values[3:], *parts[5:])
+
+    def spec(self) -> str:
+        """The text form `parse` reads back."""
+        ig, if_ = self.ig_if_ratio
+        return f"{self.name}:{self.steps}:{ig}:{if_}:{self.teacher_forcing:g}:{self.lr_schedule}"
+
+
+def parse_stages(specs: Sequence[str]) -> list[Stage]:
+    """Stages from their text forms (`Stage.parse`); stage 0 is the shared pre-training. Names must differ."""
+    stages = [Stage.parse(s) for s in specs]
+    names = [s.name for s in stages]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ConfigError(f"stages {specs!r}: each stage needs its own name ({', '.join(repeated)} repeated)")
+    return stages
 
 
 #: generated paths per train house added to the training data by `train_recipes` on toy worlds
@@ -556,9 +594,9 @@ def _append_log(path: Path, rec: dict, log: Callable[[dict], None] | None) -> No
         log(rec)
 
 
-def scaled_stages(steps: int | None, stages: Sequence[Stage] = DEFAULT_STAGES) -> list[Stage]:
-    """mt's stages with `steps` in all, in the default proportions (at least 1 step per stage)."""
-    stages = [Stage(**asdict(s)) for s in stages]
+def scaled_stages(steps: int | None, stages: Sequence[Stage] | None = None) -> list[Stage]:
+    """mt's stages (default DEFAULT_STAGES) with `steps` in all, in their proportions (at least 1 step per stage)."""
+    stages = [Stage(**asdict(s)) for s in (DEFAULT_STAGES if stages is None else stages)]
     if steps:
         total = sum(s.steps for s in stages)
         for s in stages:
@@ -566,11 +604,13 @@ def scaled_stages(steps: int | None, stages: Sequence[Stage] = DEFAULT_STAGES) -
     return stages
 
 
-def recipe_config(recipe: str, out_dir: str | os.PathLike, steps: int | None = None, **fields) -> TrainConfig:
-    """The TrainConfig of `recipe` as `train_recipes` runs it: mt's schedule scaled to `steps`; the
-    fine-tuned recipes start from `out_dir/pretrain/final` unless `pretrained` is given."""
+def recipe_config(recipe: str, out_dir: str | os.PathLike, steps: int | None = None,
+                  stages: Sequence[Stage] | None = None, **fields) -> TrainConfig:
+    """The TrainConfig of `recipe` as `train_recipes` runs it: mt's schedule (`stages`, default
+    DEFAULT_STAGES) scaled to `steps`; the fine-tuned recipes start from `out_dir/pretrain/final`
+    unless `pretrained` is given."""
     seed = fields.get("seed", 0)
-    stages = recipe_stages(recipe, scaled_stages(steps), seed=seed)
+    stages = recipe_stages(recipe, scaled_stages(steps, stages), seed=seed)
     if recipe in FINETUNED and not fields.get("pretrained"):
         fields["pretrained"] = str(Path(out_dir) / PRETRAIN / "final")
     if recipe not in FINETUNED:
@@ -598,7 +638,8 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
                   ship: bool = False, restart: bool = False, progress: bool = True,
                   echo: Callable[[str], None] = print, device: str = "cpu", features: str | None = None,
                   preset: str = "tiny", pretrained: str | None = None, model_overrides: dict | None = None,
-                  prefix_share: float | None = None, augment_paths: int | None = None) -> dict[str, bool]:
+                  prefix_share: float | None = None, augment_paths: int | None = None,
+                  stages: Sequence[Stage] | None = None) -> dict[str, bool]:
     """Train several recipes and optionally ship mt / st-follower / st-speaker into the package
     (`lana_explain/agents/{recipe}`). Returns {recipe: succeeded}.
 
@@ -606,7 +647,8 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
     (`out_dir/pretrain`; with `jobs` torch threads), unless `pretrained` names a checkpoint. The other
     recipes then train in `jobs` parallel processes (one torch thread each) or one after the other.
     `augment_paths` (default: DEFAULT_AUGMENT_PATHS on toy worlds, 0 elsewhere) adds generated paths
-    of the train houses to the training data of every recipe.
+    of the train houses to the training data of every recipe. `stages`: mt's schedule (default
+    DEFAULT_STAGES; stage 0 the shared pre-training), from which every recipe's is derived (`recipe_stages`).
     """
     import subprocess
     import sys
@@ -619,9 +661,12 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
     if augment_paths and not toy:
         raise ConfigError(f"--augment-paths {augment_paths}: generated training paths exist for toy worlds only, "
                           f"not {world!r}")
+    recipes = list(recipes)
+    if stages is not None and len(stages) < 2 and any(r in FINETUNED for r in recipes):
+        raise ConfigError(f"stages {[s.spec() for s in stages]}: stage 0 is the shared pre-training, the fine-tuned "
+                          f"recipes ({', '.join(FINETUNED)}) need at least one stage after it")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    recipes = list(recipes)
     fields = dict(world=world, features=features, preset=preset, seed=seed, augment_paths=augment_paths)
     if model_overrides:
         fields["model_overrides"] = {"dropout": 0.0, **model_overrides}
@@ -632,7 +677,7 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
     if pretrained is None and (PRETRAIN in recipes or any(r in FINETUNED for r in recipes)):
         if threads or jobs > 1:
             torch.set_num_threads(threads or jobs)
-        cfg = recipe_config(PRETRAIN, out, steps, **fields)
+        cfg = recipe_config(PRETRAIN, out, steps, stages, **fields)
         agent = train(cfg, out / PRETRAIN, resume=not restart, progress=progress, log=log_fn, device=device)
         echo(f"{PRETRAIN}: shared pre-trained checkpoint {out / PRETRAIN / 'final'} (digest {agent.digest[:12]})")
         status[PRETRAIN] = True
@@ -645,6 +690,8 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
         cmd += (["--ship"] if ship else []) + (["--restart"] if restart else []) + \
             (["--steps", str(steps)] if steps else []) + (["--features", features] if features else []) + \
             (["--prefix-share", str(prefix_share)] if prefix_share is not None else [])
+        for s in stages or ():
+            cmd += ["--stage", s.spec()]
         for k, v in (model_overrides or {}).items():
             cmd += ["--model", f"{k}={v}"]
         pending, running = list(rest), []
@@ -667,7 +714,7 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
     if threads:
         torch.set_num_threads(threads)
     for r in rest:
-        cfg = recipe_config(r, out, steps, pretrained=pretrained, **fields)
+        cfg = recipe_config(r, out, steps, stages, pretrained=pretrained, **fields)
         agent = train(cfg, out / r, resume=not restart, progress=progress, log=log_fn, device=device)
         echo(f"{r}: final agent in {out / r / 'final'}; metrics {json.dumps(agent.metadata.get('metrics'))}")
         if ship and r in SHIPPED_AGENTS:
