@@ -59,6 +59,8 @@ def test_a_stage_reads_back_from_its_text_form_and_a_wrong_part_is_named(tmp_pat
     assert Stage.parse("finetune:4200:1:4:0.75:cosine") == DEFAULT_STAGES[1]
     assert Stage.parse("polish:300:1:1") == Stage("polish", 300, (1, 1), 0.5, "cosine")
     assert parse_stages([s.spec() for s in DEFAULT_STAGES]) == list(DEFAULT_STAGES)
+    odd = Stage("odd", 7, (3, 2), 0.1 + 0.2, "constant")      # exact: the subprocesses of `train` read it back
+    assert Stage.parse(odd.spec()) == odd and odd.spec() == "odd:7:3:2:0.30000000000000004:constant"
     for spec, needle in [("finetune:4200", "expected NAME:STEPS:IG:IF"), (":10:1:1", "expected NAME:STEPS:IG:IF"),
                          ("a:ten:1:4", r"steps must be an integer \(got 'ten'\)"),
                          ("a:10:1:x", r"IF must be an integer \(got 'x'\)"),

@@ -48,9 +48,9 @@ from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
 from .observation import Observation
 
-__all__ = ["Stage", "parse_stages", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages", "TrainConfig", "train",
-           "train_recipes", "if_loss", "ig_loss", "ig_examples", "prefix_reference", "quick_eval", "expand_recipes",
-           "recipe_config", "scaled_stages"]
+__all__ = ["Stage", "parse_stages", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages",
+           "TrainConfig", "train", "train_recipes", "if_loss", "ig_loss", "ig_examples", "prefix_reference",
+           "quick_eval", "expand_recipes", "recipe_config", "scaled_stages"]
 
 PRETRAIN = "pretrain"
 #: recipes that fine-tune from the shared pre-trained checkpoint
@@ -81,7 +81,6 @@ class Stage:
             raise ConfigError(f"stage {self.name!r}: field 'lr_schedule' must be 'constant' or 'cosine' "
                               f"(got {self.lr_schedule!r})")
 
-
     #: the text form of a stage: NAME:STEPS:IG:IF[:TEACHER_FORCING[:LR_SCHEDULE]]
     SPEC = "NAME:STEPS:IG:IF[:TEACHER_FORCING[:LR_SCHEDULE]]"
 
@@ -107,7 +106,7 @@ class Stage:
     def spec(self) -> str:
         """The text form `parse` reads back."""
         ig, if_ = self.ig_if_ratio
-        return f"{self.name}:{self.steps}:{ig}:{if_}:{self.teacher_forcing:g}:{self.lr_schedule}"
+        return f"{self.name}:{self.steps}:{ig}:{if_}:{float(self.teacher_forcing)!r}:{self.lr_schedule}"
 
 
 def parse_stages(specs: Sequence[str]) -> list[Stage]:
