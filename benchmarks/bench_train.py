@@ -79,7 +79,7 @@ def _counts(stages=None, seed: int = 0) -> dict:
 
 
 def _minutes(c: dict, s: dict, evals: dict) -> float:
-    """Seconds of one recipe's steps and evaluations, from seconds per step kind and per evaluation task."""
+    """Minutes of one recipe's steps and evaluations, from seconds per step kind and per evaluation task."""
     return (c["ig"] * s["ig"] + c["if_tf"] * s["if_tf"] + c["if_sf"] * s["if_sf"]
             + c["evals"] * sum(evals[t] for t in c["eval_tasks"])) / 60
 
