@@ -215,7 +215,8 @@ def cmd_train(args) -> int:
                             restart=args.restart, progress=not args.no_progress, echo=print, device=args.device,
                             features=args.features, preset=args.preset, pretrained=args.pretrained,
                             model_overrides=_overrides(args.model), prefix_share=args.prefix_share,
-                            augment_paths=args.augment_paths, stages=parse_stages(args.stage) if args.stage else None)
+                            augment_paths=args.augment_paths, stages=parse_stages(args.stage) if args.stage else None,
+                            continue_from=args.continue_from)
     return 0 if all(results.values()) else 1
 
 
@@ -452,6 +453,9 @@ def build_parser() -> argparse.ArgumentParser:
     _device_arg(p)
     p.add_argument("--pretrained", default=None,
                    help="the pre-trained checkpoint to fine-tune from (default: OUT/pretrain/final, trained first)")
+    p.add_argument("--continue-from", default=None, metavar="shipped|DIR",
+                   help="start mt / st-follower / st-speaker from finished agents (the shipped ones, or DIR of an "
+                        "earlier --out) and run only the stages of the schedule they have not")
     p.add_argument("--prefix-share", type=_share, default=None,
                    help="share of IG routes that are prefixes (default 0.5; episodes with sub-instructions)")
     p.add_argument("--augment-paths", type=_int_in(0, 999), default=None, metavar="N",
@@ -461,7 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_int_in(0), default=0)
     p.add_argument("--steps", type=_int_in(1), default=None,
                    help="mt's total steps, pre-training included (default 4800); other recipes scale with it")
-    p.add_argument("--stage", action="append", default=[], metavar="NAME:STEPS:IG:IF[:TF[:SCHEDULE]]",
+    p.add_argument("--stage", action="append", default=[], metavar="NAME:STEPS:IG:IF[:TF[:SCHEDULE[:OBJECTIVE[:LR]]]]",
                    help="mt's schedule, one stage per flag in order, the first the shared pre-training (default "
                         "pretrain:600:4:1:1:constant finetune:4200:1:4:0.75:cosine); IG:IF is the task ratio of "
                         "its mini-batches, TF the share of IF batches teacher-forced; st-* recipes derive theirs")

@@ -47,10 +47,12 @@ from .agent import RECIPES, SHIPPED_AGENTS, LanaAgent
 from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
 from .observation import Observation
+from .self_critical import TrainingPaths, self_critical_loss, speaker_only
 
 __all__ = ["Stage", "parse_stages", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages",
            "TrainConfig", "train", "train_recipes", "if_loss", "ig_loss", "ig_examples", "prefix_reference",
-           "quick_eval", "expand_recipes", "recipe_config", "scaled_stages"]
+           "quick_eval", "expand_recipes", "recipe_config", "scaled_stages", "seed_continuation",
+           "continued_agent_dir"]
 
 PRETRAIN = "pretrain"
 #: recipes that fine-tune from the shared pre-trained checkpoint
@@ -62,13 +64,22 @@ _ONLY = {"follow": (0, 1), "describe": (1, 0)}      # IG:IF ratio of a single-ta
 
 @dataclass
 class Stage:
-    """One stage of a schedule: its steps, IG:IF mini-batch ratio, teacher forcing, learning-rate shape."""
+    """One stage of a schedule: its steps, IG:IF mini-batch ratio, teacher forcing, learning-rate shape,
+    IG objective and learning rate.
+
+    ``objective``: "xe" (IG batches: teacher-forced cross-entropy, every module) or "cider" (IG batches:
+    self-critical CIDEr-D of sampled descriptions, D^l and F^l only, `agent.self_critical`; the stage
+    must be IG only, its optimizer state starts fresh and its lr warms up over its first
+    `self_critical.WARMUP` steps). ``lr``: the stage's peak learning rate (None: the run's).
+    """
 
     name: str
     steps: int
     ig_if_ratio: tuple[int, int]      # IG : IF mini-batches; (0, 1) = IF only, (1, 0) = IG only
     teacher_forcing: float = 0.5      # share of IF batches that are teacher-forced (else sampled)
     lr_schedule: str = "cosine"       # "constant" (after warm-up) or "cosine" (from lr to 0.05 lr over the stage)
+    objective: str = "xe"             # IG objective: "xe" or "cider" (self-critical, speaker only)
+    lr: float | None = None           # peak learning rate of the stage (None: TrainConfig.lr)
 
     def __post_init__(self) -> None:
         self.ig_if_ratio = tuple(int(x) for x in self.ig_if_ratio)
@@ -80,16 +91,25 @@ class Stage:
         if self.lr_schedule not in ("constant", "cosine"):
             raise ConfigError(f"stage {self.name!r}: field 'lr_schedule' must be 'constant' or 'cosine' "
                               f"(got {self.lr_schedule!r})")
+        if self.objective not in ("xe", "cider"):
+            raise ConfigError(f"stage {self.name!r}: field 'objective' must be 'xe' or 'cider' (got {self.objective!r})")
+        if self.objective == "cider" and self.ig_if_ratio[1]:
+            raise ConfigError(f"stage {self.name!r}: a 'cider' stage trains the speaker alone, its IG:IF ratio must "
+                              f"be n:0 (got {self.ig_if_ratio[0]}:{self.ig_if_ratio[1]})")
+        if self.lr is not None and (isinstance(self.lr, bool) or not isinstance(self.lr, (int, float))
+                                    or not 0.0 < self.lr < 1.0):
+            raise ConfigError(f"stage {self.name!r}: field 'lr' must be a number in (0, 1) (got {self.lr!r})")
 
-    #: the text form of a stage: NAME:STEPS:IG:IF[:TEACHER_FORCING[:LR_SCHEDULE]]
-    SPEC = "NAME:STEPS:IG:IF[:TEACHER_FORCING[:LR_SCHEDULE]]"
+    #: the text form of a stage
+    SPEC = "NAME:STEPS:IG:IF[:TEACHER_FORCING[:LR_SCHEDULE[:OBJECTIVE[:LR]]]]"
 
     @classmethod
     def parse(cls, spec: str) -> "Stage":
-        """A stage from its text form, e.g. ``finetune:4200:1:4:0.75:cosine`` (teacher forcing 0.5, cosine
-        by default); ConfigError naming the part that is wrong."""
+        """A stage from its text form, e.g. ``finetune:4200:1:4:0.75:cosine`` or
+        ``polish:600:1:0:1.0:constant:cider:0.0001`` (teacher forcing 0.5, cosine, xe, the run's lr by
+        default); ConfigError naming the part that is wrong."""
         parts = spec.split(":")
-        if not 4 <= len(parts) <= 6 or not parts[0]:
+        if not 4 <= len(parts) <= 8 or not parts[0]:
             raise ConfigError(f"stage {spec!r}: expected {cls.SPEC}, e.g. finetune:4200:1:4:0.75:cosine")
         fields = ("steps", "IG", "IF", "teacher_forcing")
         values = []
@@ -101,12 +121,23 @@ class Stage:
                 raise ConfigError(f"stage {spec!r}: {name} must be {kind} (got {text!r})") from None
         if len(values) == 4 and not 0.0 <= values[3] <= 1.0:
             raise ConfigError(f"stage {spec!r}: teacher_forcing must be in [0, 1] (got {values[3]})")
-        return cls(parts[0], values[0], (values[1], values[2]), *values[3:], *parts[5:])
+        extra = list(parts[5:7])
+        if len(parts) == 8:
+            try:
+                extra.append(float(parts[7]))
+            except ValueError:
+                raise ConfigError(f"stage {spec!r}: lr must be a number (got {parts[7]!r})") from None
+        return cls(parts[0], values[0], (values[1], values[2]), *values[3:], *extra)
 
     def spec(self) -> str:
-        """The text form `parse` reads back."""
+        """The text form `parse` reads back (objective and lr written where they are not the defaults)."""
         ig, if_ = self.ig_if_ratio
-        return f"{self.name}:{self.steps}:{ig}:{if_}:{float(self.teacher_forcing)!r}:{self.lr_schedule}"
+        text = f"{self.name}:{self.steps}:{ig}:{if_}:{float(self.teacher_forcing)!r}:{self.lr_schedule}"
+        if self.objective != "xe" or self.lr is not None:
+            text += f":{self.objective}"
+        if self.lr is not None:
+            text += f":{float(self.lr)!r}"
+        return text
 
 
 def parse_stages(specs: Sequence[str]) -> list[Stage]:
@@ -153,8 +184,8 @@ def recipe_stages(recipe: str, stages: Sequence[Stage] = DEFAULT_STAGES, seed: i
         offset += s.steps
         if j == 0 and recipe in FINETUNED:
             out.append(s)
-        else:
-            out.append(Stage(s.name, max(1, n), _ONLY[task], s.teacher_forcing, s.lr_schedule))
+        elif n or j == 0:       # a stage that draws none of this task (e.g. a speaker-only one) is left out
+            out.append(Stage(s.name, max(1, n), _ONLY[task], s.teacher_forcing, s.lr_schedule, s.objective, s.lr))
     return out
 
 
@@ -382,16 +413,22 @@ def quick_eval(agent: LanaAgent, world: World, split: str, episodes: Sequence[Ep
 
 # ------------------------------------------------------------------------------------------ the loop
 def _lr_at(cfg: TrainConfig, step: int) -> float:
-    """Linear warm-up over the first `warmup_steps` steps, then per stage: constant, or a cosine from
-    lr to 0.05 lr over the stage (what is left of it after the warm-up)."""
-    if step < cfg.warmup_steps:
-        return cfg.lr * (step + 1) / cfg.warmup_steps
+    """Linear warm-up over the first `warmup_steps` steps of the run (and over the first
+    `self_critical.WARMUP` of a 'cider' stage, whose optimizer state starts fresh), then per stage:
+    constant, or a cosine from the peak to 0.05 of it over the stage (what is left of it after the warm-up).
+    The peak is the stage's `lr`, else the run's."""
+    from .self_critical import WARMUP
+
     stage, first, end = cfg.stage_bounds(step)
+    peak = cfg.lr if stage.lr is None else stage.lr
+    warm_from, warm = (first, WARMUP) if stage.objective == "cider" else (0, cfg.warmup_steps)
+    if step - warm_from < warm:
+        return peak * (step - warm_from + 1) / warm
     if stage.lr_schedule == "constant":
-        return cfg.lr
-    first = max(first, cfg.warmup_steps)
+        return peak
+    first = max(first, warm_from + warm)
     p = (step - first) / max(end - first, 1)
-    return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(p, 1.0))))
+    return peak * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(p, 1.0))))
 
 
 def _build_model(cfg: TrainConfig, vocab: Vocabulary, view_dim: int):
@@ -469,7 +506,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     if hasattr(world.features, "cache_all"):
         world.features.cache_all()      # lazily computed features (toy houses): keep them for the run
     torch.manual_seed(cfg.seed)
-    start, opt_file, pretrained = 0, None, None
+    start, opt_file, carried = 0, None, {}
     latest = _latest_checkpoint(out) if resume else None
     if latest is not None:
         model, vocab, meta = load_checkpoint(latest, device=device)
@@ -477,9 +514,11 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         if saved.to_dict() != cfg.to_dict():
             raise CheckpointError(f"{latest}: saved training config differs from the requested one; "
                                   "use another out_dir or resume=False")
-        start, opt_file, pretrained = int(meta["training_steps"]), latest / "optimizer.pt", meta.get("pretrained")
+        start, opt_file = int(meta["training_steps"]), latest / "optimizer.pt"
+        carried = {k: meta[k] for k in ("pretrained", "continued_from") if meta.get(k)}
     elif cfg.pretrained:
         model, vocab, opt_file, start, pretrained = _pretrained_start(cfg, device)
+        carried = {"pretrained": pretrained}
     else:       # a fresh model (a fine-tuned recipe without `pretrained` runs its own stage 0)
         vocab = Vocabulary.build(e.instruction for e in train_eps)
         model = _build_model(cfg, vocab, world.features.dim).to(device)
@@ -489,8 +528,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     if opt_file is not None:
         _load_optimizer(opt, opt_file, device)
-    agent = LanaAgent(model, vocab, name=f"LANA_{cfg.recipe}", recipe=cfg.recipe,
-                      metadata={"pretrained": pretrained} if pretrained else None)
+    agent = LanaAgent(model, vocab, name=f"LANA_{cfg.recipe}", recipe=cfg.recipe, metadata=carried or None)
     tasks = RECIPES[cfg.recipe]
     log_path = out / "train_log.jsonl"
     evals = {s: _eval_subset(world, s, cfg) for s in eval_splits if s in world.splits}
@@ -498,6 +536,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     t0 = time.time()
     running: dict[str, list[float]] = {}
     final_eval: dict = {}
+    paths = None                     # the split's paths and CIDEr-D reward, built by the first 'cider' step
     model.train()
     for step in range(start, cfg.total_steps):
         torch.manual_seed(cfg.seed * 1_000_003 + step)
@@ -505,12 +544,23 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         batch = [train_eps[i] for i in rng.choice(len(train_eps), size=min(cfg.batch_size, len(train_eps)),
                                                   replace=False)]
         task = cfg.task_at(step)
+        stage, stage_start, _ = cfg.stage_bounds(step)
         for g in opt.param_groups:
             g["lr"] = _lr_at(cfg, step)
         if task == "follow":
-            tf = bool(rng.random() < cfg.stage_at(step).teacher_forcing)
+            tf = bool(rng.random() < stage.teacher_forcing)
             gen = torch.Generator(device=device).manual_seed(int(rng.integers(2**31)))
             loss, stats = if_loss(model, vocab, world, batch, tf, gen, cfg.max_actions, cfg.extra_actions)
+        elif stage.objective == "cider":
+            if step == stage_start:
+                opt.state.clear()        # the stage's own optimizer state (a run continued here has none)
+            if paths is None:
+                paths = TrainingPaths(world, world.episodes(cfg.split))
+            keys = [paths.keys[i] for i in rng.choice(len(paths), size=min(max(cfg.batch_size // 2, 1), len(paths)),
+                                                      replace=False)]
+            gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
+            with speaker_only(model):
+                loss, stats = self_critical_loss(model, vocab, paths, keys, gen)
         else:
             loss, stats = ig_loss(model, vocab, world, batch, cfg.label_smoothing, cfg.prefix_share,
                                   np.random.default_rng([cfg.seed, step, 2]))
@@ -523,7 +573,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         bar.update(1)
         done = step + 1
         if done % cfg.log_every == 0 or done == cfg.total_steps:
-            rec = {"step": done, "stage": cfg.stage_at(step).name, "lr": _lr_at(cfg, step),
+            rec = {"step": done, "stage": stage.name, "lr": _lr_at(cfg, step),
                    "elapsed_s": round(time.time() - t0, 1), **{k: round(float(np.mean(v)), 4) for k, v in running.items()}}
             running = {}
             _append_log(log_path, rec, log)
@@ -638,7 +688,7 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
                   echo: Callable[[str], None] = print, device: str = "cpu", features: str | None = None,
                   preset: str = "tiny", pretrained: str | None = None, model_overrides: dict | None = None,
                   prefix_share: float | None = None, augment_paths: int | None = None,
-                  stages: Sequence[Stage] | None = None) -> dict[str, bool]:
+                  stages: Sequence[Stage] | None = None, continue_from: str | None = None) -> dict[str, bool]:
     """Train several recipes and optionally ship mt / st-follower / st-speaker into the package
     (`lana_explain/agents/{recipe}`). Returns {recipe: succeeded}.
 
@@ -648,6 +698,8 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
     `augment_paths` (default: DEFAULT_AUGMENT_PATHS on toy worlds, 0 elsewhere) adds generated paths
     of the train houses to the training data of every recipe. `stages`: mt's schedule (default
     DEFAULT_STAGES; stage 0 the shared pre-training), from which every recipe's is derived (`recipe_stages`).
+    `continue_from` ("shipped" or an earlier run's `out_dir`): each fine-tuned recipe starts from that
+    finished agent and runs only the stages it has not (`seed_continuation`); no pre-training runs.
     """
     import subprocess
     import sys
@@ -673,6 +725,17 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
         fields["prefix_share"] = prefix_share
     status: dict[str, bool] = {}
     log_fn = None if progress else (lambda rec: echo(json.dumps(rec)))
+    if continue_from is not None:
+        others = [r for r in recipes if r not in FINETUNED]
+        if others or restart:
+            raise ConfigError(f"--continue-from continues finished {', '.join(FINETUNED)} agents"
+                              + (f", not {', '.join(others)}" if others else "; it cannot be combined with --restart"))
+        for r in recipes:
+            cfg = recipe_config(r, out, steps, stages, pretrained=pretrained, **fields)
+            seeded = seed_continuation(cfg, continued_agent_dir(continue_from, r), out / r)
+            if seeded is not None:
+                echo(f"{r}: continues {continued_agent_dir(continue_from, r)} from step {seeded.name.split('-')[1]}")
+        pretrained = pretrained or str(out / PRETRAIN / "final")     # named in the configs, never read on resume
     if pretrained is None and (PRETRAIN in recipes or any(r in FINETUNED for r in recipes)):
         if threads or jobs > 1:
             torch.set_num_threads(threads or jobs)
@@ -720,6 +783,54 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
             _ship(out / r / "final", r, echo)
         status[r] = True
     return status
+
+
+#: TrainConfig fields a continued run may change besides its stages (bookkeeping, not the training itself)
+_CONTINUE_FREE = ("stages", "pretrained", "eval_every", "eval_episodes", "checkpoint_every", "log_every")
+
+
+def continued_agent_dir(source: str | os.PathLike, recipe: str) -> Path:
+    """The finished agent of `recipe` that `train --continue-from` continues: "shipped" (the package's
+    agents) or the --out directory of an earlier `train` run (DIR/{recipe}/final)."""
+    from .agent import shipped_agent_dir
+
+    path = shipped_agent_dir(recipe) if str(source) == "shipped" else Path(source) / recipe / "final"
+    if not (path / "metadata.json").is_file():
+        raise CheckpointError(f"--continue-from {source}: no finished {recipe} agent at {path}")
+    return path
+
+
+def seed_continuation(cfg: TrainConfig, source: Path, out: Path) -> Path | None:
+    """Start run `out` of `cfg` from the finished agent in `source`: its weights become `out`'s checkpoint
+    at the step it finished, so `train(cfg, out)` runs only the stages that follow (a 'cider' stage
+    starts its own optimizer state; an 'xe' stage after a continuation restarts Adam's moments, which
+    agents do not ship). The agent's stages must be the first of `cfg`'s and every other training
+    field the same. Returns the checkpoint, or None where `out` already holds a checkpoint or a final
+    agent (then the run resumes or is done as usual)."""
+    if _latest_checkpoint(out) is not None or (out / "final").is_dir():
+        return None
+    agent = LanaAgent.load(source)
+    saved = agent.metadata.get("train_config")
+    if not isinstance(saved, dict):
+        raise CheckpointError(f"{source}: metadata has no field 'train_config' (not a trained agent)")
+    saved_cfg = TrainConfig.from_dict(saved)
+    mine, theirs = cfg.to_dict(), saved_cfg.to_dict()
+    for name in mine:
+        if name not in _CONTINUE_FREE and mine[name] != theirs[name]:
+            raise CheckpointError(f"{source}: trained with {name} = {theirs[name]!r}, the continuation asks for "
+                                  f"{mine[name]!r}")
+    n = len(theirs["stages"])
+    if theirs["stages"] != mine["stages"][:n]:
+        raise CheckpointError(f"{source}: its stages {[s.spec() for s in saved_cfg.stages]} are not the first stages "
+                              f"of recipe {cfg.recipe}'s {[s.spec() for s in cfg.stages]}")
+    steps = int(agent.metadata.get("training_steps", -1))
+    if steps != saved_cfg.total_steps:
+        raise CheckpointError(f"{source}: field 'training_steps' is {steps}, its stages have {saved_cfg.total_steps}")
+    agent.metadata["continued_from"] = {"path": str(source), "digest": agent.digest, "training_steps": steps}
+    opt = torch.optim.AdamW(agent.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    path = out / f"checkpoint-{steps}"
+    _save_training_checkpoint(path, agent, opt, cfg, steps)
+    return path
 
 
 def _ship(final: Path, recipe: str, echo: Callable[[str], None]) -> None:

@@ -1,0 +1,139 @@
+"""Self-critical training of the speaker: the CIDEr-D reward, the 'cider' stage, continuing finished agents."""
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+
+from lana_explain.agent.agent import LanaAgent
+from lana_explain.agent.self_critical import SPEAKER_MODULES, WARMUP, TrainingPaths, self_critical_loss, speaker_only
+from lana_explain.agent.train import (Stage, TrainConfig, _lr_at, continued_agent_dir, recipe_stages,
+                                     seed_continuation, train, train_recipes)
+from lana_explain.errors import CheckpointError, ConfigError
+from lana_explain.metrics.cider import CiderD, cider_tokens
+from lana_explain.world import load_world
+
+BASE = [Stage("pretrain", 2, (4, 1), 1.0), Stage("finetune", 3, (2, 5), 0.5)]
+POLISH = Stage("polish", 3, (1, 0), 1.0, "constant", "cider", 1e-4)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return load_world("toy")
+
+
+def _cfg(stages, **kw):
+    base = dict(recipe="mt", stages=stages, batch_size=4, warmup_steps=2, eval_every=10_000, eval_episodes=4,
+                checkpoint_every=10_000, log_every=1)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def _weights(agent):
+    return {k: v.clone() for k, v in agent.model.state_dict().items()}
+
+
+def test_cider_d_equals_pycocoevalcap_sentence_scores(world):
+    from pycocoevalcap.cider.cider import Cider
+
+    refs, hyps = {}, {}
+    eps = world.episodes("val_unseen")
+    for e in eps[:90]:
+        refs.setdefault(f"{e.scan}/{e.path_id}", []).append(" ".join(cider_tokens(e.instruction)))
+    keys = list(refs)
+    for i, k in enumerate(keys):      # another path's reference as the candidate: partial overlaps
+        hyps[k] = [refs[keys[(i + 1) % len(keys)]][0] if i % 3 else refs[k][0]]
+    hyps[keys[1]] = ["walk"]          # one word: no bigrams, pycocoevalcap's length 0
+    mean, per = Cider().compute_score(refs, hyps)
+    scorer = CiderD({k: [r.split() for r in v] for k, v in refs.items()})
+    mine = [scorer.score(k, hyps[k][0].split()) for k in keys]
+    assert mine == pytest.approx(list(per), rel=1e-9, abs=1e-12)
+    assert sum(mine) / len(mine) == pytest.approx(mean) and max(mine) > 1.0 and min(mine) < 0.2
+    with pytest.raises(Exception, match="no references for 'nowhere'"):
+        scorer.score("nowhere", ["walk"])
+
+
+def test_cider_tokens_match_the_ptb_tokenizer_on_toy_instructions(world):
+    from lana_explain.metrics.language import ptb_tokenize
+
+    texts = [e.instruction for e in world.episodes("val_unseen")[:60]]
+    assert [" ".join(cider_tokens(t)) for t in texts] == ptb_tokenize(texts)
+
+
+def test_a_cider_stage_reads_back_and_is_checked():
+    assert Stage.parse("polish:3:1:0:1.0:constant:cider:0.0001") == POLISH
+    assert Stage.parse(POLISH.spec()) == POLISH and Stage.parse(BASE[1].spec()) == BASE[1]
+    assert BASE[1].spec() == "finetune:3:2:5:0.5:cosine"          # the defaults stay unwritten
+    for spec, needle in [("p:3:1:1:1.0:constant:cider", "a 'cider' stage trains the speaker alone"),
+                         ("p:3:1:0:1.0:constant:bleu", "field 'objective' must be 'xe' or 'cider'"),
+                         ("p:3:1:0:1.0:constant:cider:fast", r"lr must be a number \(got 'fast'\)"),
+                         ("p:3:1:0:1.0:constant:cider:2", r"field 'lr' must be a number in \(0, 1\)")]:
+        with pytest.raises(ConfigError, match=needle):
+            Stage.parse(spec)
+    # st-speaker gets the speaker-only stage with its objective and lr; st-follower has no step of it
+    stages = [*BASE, POLISH]
+    assert recipe_stages("st-speaker", stages)[-1] == POLISH
+    assert [s.name for s in recipe_stages("st-follower", stages)] == ["pretrain", "finetune"]
+    # its lr warms up from the stage's start (fresh optimizer state), then holds the stage's peak
+    cfg = _cfg(stages)
+    lr = [_lr_at(cfg, i) for i in range(cfg.total_steps)]
+    assert lr[5] == pytest.approx(1e-4 / WARMUP) and lr[7] == pytest.approx(3e-4 / WARMUP)
+    assert lr[2] == pytest.approx(1e-3)
+
+
+def test_self_critical_loss_reaches_the_speaker_only_and_rewards_with_cider(world):
+    agent = LanaAgent.load(continued_agent_dir("shipped", "mt"))
+    paths = TrainingPaths(world, world.episodes("train")[:30])
+    keys = paths.keys[:3]
+    flags = [p.requires_grad for p in agent.model.parameters()]
+    with speaker_only(agent.model):
+        loss, stats = self_critical_loss(agent.model, agent.vocab, paths, keys, torch.Generator().manual_seed(0))
+    loss.backward()
+    got = {n for n, p in agent.model.named_parameters() if p.grad is not None and bool(p.grad.abs().sum() > 0)}
+    assert got and all(n.startswith(SPEAKER_MODULES) for n in got)
+    assert any(n.startswith("language_decoder") for n in got) and any(n.startswith("word_head") for n in got)
+    assert [p.requires_grad for p in agent.model.parameters()] == flags and not all(flags)   # restored (F^r's bias stays frozen)
+    assert 0.0 < stats["scst_reward"] < 10.0 and 5 < stats["scst_words"] < 80
+    # a route's own reference earns its CIDEr-D against all of its references
+    e = paths.episodes[keys[0]]
+    assert paths.reward.score(keys[0], cider_tokens(e.instruction)) > 1.0
+
+
+def test_a_cider_stage_moves_only_the_speaker_and_a_continuation_equals_a_straight_run(world, tmp_path):
+    first = train(_cfg(BASE), tmp_path / "base", world=world, progress=False, eval_splits=())
+    straight = train(_cfg([*BASE, POLISH]), tmp_path / "straight", world=world, progress=False, eval_splits=())
+    w0, w1 = _weights(first), _weights(straight)
+    moved = {k for k in w0 if not torch.equal(w0[k], w1[k])}
+    assert moved and all(k.startswith(SPEAKER_MODULES) for k in moved)
+    log = [json.loads(x) for x in (tmp_path / "straight" / "train_log.jsonl").read_text().splitlines()]
+    polish = [r for r in log if r.get("stage") == "polish"]
+    assert [r["step"] for r in polish] == [6, 7, 8] and all(r["scst_reward"] >= 0 and r["scst_words"] > 0 for r in polish)
+    # continuing the finished 2-stage agent runs only the polish stage, with the same result
+    cfg = _cfg([*BASE, POLISH])
+    seeded = seed_continuation(cfg, tmp_path / "base" / "final", tmp_path / "cont")
+    assert seeded.name == "checkpoint-5"
+    cont = train(cfg, tmp_path / "cont", world=world, progress=False, eval_splits=())
+    for k, v in w1.items():
+        torch.testing.assert_close(_weights(cont)[k], v, atol=1e-6, rtol=0, msg=k)
+    assert cont.metadata["continued_from"] == {"path": str(tmp_path / "base" / "final"), "digest": first.digest,
+                                               "training_steps": 5}
+    assert cont.metadata["training_steps"] == 8
+    assert seed_continuation(cfg, tmp_path / "base" / "final", tmp_path / "cont") is None    # already done
+    # refused: another training field, or stages that do not extend the agent's
+    with pytest.raises(CheckpointError, match="trained with seed = 0, the continuation asks for 4"):
+        seed_continuation(_cfg([*BASE, POLISH], seed=4), tmp_path / "base" / "final", tmp_path / "x")
+    with pytest.raises(CheckpointError, match="are not the first stages"):
+        seed_continuation(_cfg([BASE[0], POLISH]), tmp_path / "base" / "final", tmp_path / "y")
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_continue_from_is_refused_before_any_work(tmp_path):
+    with pytest.raises(ConfigError, match="continues finished mt, st-follower, st-speaker agents, not pretrain"):
+        train_recipes(["pretrain", "mt"], out_dir=tmp_path / "a", continue_from="shipped")
+    with pytest.raises(ConfigError, match="cannot be combined with --restart"):
+        train_recipes(["mt"], out_dir=tmp_path / "b", continue_from="shipped", restart=True)
+    with pytest.raises(CheckpointError, match="no finished mt agent at"):
+        train_recipes(["mt"], out_dir=tmp_path / "c", continue_from=str(tmp_path / "nowhere"))
+    assert not any((tmp_path / d / "mt").exists() for d in "abc")
