@@ -105,4 +105,5 @@ def test_all_trains_the_pretraining_once_then_three_finetunings_in_parallel(smal
         got = [Stage(**{**st, "ig_if_ratio": tuple(st["ig_if_ratio"])})
                for st in agent.metadata["train_config"]["stages"]]
         assert got == recipe_stages(r, parse_stages(stages)), r
-        assert [st.name for st in got] == ["pretrain", "finetune", "polish"], r
+        names = [st.name for st in got]       # an st recipe leaves out a stage that draws none of its task
+        assert names == ["pretrain", "finetune", "polish"] if r == "mt" else names[:2] == ["pretrain", "finetune"], r

@@ -68,7 +68,7 @@ def test_a_stage_reads_back_from_its_text_form_and_a_wrong_part_is_named(tmp_pat
                          ("a:10:0:0", "field 'ig_if_ratio' must be two non-negative integers"),
                          ("a:0:1:1", "field 'steps' must be >= 1"),
                          ("a:10:1:1:0.5:linear", "field 'lr_schedule' must be 'constant' or 'cosine'"),
-                         ("a:10:1:1:0.5:cosine:extra", "expected NAME:STEPS:IG:IF")]:
+                         ("a:10:1:1:0.5:cosine:xe:0.001:extra", "expected NAME:STEPS:IG:IF")]:
         with pytest.raises(ConfigError, match=needle):
             Stage.parse(spec)
     with pytest.raises(ConfigError, match="each stage needs its own name .pretrain repeated"):
