@@ -1,8 +1,10 @@
 """Benchmark: seconds per training step by kind (IF teacher-forced, IF student-forced, IG with prefixes)
 and per quick evaluation, for model sizes, and the wall time of `train --recipe all --jobs 2` they imply.
 
-Steps are the training code's own (`if_loss`, `ig_loss`, AdamW, batch 32) on the toy train split, from a
-fresh model (student-forced IF then wanders to its budget: an upper bound). The estimate adds, with
+Steps are the training code's own (`if_loss`, `ig_loss`, `self_critical_loss`, AdamW, batch 32) on the toy
+train split, from a fresh model (student-forced IF then wanders to its budget: an upper bound); the
+self-critical steps of a 'cider' stage on the shipped LANA_mt where it has the size (a fresh model would
+sample to the word limit). The estimate adds, with
 the schedule's exact task draws (the default, or `--stage` as `train --stage` takes it; `recipe_config`)
 and each stage's teacher-forced share: the shared pre-training alone, then the longer of mt and
 st-follower + st-speaker (two processes), plus their quick evaluations.
@@ -11,7 +13,7 @@ With `--last-layer`, the IF steps of each size are also timed with D^r's last la
 (`follow_step(all_tokens=True)`, the cost before it computed only the scored ones), side by side.
 
 Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_train.py [--sizes 128,192,256] [--steps 12]
-       [--world toy] [--last-layer] [--stage NAME:STEPS:IG:IF:TF:SCHEDULE ...] [--out benchmarks/results/train.json]
+       [--world toy] [--last-layer] [--stage NAME:STEPS:IG:IF[:TF[:SCHEDULE[:OBJECTIVE[:LR]]]] ...] [--out benchmarks/results/train.json]
 """
 from __future__ import annotations
 
@@ -25,7 +27,8 @@ from unittest import mock
 import numpy as np
 import torch
 
-from lana_explain.agent import RECIPES, LanaAgent
+from lana_explain.agent import RECIPES, LanaAgent, load_agent
+from lana_explain.agent.self_critical import TrainingPaths, self_critical_loss, speaker_only
 from lana_explain.agent.train import (TrainConfig, _build_model, _eval_subset, if_loss, ig_loss, parse_stages,
                                      quick_eval, recipe_config)
 from lana_explain.data.vocab import Vocabulary
@@ -33,14 +36,18 @@ from lana_explain.model import LanaModel
 from lana_explain.world import load_world
 
 
-def _time_steps(model, vocab, world, eps, kind: str, steps: int, cfg: TrainConfig) -> float:
+def _time_steps(model, vocab, world, eps, kind: str, steps: int, cfg: TrainConfig, paths=None) -> float:
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
     times = []
     for step in range(steps + 2):
         rng = np.random.default_rng([0, step, 0])
         batch = [eps[i] for i in rng.choice(len(eps), size=cfg.batch_size, replace=False)]
         t0 = time.perf_counter()
-        if kind == "ig":
+        if kind == "ig_cider":
+            keys = [paths.keys[i] for i in rng.choice(len(paths), size=cfg.batch_size // 2, replace=False)]
+            with speaker_only(model):
+                loss, _ = self_critical_loss(model, vocab, paths, keys, torch.Generator().manual_seed(step))
+        elif kind == "ig":
             loss, _ = ig_loss(model, vocab, world, batch, cfg.label_smoothing, cfg.prefix_share,
                               np.random.default_rng([0, step, 2]))
         else:
@@ -61,10 +68,10 @@ def _counts(stages=None, seed: int = 0) -> dict:
     for recipe in ("pretrain", "mt", "st-follower", "st-speaker"):
         cfg = recipe_config(recipe, "out", stages=stages, seed=seed)
         first = 0 if recipe == "pretrain" else start
-        c = {"ig": 0, "if_tf": 0.0, "if_sf": 0.0}
+        c = {"ig": 0, "ig_cider": 0, "if_tf": 0.0, "if_sf": 0.0}
         for step in range(first, cfg.total_steps):
             if cfg.task_at(step) == "describe":
-                c["ig"] += 1
+                c["ig_cider" if cfg.stage_at(step).objective == "cider" else "ig"] += 1
             else:
                 tf = cfg.stage_at(step).teacher_forcing
                 c["if_tf"] += tf
@@ -80,7 +87,7 @@ def _counts(stages=None, seed: int = 0) -> dict:
 
 def _minutes(c: dict, s: dict, evals: dict) -> float:
     """Minutes of one recipe's steps and evaluations, from seconds per step kind and per evaluation task."""
-    return (c["ig"] * s["ig"] + c["if_tf"] * s["if_tf"] + c["if_sf"] * s["if_sf"]
+    return (c["ig"] * s["ig"] + c["ig_cider"] * s.get("ig_cider", 0.0) + c["if_tf"] * s["if_tf"] + c["if_sf"] * s["if_sf"]
             + c["evals"] * sum(evals[t] for t in c["eval_tasks"])) / 60
 
 
@@ -91,7 +98,7 @@ def main() -> None:
     ap.add_argument("--world", default="toy")
     ap.add_argument("--last-layer", action="store_true",
                     help="also time IF steps with D^r's last layer over every token (all_tokens=True)")
-    ap.add_argument("--stage", action="append", default=[], metavar="NAME:STEPS:IG:IF[:TF[:SCHEDULE]]",
+    ap.add_argument("--stage", action="append", default=[], metavar="NAME:STEPS:IG:IF[:TF[:SCHEDULE[:OBJECTIVE[:LR]]]]",
                     help="estimate this schedule (as `train --stage`, repeated in order) instead of the default")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -109,6 +116,15 @@ def main() -> None:
         torch.manual_seed(0)
         model = _build_model(cfg, vocab, world.features.dim).train()
         s = {k: _time_steps(model, vocab, world, eps, k, args.steps, cfg) for k in ("if_tf", "if_sf", "ig")}
+        if any(r["ig_cider"] for r in c.values()):
+            # a fresh model samples until max_words: time self-critical steps on the shipped LANA_mt where it
+            # has this size (its descriptions are as long as the ones the stage trains on), else an upper bound
+            shipped = load_agent("mt")
+            sized = shipped.model.config.d_model == d and shipped.model.config.d_ff == 4 * d
+            speaker, words = (shipped.model.train(), shipped.vocab) if sized else (model, vocab)
+            paths = TrainingPaths(world, eps)
+            s["ig_cider"] = _time_steps(speaker, words, world, eps, "ig_cider", args.steps, cfg, paths)
+            out.setdefault("ig_cider_timed_on", {})[str(d)] = "shipped mt" if sized else "fresh model (upper bound)"
         if args.last_layer:
             with mock.patch.object(LanaModel, "follow_step", partialmethod(LanaModel.follow_step, all_tokens=True)):
                 full = {k: _time_steps(model, vocab, world, eps, k, args.steps, cfg) for k in ("if_tf", "if_sf")}

@@ -37,8 +37,11 @@ def test_recipe_schedules_share_per_task_updates():
     assert fol[1].ig_if_ratio == (0, 1) and spk[1].ig_if_ratio == (1, 0)
     # exactly mt's fine-tuning updates of each task: mt's draws there, counted by hand
     cfg = TrainConfig(recipe="mt")
-    fine = [cfg.task_at(i) for i in range(mt[0].steps, cfg.total_steps)]
+    fine = [cfg.task_at(i) for i in range(mt[0].steps, mt[0].steps + mt[1].steps)]
     assert fol[1].steps == fine.count("follow") and spk[1].steps == fine.count("describe")
+    # the speaker-only self-critical stage: st-speaker gets all of its steps, st-follower none
+    assert mt[2].objective == "cider" and mt[2].ig_if_ratio == (1, 0)
+    assert spk[2] == mt[2] and len(fol) == 2
     assert fol[1].steps + spk[1].steps == mt[1].steps and 0.7 < fol[1].steps / mt[1].steps < 0.9   # 1:4
     first = [cfg.task_at(i) for i in range(mt[0].steps)]
     assert 0.7 < first.count("describe") / len(first) < 0.9                   # 4:1 in the first stage

@@ -5,10 +5,11 @@ One task per mini-batch, drawn from the stage's IG:IF ratio. Recipes (`RECIPES`)
 - `pretrain`: the shared joint pre-training, IG:IF 4:1, teacher forcing; trained once, saved with its
   optimizer state.
 - `mt` (LANA_mt): fine-tunes jointly from `pretrain` (IG:IF 1:4, a quarter of the IF batches
-  student-forced).
+  student-forced), then polishes its speaker alone by self-critical training (stage `polish`, objective
+  "cider": CIDEr-D rewards of sampled descriptions, D^l and F^l only, `self_critical`).
 - `st-follower`, `st-speaker` (LANA_st, §4: "jointly pre-train on the two tasks, but fine-tune on each
   task individually"): fine-tune from the same `pretrain` checkpoint on one task, with exactly as many
-  updates of it as `mt` draws in its fine-tuning.
+  updates of it as `mt` draws in its fine-tuning (st-speaker's include the `polish` stage).
 - `scratch-follower`, `scratch-speaker`: one task from a fresh model in both stages, with as many
   updates of it as `mt` draws per stage (the paper's single-task baselines; not LANA_st).
 
@@ -153,8 +154,10 @@ def parse_stages(specs: Sequence[str]) -> list[Stage]:
 #: generated paths per train house added to the training data by `train_recipes` on toy worlds
 DEFAULT_AUGMENT_PATHS = 250
 
-#: the multi-task schedule: stage 0 is the shared pre-training, the rest mt's fine-tuning
-DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0, "constant"), Stage("finetune", 4200, (1, 4), 0.75))
+#: the multi-task schedule: stage 0 is the shared pre-training, the rest mt's fine-tuning, the last of it
+#: self-critical training of the speaker alone (D^l, F^l; lr 5e-5: 1e-4 did no better in 450 steps)
+DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0, "constant"), Stage("finetune", 4200, (1, 4), 0.75),
+                  Stage("polish", 600, (1, 0), 1.0, "constant", "cider", 5e-5))
 
 
 def _draw_task(seed: int, step: int, ratio: tuple[int, int]) -> str:
