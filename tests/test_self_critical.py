@@ -130,8 +130,8 @@ def test_a_cider_stage_moves_only_the_speaker_and_a_continuation_equals_a_straig
 
 
 def test_continue_from_is_refused_before_any_work(tmp_path):
-    with pytest.raises(ConfigError, match="continues finished mt, st-follower, st-speaker agents, not pretrain"):
-        train_recipes(["pretrain", "mt"], out_dir=tmp_path / "a", continue_from="shipped")
+    with pytest.raises(ConfigError, match="continues finished mt, st-follower, st-speaker agents, not scratch-speaker"):
+        train_recipes(["pretrain", "mt", "scratch-speaker"], out_dir=tmp_path / "a", continue_from="shipped")
     with pytest.raises(ConfigError, match="cannot be combined with --restart"):
         train_recipes(["mt"], out_dir=tmp_path / "b", continue_from="shipped", restart=True)
     with pytest.raises(CheckpointError, match="no finished mt agent at"):

@@ -729,6 +729,7 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
     status: dict[str, bool] = {}
     log_fn = None if progress else (lambda rec: echo(json.dumps(rec)))
     if continue_from is not None:
+        recipes = [r for r in recipes if r != PRETRAIN]      # the agents hold it already
         others = [r for r in recipes if r not in FINETUNED]
         if others or restart:
             raise ConfigError(f"--continue-from continues finished {', '.join(FINETUNED)} agents"
