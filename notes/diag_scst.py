@@ -6,6 +6,9 @@ punctuation dropped); baseline: the mean reward of the other samples of the same
 
     OMP_NUM_THREADS=1 .venv/bin/python notes/diag_scst.py STEPS LR OUT [K] [B] [T]
 Prints the mean sample reward every 25 steps, then BLEU-4 / CIDEr of the first 900 toy val_unseen episodes.
+INIT=DIR starts from another agent (default: the shipped mt; the session-10 runs started from the one shipped
+before it: `git worktree add /tmp/old 07893b2`, INIT=/tmp/old/lana_explain/agents/mt). EVAL_EVERY=N evaluates
+every N steps too. The training code's own version is a 'cider' stage (agent/self_critical.py).
 """
 import collections, math, os, re, sys, time
 import numpy as np, torch
@@ -20,7 +23,7 @@ B = int(sys.argv[5]) if len(sys.argv) > 5 else 16
 EVAL_EVERY = int(os.environ.get("EVAL_EVERY", 0))
 T = float(sys.argv[6]) if len(sys.argv) > 6 else 1.0   # sampling temperature (the policy is softmax(logits / T))
 world = load_world("toy"); world.features.cache_all()
-agent = load_agent("mt"); model = agent.model; cfg = model.config; vocab = agent.vocab
+agent = load_agent(os.environ.get("INIT", "mt")); model = agent.model   # session 10 ran it on the LANA_mt shipped before it; cfg = model.config; vocab = agent.vocab
 
 def tokens(text):
     return re.sub(r"[^\w\s]", " ", text.lower()).split()
