@@ -155,7 +155,7 @@ def parse_stages(specs: Sequence[str]) -> list[Stage]:
 DEFAULT_AUGMENT_PATHS = 250
 
 #: the multi-task schedule: stage 0 is the shared pre-training, the rest mt's fine-tuning, the last of it
-#: self-critical training of the speaker alone (D^l, F^l; lr 5e-5: 1e-4 did no better in 450 steps)
+#: self-critical training of the speaker alone (D^l, F^l; lr 5e-5: 1e-4 was no better at 450 steps, unstable by 500)
 DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0, "constant"), Stage("finetune", 4200, (1, 4), 0.75),
                   Stage("polish", 600, (1, 0), 1.0, "constant", "cider", 5e-5))
 
