@@ -23,7 +23,7 @@ B = int(sys.argv[5]) if len(sys.argv) > 5 else 16
 EVAL_EVERY = int(os.environ.get("EVAL_EVERY", 0))
 T = float(sys.argv[6]) if len(sys.argv) > 6 else 1.0   # sampling temperature (the policy is softmax(logits / T))
 world = load_world("toy"); world.features.cache_all()
-agent = load_agent(os.environ.get("INIT", "mt")); model = agent.model   # session 10 ran it on the LANA_mt shipped before it; cfg = model.config; vocab = agent.vocab
+agent = load_agent(os.environ.get("INIT", "mt")); model = agent.model; cfg = model.config; vocab = agent.vocab
 
 def tokens(text):
     return re.sub(r"[^\w\s]", " ", text.lower()).split()
