@@ -464,10 +464,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/train", help="directory for checkpoints and logs")
     p.add_argument("--seed", type=_int_in(0), default=0)
     p.add_argument("--steps", type=_int_in(1), default=None,
-                   help="mt's total steps, pre-training included (default 5400); other recipes scale with it")
+                   help="mt's total steps, pre-training included (default 6600); other recipes scale with it")
     p.add_argument("--stage", action="append", default=[], metavar="NAME:STEPS:IG:IF[:TF[:SCHEDULE[:OBJECTIVE[:LR]]]]",
                    help="mt's schedule, one stage per flag in order, the first the shared pre-training (default "
-                        "pretrain:600:4:1:1:constant finetune:4200:1:4:0.75:cosine polish:600:1:0:1.0:constant:cider:5e-05); "
+                        "pretrain:600:4:1:1:constant finetune:3000:1:4:0.75:cosine refine1:1200:1:1:0.75:cosine "
+                        "refine2:1200:1:1:0.75:cosine polish:600:1:0:1.0:constant:cider:5e-05); "
                         "IG:IF is the task ratio of its mini-batches, TF the share of IF batches teacher-forced, "
                         "OBJECTIVE xe or cider (self-critical, the speaker alone), LR the stage's peak learning "
                         "rate; st-* recipes derive theirs")

@@ -59,7 +59,7 @@ def test_recipe_schedules_share_per_task_updates():
 
 
 def test_a_stage_reads_back_from_its_text_form_and_a_wrong_part_is_named(tmp_path):
-    assert Stage.parse("finetune:4200:1:4:0.75:cosine") == DEFAULT_STAGES[1]
+    assert Stage.parse("finetune:3000:1:4:0.75:cosine") == DEFAULT_STAGES[1]
     assert Stage.parse("polish:300:1:1") == Stage("polish", 300, (1, 1), 0.5, "cosine")
     assert parse_stages([s.spec() for s in DEFAULT_STAGES]) == list(DEFAULT_STAGES)
     odd = Stage("odd", 7, (3, 2), 0.1 + 0.2, "constant")      # exact: the subprocesses of `train` read it back
