@@ -41,14 +41,14 @@ def small_r2r(r2r_dir, tmp_path_factory):
 def test_train_on_r2r_with_hdf5_features(small_r2r, tmp_path, capsys):
     out = tmp_path / "out"
     args = ["train", "--world", f"r2r:{small_r2r}", "--preset", "tiny", "--model", "d_model=64",
-            "--model", "d_ff=128", "--device", "cpu", "--steps", "9", "--recipe", "mt", "--out", str(out),
+            "--model", "d_ff=128", "--device", "cpu", "--steps", "11", "--recipe", "mt", "--out", str(out),
             "--jobs", "1", "--threads", "1", "--no-progress"]
     assert main(args) == 0
     text = capsys.readouterr().out
     assert "pretrain: shared pre-trained checkpoint" in text and "mt: final agent in" in text
     pre, mt = load_agent(out / "pretrain" / "final"), load_agent(out / "mt" / "final")
     assert mt.metadata["pretrained"]["digest"] == pre.digest
-    assert mt.metadata["world"] == f"r2r:{small_r2r}" and mt.metadata["training_steps"] == 9   # 1 + 7 + 1 (self-critical)
+    assert mt.metadata["world"] == f"r2r:{small_r2r}" and mt.metadata["training_steps"] == 11   # 1 + 5 + 2 + 2 + 1 (self-critical)
     cfg = mt.model.config
     assert (cfg.view_dim, cfg.d_model, cfg.d_ff) == (VIEW_DIM, 64, 128)
     world = load_world(f"r2r:{small_r2r}")
