@@ -39,15 +39,14 @@ def test_shipped_agents_load_with_identity():
 
 
 def test_mt_floors_on_val_unseen(tables):
-    """The issue's floors SR >= 0.50 and BLEU-4 >= 0.20 (README table: SR 53.5, BLEU-4 30.7), and a
-    regression floor just under the CIDEr it measures (43.6, after the self-critical polish stage; 34.6
-    before it): the issue's CIDEr 0.5 is not met (notes/reship_plan.md)."""
+    """The issue's floors SR >= 0.50, BLEU-4 >= 0.20 and CIDEr >= 0.5 (README table: SR 51.8, BLEU-4 33.2,
+    CIDEr 52.5), and a regression floor on BLEU-4 just under what ships."""
     nav = tables["rows"]["LANA_mt"]["val_unseen"]
     gen = tables["rows"]["LANA_mt"]["generation"]["val_unseen"]
     assert nav["episodes"] == 1200 and gen["episodes"] == 1200
     assert nav["success_rate"] >= 0.50
-    assert gen["bleu_4"] >= 0.29
-    assert gen["cider"] >= 0.42
+    assert gen["bleu_4"] >= 0.32
+    assert gen["cider"] >= 0.50
 
 
 def test_mt_reads_the_instruction(world):
