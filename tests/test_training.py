@@ -35,14 +35,19 @@ def test_recipe_schedules_share_per_task_updates():
     # LANA_st: the same joint pre-training stage as mt (IG:IF 4:1), then one task only
     assert pre == mt[:1] == fol[:1] == spk[:1] and pre[0].ig_if_ratio == (4, 1)
     assert fol[1].ig_if_ratio == (0, 1) and spk[1].ig_if_ratio == (1, 0)
-    # exactly mt's fine-tuning updates of each task: mt's draws there, counted by hand
+    # exactly mt's fine-tuning updates of each task, stage by stage: mt's draws there, counted by hand
     cfg = TrainConfig(recipe="mt")
-    fine = [cfg.task_at(i) for i in range(mt[0].steps, mt[0].steps + mt[1].steps)]
-    assert fol[1].steps == fine.count("follow") and spk[1].steps == fine.count("describe")
+    start = mt[0].steps
+    for j in range(1, len(mt) - 1):
+        drawn = [cfg.task_at(i) for i in range(start, start + mt[j].steps)]
+        start += mt[j].steps
+        assert fol[j].name == spk[j].name == mt[j].name
+        assert fol[j].steps == drawn.count("follow") and spk[j].steps == drawn.count("describe")
+        assert fol[j].steps + spk[j].steps == mt[j].steps
+    assert 0.7 < fol[1].steps / mt[1].steps < 0.9 and 0.4 < fol[2].steps / mt[2].steps < 0.6   # 1:4, then 1:1
     # the speaker-only self-critical stage: st-speaker gets all of its steps, st-follower none
-    assert mt[2].objective == "cider" and mt[2].ig_if_ratio == (1, 0)
-    assert spk[2] == mt[2] and len(fol) == 2
-    assert fol[1].steps + spk[1].steps == mt[1].steps and 0.7 < fol[1].steps / mt[1].steps < 0.9   # 1:4
+    assert mt[-1].objective == "cider" and mt[-1].ig_if_ratio == (1, 0)
+    assert spk[-1] == mt[-1] and len(fol) == len(mt) - 1 and len(spk) == len(mt)
     first = [cfg.task_at(i) for i in range(mt[0].steps)]
     assert 0.7 < first.count("describe") / len(first) < 0.9                   # 4:1 in the first stage
     st = TrainConfig(recipe="st-speaker")
@@ -50,8 +55,8 @@ def test_recipe_schedules_share_per_task_updates():
     assert {st.task_at(i) for i in range(mt[0].steps, st.total_steps)} == {"describe"}   # ... fine-tuned alone
     # the from-scratch ablations: one task in every stage, mt's count of it per stage
     scratch = recipe_stages("scratch-follower")
-    assert [s.ig_if_ratio for s in scratch] == [(0, 1), (0, 1)]
-    assert scratch[0].steps == first.count("follow") and scratch[1].steps == fol[1].steps
+    assert [s.ig_if_ratio for s in scratch] == [(0, 1)] * len(fol)
+    assert scratch[0].steps == first.count("follow") and [s.steps for s in scratch[1:]] == [s.steps for s in fol[1:]]
     with pytest.raises(ConfigError, match="unknown recipe 'both'"):
         TrainConfig(recipe="both")
     with pytest.raises(ConfigError, match="ig_if_ratio"):
