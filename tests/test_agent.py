@@ -141,22 +141,29 @@ def test_beam_search_is_at_least_as_likely_as_greedy(world, vocab):
 
 
 def test_joint_training_fits_the_tiny_world(world, vocab):
+    """Joint IF + IG updates fit three episodes: the agent walks every reference path and says every
+    instruction word for word (checked every 20 updates; 40 sufficed on one CPU kind, the round-off of
+    another needs more, so the budget is 200)."""
     torch.manual_seed(0)
     model = LanaModel(LanaConfig.tiny(len(vocab), view_dim=16))
     opt = torch.optim.AdamW(model.parameters(), 2e-3)
     eps = world.episodes("val")
-    for it in range(40):
+    agent = LanaAgent(model, vocab, recipe="mt")
+    for it in range(1, 201):
+        model.train()
         l1, _ = if_loss(model, vocab, world, eps, teacher_forcing=True)
         l2, _ = ig_loss(model, vocab, world, eps)
         opt.zero_grad()
         (l1 + l2).backward()
         opt.step()
-    model.eval()
-    agent = LanaAgent(model, vocab, recipe="mt")
-    res = agent.follow(world, eps)
-    assert [r.path for r in res] == [e.path for e in eps]
-    descs = agent.describe(world, eps)
-    assert [d.text for d in descs] == [e.instruction for e in eps]
+        if it % 20 == 0:
+            model.eval()
+            paths = [r.path for r in agent.follow(world, eps)]
+            texts = [d.text for d in agent.describe(world, eps)]
+            if paths == [e.path for e in eps] and texts == [e.instruction for e in eps]:
+                break
+    assert paths == [e.path for e in eps]
+    assert texts == [e.instruction for e in eps]
 
 
 def test_student_forcing_loss_is_finite_and_counts_every_decision(world, vocab):
