@@ -374,22 +374,31 @@ def cmd_tags(args) -> int:
 
 
 def cmd_faithfulness(args) -> int:
-    """The faithfulness / plausibility table (method x metric) on a split."""
+    """The faithfulness / plausibility table (method x metric) on a split, with the report quality of the
+    same episodes beside it (`report_quality`, the code of `lana-explain reports`)."""
     from .explain.faithfulness import FAITHFULNESS_METHODS, faithfulness_table
+    from .explain.reports import report_quality
     from .world import load_world
 
     world = load_world(args.world, features=args.features)
     ex = _explainer(args.agent, world, args)
     methods = args.methods.split(",") if args.methods else FAITHFULNESS_METHODS
-    table = faithfulness_table(ex, _episodes(world, args.split, args.limit), methods, k_max=args.k,
-                               seed=args.seed, progress=not args.json)
+    episodes = _episodes(world, args.split, args.limit)
+    table = faithfulness_table(ex, episodes, methods, k_max=args.k, seed=args.seed, progress=not args.json,
+                               subject=args.subject)
+    with_reports = (not args.json) if args.reports is None else args.reports
+    reports = report_quality(ex.agent, world, episodes, speaker=ex.speaker, progress=not args.json) if with_reports else None
     if args.json:
-        print(json.dumps(table))
-    else:
-        print(f"{'method':22s} {'AOPC':>7s} {'aligned mass':>13s} {'pointing game':>14s}  steps")
-        for m, v in table.items():
-            f = lambda x: "n/a" if x is None else f"{x:.3f}"  # noqa: E731
-            print(f"{m:22s} {f(v['aopc']):>7s} {f(v['aligned_mass']):>13s} {f(v['pointing_game']):>14s}  {v['steps']}")
+        print(json.dumps({**table, "reports": reports} if reports else table))
+        return 0
+    print(f"{'method (' + args.subject + ')':22s} {'AOPC':>7s} {'aligned mass':>13s} {'pointing game':>14s}  steps")
+    f = lambda x: "n/a" if x is None else f"{x:.3f}"  # noqa: E731
+    for m, v in table.items():
+        print(f"{m:22s} {f(v['aopc']):>7s} {f(v['aligned_mass']):>13s} {f(v['pointing_game']):>14s}  {v['steps']}")
+    if reports:
+        print(f"reports of the same {len(episodes)} episodes ({reports['speaker']}, guarded, as `lana-explain reports`):")
+        _print_record({k: reports[k] for k in ("reports", "stop_claim_rate", "unvisited_region_rate", "prefix_bleu_4",
+                                                "prefix_cider", "full_bleu_4", "full_cider")}, False, 22)
     return 0
 
 
@@ -557,8 +566,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=_int_in(1), default=20)
     p.add_argument("--methods", default=None, help="comma list (default: attention, integrated_gradients, "
                                                     "saliency, input_x_gradient, occlusion, random)")
-    p.add_argument("--k", type=_int_in(1, 500), default=10, help="words removed in the deletion curve")
+    p.add_argument("--subject", choices=("words", "views"), default="words",
+                   help="what is ranked and deleted: instruction words (PAD) or the 36 panorama views (zero features)")
+    p.add_argument("--k", type=_int_in(1, 500), default=10, help="words (views) removed in the deletion curve")
     p.add_argument("--seed", type=_int_in(0), default=0)
+    p.add_argument("--reports", action=argparse.BooleanOptionalAction, default=None,
+                   help="the report quality of the same episodes beside the table (default: on, off with --json; "
+                        "--json --reports adds it under the key 'reports')")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_faithfulness)
 

@@ -41,6 +41,28 @@ def test_explain_writes_records_and_summary_with_comparison(tmp_path, capsys):
     assert set(summary["agents"]) == {"LANA_mt", "LANA_st-follower"}
     table = summary["comparison"]["table"]
     assert table["LANA_mt"]["episodes"] == table["LANA_st-follower"]["episodes"] == 3
+    # the describing side: each agent's speaker on the reference paths, scored as `evaluate` scores them
+    from lana_explain.agent import load_agent
+    from lana_explain.agent.evaluate import evaluate_describe
+    from lana_explain.world import load_world
+
+    world = load_world("toy")
+    eps = world.episodes("val_unseen")[:3]
+    for name, speaker in (("LANA_mt", "mt"), ("LANA_st-follower", "st-speaker")):
+        scores, _ = evaluate_describe(load_agent(speaker), world, eps)
+        assert table[name]["bleu_4"] == pytest.approx(scores["bleu_4"]) and 0 < scores["bleu_4"] < 1
+        assert table[name]["cider"] == pytest.approx(scores["cider"])
+    assert table["LANA_st-follower"]["bleu_4"] != table["LANA_mt"]["bleu_4"]
+    from collections import Counter
+
+    recs = [json.loads(x) for x in lines]
+    for n in ("LANA_mt", "LANA_st-follower"):           # the tag histograms side by side
+        kinds = Counter(t["kind"] for r in recs if r["agent"]["name"] == n for t in r["failure_tags"])
+        assert {k: v for k, v in summary["comparison"]["failure_modes"][n].items() if v} == dict(kinds)
+    only = summary["comparison"]["solved_by_one_only"]
+    solved = {n: {json.loads(x)["instr_id"] for x in lines if json.loads(x)["agent"]["name"] == n
+                  and json.loads(x)["metrics"]["success"]} for n in ("LANA_mt", "LANA_st-follower")}
+    assert set(only["LANA_mt not LANA_st-follower"]) == solved["LANA_mt"] - solved["LANA_st-follower"]
     assert json.loads((tmp_path / "run" / "summary.json").read_text()) == summary
 
 
@@ -113,6 +135,24 @@ def test_faithfulness_table_beats_random(capsys):
     assert len(curve) == 11 and curve[0] >= curve[-1]        # p(target) with 0..10 words removed
 
 
+def test_faithfulness_over_views_and_the_report_quality_beside_it(capsys):
+    """Views deleted by zeroing their features in the order each method ranks them; the report numbers
+    printed beside the table are `lana-explain reports`' own (one implementation)."""
+    code, out, _ = run(capsys, "faithfulness", "--subject", "views", "--limit", "3", "--k", "6", "--json", "--reports",
+                       "--methods", "attention,integrated_gradients,occlusion,random")
+    assert code == 0
+    t = json.loads(out)
+    assert set(t) == {"attention", "integrated_gradients", "occlusion", "random", "reports"}
+    for m in ("attention", "integrated_gradients", "occlusion", "random"):
+        assert t[m]["aligned_mass"] is None and t[m]["pointing_game"] is None and t[m]["steps"] > 0
+        assert len(t[m]["deletion_curve"]) == 7
+    assert t["integrated_gradients"]["aopc"] > t["random"]["aopc"] and t["occlusion"]["aopc"] > t["random"]["aopc"]
+    code, out, _ = run(capsys, "reports", "--agent", "mt", "--split", "val_unseen", "--limit", "3", "--json")
+    assert t["reports"] == json.loads(out)
+    code, out, _ = run(capsys, "faithfulness", "--limit", "1", "--methods", "random")
+    assert "method (words)" in out and "reports of the same 1 episodes" in out and "prefix_bleu_4" in out
+
+
 def test_reports_command_keys(capsys):
     code, out, _ = run(capsys, "reports", "--agent", "mt", "--split", "val_unseen", "--limit", "6", "--json")
     assert code == 0
@@ -131,6 +171,9 @@ def test_demo_explains_and_writes_its_files(tmp_path, capsys):
     (js,) = (tmp_path / "demo").glob("demo_*.json")
     ep = ExplainedEpisode.load(js)
     assert ep.steps and all(s.report.text for s in ep.steps)
-    assert list((tmp_path / "demo").glob("demo_*_map.png"))
+    assert list((tmp_path / "demo").glob("demo_*_map.png")) and list((tmp_path / "demo").glob("demo_*_strip.png"))
+    (page,) = (tmp_path / "demo").glob("demo_*_3d.html")
+    html = page.read_text()
+    assert "<script" in html and "http://" not in html.replace("http://www.w3.org", "")   # standalone, nothing fetched
     code, _, err = run(capsys, "demo", "--index", "99999", "--out", str(tmp_path / "demo"))
     assert code == 2 and "--index 99999" in err

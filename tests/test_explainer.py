@@ -260,6 +260,35 @@ def test_report_checks_and_the_guard(world, mt):
             assert not set(s.report.words) & STOP_WORDS
 
 
+def test_guarded_greedy_backs_off_from_a_banned_phrase_it_began(world, mt, monkeypatch):
+    """The demo episode's first step (kitchen -> living room): masking only "room" after "the dining"
+    left "walk out of the dining table"; backing off to where "dining room" began gives the model's
+    next choice there, and teacher-forcing the final words shows no banned phrase left half-said."""
+    import lana_explain.agent.describe as describe
+    from lana_explain.agent.describe import _dead_end, describe_states, path_observations, routes_states
+    from lana_explain.explain.reports import guard_bans
+
+    e = world.episodes("val_unseen")[0]
+    path = e.path[:2]
+    bans = guard_bans(mt.vocab, world_lexicon(world, [e.scan]), [world.region(e.scan, v) for v in path], ended=False)
+    states = routes_states(mt.model, [path_observations(world, e.scan, path, e.heading, stop=False)])
+    monkeypatch.setattr(describe, "MAX_BACKOFFS", 0)
+    masked_only = describe_states(mt.model, mt.vocab, states, bans=[bans])[0]
+    monkeypatch.undo()
+    backed_off = describe_states(mt.model, mt.vocab, states, bans=[bans])[0]
+    assert "dining table" in masked_only.text and "dining" not in backed_off.words
+    for d, dead in ((masked_only, True), (backed_off, False)):
+        ids = torch.tensor([[mt.model.config.bos_id] + d.token_ids])
+        enc = mt.model.encode_route(*describe._pad_routes(states))
+        with torch.no_grad():
+            wanted = mt.model.decode_words(ids, enc.hidden, enc.mask).logits[0].argmax(-1).tolist()
+        ends = [_dead_end(d.token_ids[:k], wanted[k], bans) for k in range(len(d.token_ids))]
+        assert any(ends) == dead
+    # the words it says are still the model's own greedy choices where nothing is banned
+    assert backed_off.words[:6] == masked_only.words[:6]
+    assert not any(tuple(backed_off.token_ids[k:k + len(b)]) == b for b in bans for k in range(len(backed_off.words)))
+
+
 def test_bad_arguments_are_named(world, mt):
     with pytest.raises(ConfigError, match="report_mode"):
         Explainer(mt, world, report_mode="poem")

@@ -108,17 +108,37 @@ def _route_attention(attentions: dict, n_layers: int) -> torch.Tensor:
     return torch.stack([attentions[f"language_decoder.{i}.cross"][:, :, -1, :] for i in range(n_layers)], 1)
 
 
-def _apply_bans(logp: torch.Tensor, histories: Sequence[Sequence[int]], bans) -> torch.Tensor:
+def _apply_bans(logp: torch.Tensor, histories: Sequence[Sequence[int]], bans,
+                detours: Sequence[Sequence[tuple[tuple[int, ...], tuple[int, ...]]]] | None = None) -> torch.Tensor:
     """Word sequences a row may not produce (as Hugging Face's bad_words_ids): the last id of a banned
-    phrase is masked where the words so far end with the rest of it. Log-probs stay the model's own."""
-    if bans is None:
+    phrase is masked where the words so far end with the rest of it. `detours`: per row, (exact words
+    so far, ids) pairs: the ids are masked only after exactly those words. Log-probs stay the model's own."""
+    if bans is None and not detours:
         return logp
     masked = logp.clone()
-    for r, (hist, phrases) in enumerate(zip(histories, bans)):
-        for ph in phrases or ():
+    for r, hist in enumerate(histories):
+        for ph in (bans[r] if bans is not None else None) or ():
             if len(ph) == 1 or tuple(hist[len(hist) - len(ph) + 1:]) == tuple(ph[:-1]):
                 masked[r, ph[-1]] = float("-inf")
+        for words_so_far, ids in (detours[r] if detours else ()):
+            if len(hist) == len(words_so_far) and tuple(hist) == words_so_far:
+                masked[r, list(ids)] = float("-inf")
     return masked
+
+
+def _dead_end(hist: Sequence[int], wanted: int, phrases) -> tuple[int, tuple[int, ...]] | None:
+    """If `wanted` (the model's own next word) would complete a banned multi-word phrase: where that
+    phrase began, and the first words of every banned phrase with the same rest ("dining", "living"
+    ... for "room"), none of which the row may say there."""
+    for ph in phrases or ():
+        if len(ph) > 1 and ph[-1] == wanted and tuple(hist[len(hist) - len(ph) + 1:]) == tuple(ph[:-1]):
+            firsts = sorted({q[0] for q in phrases if len(q) == len(ph) and q[1:] == ph[1:]})
+            return len(hist) - len(ph) + 1, tuple(firsts)
+    return None
+
+
+#: how many times a guarded greedy report may back off to the start of a banned phrase it walked into
+MAX_BACKOFFS = 4
 
 
 @torch.no_grad()
@@ -129,6 +149,11 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
     """Describe B routes given as (T_i, d) route-state tensors (greedy when beam_size == 1).
 
     `bans`: per route, word-id phrases it may not say (e.g. a stop claim on a route that has not ended).
+    Greedy decoding backs off from a banned phrase it has begun: where the model's own next word would
+    complete one ("the dining" -> "room"), the row is decoded again with that phrase's first word (and
+    those of the banned phrases ending alike) excluded where it began, after exactly the words before
+    it; at most `MAX_BACKOFFS` times;
+    a beam keeps other hypotheses instead.
     `decode`: "cached" (one new token per word through the key/value cache) or "full" (the reference:
     E^l and D^l re-run over the whole prefix for every word, as LANA's code does); same words."""
     if decode not in ("cached", "full"):
@@ -138,6 +163,28 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
     if beam_size > 1:
         return [beam_search(model, vocab, s, beam_size, max_len, length_penalty, None if bans is None else bans[i])
                 for i, s in enumerate(states)]
+    out, ends = _greedy(model, vocab, states, max_len, bans, None, decode)
+    if bans is None:
+        return out
+    detours: list[list[tuple[tuple[int, ...], tuple[int, ...]]]] = [[] for _ in states]
+    for _ in range(MAX_BACKOFFS):
+        rows = [i for i, e in enumerate(ends) if e is not None]
+        if not rows:
+            break
+        for i in rows:
+            at, firsts = ends[i]
+            detours[i].append((tuple(out[i].token_ids[:at]), firsts))
+        again, again_ends = _greedy(model, vocab, [states[i] for i in rows], max_len, [bans[i] for i in rows],
+                                    [detours[i] for i in rows], decode)
+        ends = [None] * len(states)
+        for i, d, e in zip(rows, again, again_ends):
+            out[i], ends[i] = d, e
+    return out
+
+
+def _greedy(model, vocab, states, max_len, bans, detours, decode) -> tuple[list[Description], list]:
+    """Batched greedy decoding under `bans` / `detours`; also, per row, where its first dead end began
+    (`_dead_end`: a banned phrase it had begun and the model wanted to finish), or None."""
     cfg = model.config
     max_len = min(max_len or cfg.max_words - 1, cfg.max_words - 1)
     route, mask = _pad_routes(states)
@@ -150,6 +197,7 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
     lps: list[list[float]] = [[] for _ in range(b)]
     atts: list[list[np.ndarray]] = [[] for _ in range(b)]
     eos_lp: list[float | None] = [None] * b
+    ends: list = [None] * b
     prefix = inp
     for _ in range(max_len):
         if decode == "cached":
@@ -158,7 +206,13 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
         else:
             out = model.decode_words(prefix, enc.hidden, enc.mask, return_attention=True)
         logp = _word_log_probs(out.logits[:, -1], cfg)
-        nxt = _apply_bans(logp, words, bans).argmax(-1)
+        allowed = _apply_bans(logp, words, bans, detours)
+        nxt = allowed.argmax(-1)
+        if bans is not None:
+            wanted = logp.argmax(-1)
+            for i in (wanted != nxt).nonzero().flatten().tolist():
+                if ends[i] is None and not finished[i]:
+                    ends[i] = _dead_end(words[i], int(wanted[i]), bans[i])
         att = _route_attention(out.attentions, cfg.n_language_decoder_layers)
         for i in range(b):
             if finished[i]:
@@ -175,7 +229,7 @@ def describe_states(model, vocab, states: Sequence[torch.Tensor], beam_size: int
             break
         inp = nxt[:, None]
         prefix = torch.cat([prefix, inp], dim=1)
-    return [_description(vocab, words[i], lps[i], atts[i], states[i].shape[0], eos_lp[i]) for i in range(b)]
+    return [_description(vocab, words[i], lps[i], atts[i], states[i].shape[0], eos_lp[i]) for i in range(b)], ends
 
 
 def _description(vocab, ids, lps, atts, t, eos_lp) -> Description:

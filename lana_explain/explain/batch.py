@@ -174,13 +174,30 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
         bar.close()
         if futures is not None:
             client.cancel(futures)
-    summary = summarize(out, list(explainers))
+    generation = describe_scores(explainers, episodes, progress=progress) if len(explainers) > 1 else None
+    summary = summarize(out, list(explainers), generation=generation)
     atomic_write_json(out / SUMMARY_FILE, summary, indent=1)
     return summary
 
 
-def summarize(out_dir: str | os.PathLike, agent_order: Sequence[str] | None = None) -> dict:
-    """summary.json's content from the records on disk."""
+def describe_scores(explainers: Mapping[str, object], episodes: Sequence[Episode], progress: bool = False) -> dict:
+    """name -> BLEU-4 / CIDEr of the Explainer's speaker describing these episodes' reference paths (one
+    description per path against all its instructions, as `evaluate_describe` and the README table)."""
+    from ..agent.evaluate import evaluate_describe
+
+    out = {}
+    for name, ex in explainers.items():
+        if ex.speaker is None:
+            continue
+        scores, texts = evaluate_describe(ex.speaker, ex.world, episodes, progress=progress)
+        out[name] = {"speaker": ex.speaker.name, "paths": len(texts), "bleu_4": scores["bleu_4"], "cider": scores["cider"]}
+    return out
+
+
+def summarize(out_dir: str | os.PathLike, agent_order: Sequence[str] | None = None,
+              generation: Mapping[str, Mapping] | None = None) -> dict:
+    """summary.json's content from the records on disk; `generation` (name -> bleu_4, cider, ...:
+    `describe_scores`) goes into the comparison table."""
     recs = read_episodes(out_dir)
     by_agent: dict[str, list[dict]] = {}
     for r in recs:
@@ -196,5 +213,5 @@ def summarize(out_dir: str | os.PathLike, agent_order: Sequence[str] | None = No
                "failure_modes": agents[first]["failure_modes"], "agents": agents}
     if len(by_agent) > 1:
         eps = {n: [ExplainedEpisode.from_dict(r) for r in rs] for n, rs in by_agent.items()}
-        summary["comparison"] = split_comparison(eps)
+        summary["comparison"] = split_comparison(eps, generation=generation)
     return summary

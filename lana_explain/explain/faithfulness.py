@@ -1,9 +1,11 @@
 """How good are the explanations: deletion curves / AOPC (faithfulness) and plausibility on toy houses.
 
-Deletion (Samek et al. 2017; DeYoung et al. 2020): the instruction words are removed (replaced by PAD,
-the attribution baseline) in the order a method ranks them, k = 0..K, and the probability of the
-chosen action is read after each removal; AOPC = mean_{k=1..K} (p_0 - p_k). Higher is more faithful;
-a random ranking is the floor.
+Deletion (Samek et al. 2017; DeYoung et al. 2020): the instruction words (replaced by PAD, the word
+attribution baseline) or the panorama views of O_t (features set to zero, the view baseline, on every
+token that shows the view) are removed in the order a method ranks them, k = 0..K, and the
+probability of the chosen action is read after each removal; AOPC = mean_{k=1..K} (p_0 - p_k). Higher
+is more faithful; a random ranking is the floor. Attention ranks words by D^r's cross-attention of the
+chosen token, views by D^r's self-attention of the chosen token over O_t's tokens (summed per view).
 
 Plausibility (toy episodes carry the sub-instruction <-> step alignment): at a step on the reference
 path, `aligned_mass` is the share of |scores| on the words of the sub-instruction aligned with that
@@ -19,12 +21,15 @@ from tqdm.auto import tqdm
 
 from ..data.episodes import Episode
 from .attention import instruction_relevance
+from .attribution import views_problem
 from .context import candidate_token, step_context
 from .episode import ExplainedEpisode, StepRecord
 
-__all__ = ["FAITHFULNESS_METHODS", "deletion_curve", "aopc", "aligned_span", "plausibility", "faithfulness_table"]
+__all__ = ["FAITHFULNESS_METHODS", "FAITHFULNESS_SUBJECTS", "deletion_curve", "view_deletion_curve", "aopc",
+           "aligned_span", "plausibility", "faithfulness_table", "view_relevance"]
 
 FAITHFULNESS_METHODS = ("attention", "integrated_gradients", "saliency", "input_x_gradient", "occlusion", "random")
+FAITHFULNESS_SUBJECTS = ("words", "views")
 
 
 def deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int) -> np.ndarray:
@@ -44,6 +49,34 @@ def deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int) 
                                 obs, ctx.obs_mask, ctx.candidate_mask.expand(n, -1), encoded=step_tokens)
         p = torch.softmax(out.logits.float(), -1)[:, target]
     return p.cpu().numpy()
+
+
+def view_deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int) -> np.ndarray:
+    """p(target) after zeroing the features of the top-k ranked views (every O_t token showing one),
+    k = 0..k_max: one batched forward."""
+    prob = views_problem(model, ctx)
+    views = np.asarray(ctx.observation.token_views)
+    k_max = min(k_max, len(ranking))
+    n = k_max + 1
+    rows = ctx.features.repeat(n, 1, 1)
+    for k in range(1, k_max + 1):
+        rows[k:, torch.as_tensor(views == int(ranking[k - 1]))] = 0.0
+    args = tuple(a.expand(n, *a.shape[1:]) if isinstance(a, torch.Tensor) and a.shape[:1] == (1,) else a for a in prob.args)
+    with torch.no_grad():
+        p = torch.softmax(prob.forward(rows, *args).float(), -1)[:, target]
+    return p.cpu().numpy()
+
+
+def view_relevance(step: StepRecord, views: Sequence[int], token: int) -> np.ndarray | None:
+    """D^r self-attention of S_t's token `token` (index into O_t + STOP) over O_t's tokens, heads and
+    layers averaged, summed per panorama view: (36,)."""
+    v = step.attention.get("route_decoder_self")
+    if v is None:
+        return None
+    a = v.array[:, :, step.t + token, step.t: step.t + len(views)].mean(axis=(0, 1))
+    out = np.zeros(36, np.float64)
+    np.add.at(out, np.asarray(views), a)
+    return out.astype(np.float32)
 
 
 def aopc(curve: np.ndarray) -> float:
@@ -74,26 +107,36 @@ def plausibility(scores: np.ndarray, span: tuple[int, int]) -> tuple[float, floa
     return mass, hit
 
 
-def _scores(explainer, ep: ExplainedEpisode, t: int, method: str, rng: np.random.Generator) -> np.ndarray:
+def _scores(explainer, ep: ExplainedEpisode, ctx, t: int, method: str, subject: str,
+            rng: np.random.Generator) -> np.ndarray:
     step = ep.steps[t]
-    n = len(ep.episode.words)
+    n = len(ep.episode.words) if subject == "words" else 36
     if method == "random":
         return rng.random(n)
     if method == "attention":
-        return instruction_relevance(step.attention, 36 + step.chosen)[:n]
-    return explainer.attribute(ep, t, method, "words", store=False).scores[:n]
+        token = candidate_token(ctx, step.chosen)
+        if subject == "views":
+            return view_relevance(step, ctx.observation.token_views, token)
+        return instruction_relevance(step.attention, token)[:n]
+    return explainer.attribute(ep, t, method, subject, store=False).scores[:n]
 
 
 def faithfulness_table(explainer, episodes: Sequence[Episode], methods: Sequence[str] = FAITHFULNESS_METHODS,
                        k_max: int = 10, steps_per_episode: int | None = None, seed: int = 0,
-                       progress: bool = False, on_episode: Callable[[ExplainedEpisode], None] | None = None) -> dict:
+                       progress: bool = False, on_episode: Callable[[ExplainedEpisode], None] | None = None,
+                       subject: str = "words") -> dict:
     """method -> {"aopc", "aligned_mass", "pointing_game", "steps", "aligned_steps", "deletion_curve"}.
 
-    `deletion_curve`: mean p(target) after removing k = 0..k_max words, over the steps with at least
-    k_max words.
+    `subject`: "words" (the instruction) or "views" (the 36 views of O_t; no plausibility there: the
+    alignment is between words and steps, so aligned_mass and pointing_game are None).
+    `deletion_curve`: mean p(target) after removing k = 0..k_max words (views), over the steps with at
+    least k_max of them.
 
     Every method ranks the same steps (the agent's own rollout; all steps, or the first
     `steps_per_episode`); plausibility is averaged over the steps that have an aligned sub-instruction."""
+    if subject not in FAITHFULNESS_SUBJECTS:
+        raise ValueError(f"faithfulness subject must be one of {', '.join(FAITHFULNESS_SUBJECTS)}, not {subject!r}")
+    delete = deletion_curve if subject == "words" else view_deletion_curve
     rng = np.random.default_rng(seed)
     acc = {m: {"aopc": [], "aligned_mass": [], "pointing_game": [], "curves": []} for m in methods}
     model = explainer.agent.model
@@ -105,11 +148,11 @@ def faithfulness_table(explainer, episodes: Sequence[Episode], methods: Sequence
         for step in steps:
             ctx = step_context(model, explainer.agent.vocab, explainer.world, e, ep.trajectory, step.t)
             target = candidate_token(ctx, step.chosen)
-            span = aligned_span(ep, step)
+            span = aligned_span(ep, step) if subject == "words" else None
             for m in methods:
-                scores = np.asarray(_scores(explainer, ep, step.t, m, rng), np.float64)
+                scores = np.asarray(_scores(explainer, ep, ctx, step.t, m, subject, rng), np.float64)
                 order = np.argsort(-(np.abs(scores) if m in ("saliency", "attention") else scores), kind="stable")
-                curve = deletion_curve(model, ctx, order, target, k_max)
+                curve = delete(model, ctx, order, target, k_max)
                 acc[m]["aopc"].append(aopc(curve))
                 if len(curve) == k_max + 1:
                     acc[m]["curves"].append(curve)
