@@ -13,7 +13,8 @@ from lana_explain.errors import ConfigError, DataError
 from lana_explain.explain import Explainer, ExplainedEpisode, list_methods, register_method
 from lana_explain.explain.attention import attention_rollout
 from lana_explain.explain.context import candidate_token, step_context
-from lana_explain.explain.reports import STOP_WORDS, report_checks, room_lexicon, segment_starts, world_lexicon
+from lana_explain.explain.reports import (STOP_WORDS, report_checks, room_lexicon, segment_starts, world_lexicon,
+                                         world_objects)
 
 
 
@@ -39,6 +40,10 @@ def test_every_step_has_a_decision_a_report_and_labelled_views(explained):
         heads = s.report.route_attention_heads           # D^l per layer and head; their mean is route_attention
         assert heads.shape == (len(s.report.words), 2, 4, t + 1)
         assert np.allclose(heads.mean(axis=(1, 2)), s.report.route_attention, atol=1e-6)
+        view = s.report.attention_view()                 # the same, labelled: words x route states
+        assert view.axes == ["layer", "head", "word", "step"] and view.array.shape == (2, 4, len(s.report.words), t + 1)
+        assert view.labels == {"word": s.report.words, "step": [f"r_{j + 1}" for j in range(t + 1)]}
+        assert np.allclose(view.reduced(), s.report.route_attention, atol=1e-6)
         k = 36 + len(s.candidates)
         ins = s.attention["instruction"]
         assert ins.array.shape[2:] == (k + 1, n_words) and ins.labels["word"] == ep.episode.words
@@ -124,17 +129,29 @@ def test_other_targets_route_attributions_and_the_registry(explained):
     assert r.subject == "route" and len(r.scores) == 1 and r.target_label == s.report.words[0]
     assert r.scores.sum() - (r.target_value - r.baseline_value) == pytest.approx(r.delta, abs=1e-3)
     assert {"integrated_gradients", "saliency", "input_x_gradient", "occlusion", "feature_ablation"} <= set(list_methods())
-    from captum.attr import InputXGradient
+    from captum.attr import DeepLift, InputXGradient, IntegratedGradients
 
-    register_method("ixg_again", InputXGradient, "gradient", layer_class=None)
+    # another Captum method is one line, whatever it needs: no layer variant (words go in as their
+    # embeddings), a module to hook (DeepLift), a baseline without points (its delta is recorded)
+    register_method("ixg_again", InputXGradient, "gradient")
+    register_method("ig_again", IntegratedGradients, "path")
+    register_method("deeplift", DeepLift, "baseline")
     try:
-        again = ex.attribute(ep, 0, "ixg_again", "views", store=False)
-        ixg = ex.attribute(ep, 0, "input_x_gradient", "views", store=False)
-        assert np.allclose(again.scores, ixg.scores, atol=1e-5)
+        for subject in ("words", "views"):
+            again = ex.attribute(ep, 0, "ixg_again", subject, store=False)
+            ixg = ex.attribute(ep, 0, "input_x_gradient", subject, store=False)
+            assert np.allclose(again.scores, ixg.scores, atol=1e-5) and np.abs(ixg.scores).max() > 1e-3
+            again = ex.attribute(ep, 0, "ig_again", subject, store=False)      # IG on E(x) = LayerIG on E
+            ig = ex.attribute(ep, 0, "integrated_gradients", subject, store=False)
+            assert np.allclose(again.scores, ig.scores, atol=1e-4) and again.n_steps == ig.n_steps
+            dl = ex.attribute(ep, 0, "deeplift", subject, store=False)
+            assert dl.scores.sum() - (dl.target_value - dl.baseline_value) == pytest.approx(dl.delta, abs=1e-3)
+            assert np.isfinite(dl.scores).all() and dl.n_steps is None
     finally:
         from lana_explain.explain.attribution import _METHODS
 
-        _METHODS.pop("ixg_again")
+        for m in ("ixg_again", "ig_again", "deeplift"):
+            _METHODS.pop(m)
     for method in ("saliency", "input_x_gradient", "feature_ablation", "occlusion", "integrated_gradients"):
         for subject in ("words", "views"):
             a = ex.attribute(ep, 0, method, subject, store=False)        # every method on every subject
@@ -159,6 +176,13 @@ def test_json_round_trip_is_lossless(explained, tmp_path):
     d["schema_version"] = 99
     with pytest.raises(DataError, match="schema_version 99 is not supported"):
         ExplainedEpisode.from_dict(d)
+    for older in (0, None):                   # an older file (or one with no version) is refused by name, too
+        d = ep.to_dict()
+        d["schema_version"] = older
+        old_file = tmp_path / "older.json"
+        old_file.write_text(json.dumps(d))
+        with pytest.raises(DataError, match=f"older.json: schema_version {older!r} is not supported .* reads version 1"):
+            ExplainedEpisode.load(old_file)
     d = ep.to_dict()
     del d["steps"][0]["chosen"]
     with pytest.raises(DataError, match="StepRecord"):
@@ -229,8 +253,26 @@ def test_st_speaker_describes_the_route_st_follower_walked(world):
     follower, speaker = load_agent("st-follower"), load_agent("st-speaker")
     with pytest.raises(ConfigError, match="does not describe routes"):
         Explainer(follower, world)
-    ep = Explainer(follower, world, speaker=speaker).run(world.episodes("val_unseen")[0])
+    ex = Explainer(follower, world, speaker=speaker)        # IG from 32 points, doubled until converged
+    ep = ex.run(world.episodes("val_unseen")[0])
     assert all(s.report.words and s.report.speaker == "LANA_st-speaker" for s in ep.steps)
+    # IG's completeness on the single-task agents too: the follower's step (words, views), the
+    # speaker's report words over the route steps the follower walked
+    t = len(ep.steps) // 2
+    for subject, kw in (("words", {}), ("views", {}), ("route", {"word": 0}),
+                        ("route", {"word": len(ep.steps[t].report.words) - 1})):
+        a = ex.attribute(ep, t, "integrated_gradients", subject, store=False, **kw)
+        gap = a.target_value - a.baseline_value
+        assert a.scores.sum() - gap == pytest.approx(a.delta, abs=1e-3) and abs(a.delta) <= 0.05 * abs(gap) + 0.01
+        if subject == "route":
+            assert len(a.labels) == t + 1 and a.labels[0].startswith("step 0: ") and a.word == kw["word"]
+            # through E^r's first LayerNorm the zero-baseline path is flat until alpha is tiny: 32 points
+            # leave a large delta, so the points were doubled (and recorded)
+            fixed = Explainer(follower, world, speaker=speaker, ig_tolerance=None).attribute(
+                ep, t, "integrated_gradients", "route", store=False, **kw)
+            assert fixed.n_steps == 32 and abs(fixed.delta) > 0.05 * abs(gap) + 0.01 and a.n_steps > 32
+        else:
+            assert a.n_steps == 32
     with pytest.raises(ConfigError, match="does not follow"):
         Explainer(speaker, world)
 
@@ -252,12 +294,40 @@ def test_report_checks_and_the_guard(world, mt):
     ex = Explainer(mt, world, attention=False, report_guard=True, max_report_words=30)
     for e in world.episodes("val_unseen")[:3]:
         ep = ex.run(e)
-        lexicon = world_lexicon(world, [e.scan])
+        lexicon, objects = world_lexicon(world, [e.scan]), world_objects(world, e.scan)
         for s in ep.steps[:-1]:
             visited = [ep.episode.regions.get(v) for v in ep.path[: s.t + 2]]
-            chk = report_checks(s.report.words, visited, lexicon)
-            assert s.report.guarded and not chk.claims_stop and not chk.unvisited_rooms
+            chk = report_checks(s.report.words, visited, lexicon, objects, ep.path[: s.t + 2])
+            assert s.report.guarded and not chk.claims_stop and not chk.unvisited_rooms and not chk.unreached_objects
             assert not set(s.report.words) & STOP_WORDS
+
+
+def test_objects_reached_and_the_longest_name_in_the_guard(world, mt):
+    """An object is reached when it stands in a room of the route so far; the guard bans the names of
+    the others, but a banned name that ends a reached one ("table" in "coffee table") stays sayable there."""
+    from lana_explain.agent.describe import PhraseBans, _apply_bans
+    from lana_explain.explain.reports import guard_bans
+
+    e = world.episodes("val_unseen")[0]
+    scene, g = world.scene(e.scan), world.graph(e.scan)
+    objects = world_objects(world, e.scan)
+    room = scene.room_at(g.position(e.path[0]))
+    assert objects.reached(e.path[:1]) == {o.type for o in scene.objects if o.room == room.id}
+    assert objects.reached(e.path) == {o.type for o in scene.objects if o.room in
+                                       {scene.room_at(g.position(v)).id for v in e.path}}
+    far = next(t for t in sorted({o.type for o in scene.objects} - objects.reached(e.path[:2]))
+               if all(w in mt.vocab.stoi for w in t.split()))            # clutter ("bag") is not in the vocabulary
+    chk = report_checks(["walk", "past", "the", *far.split()], [], None, objects, e.path[:2])
+    assert chk.unreached_objects == (far,) and chk.objects_named == (far,)
+    bans = guard_bans(mt.vocab, None, [], False, objects, e.path[:2])
+    assert tuple(mt.vocab.stoi[w] for w in far.split()) in bans
+    assert guard_bans(mt.vocab, None, [], True, objects, e.path[:2]) == ()        # an ended route: nothing banned
+    v = mt.vocab.stoi
+    row = PhraseBans([(v["table"],)], allowed=[(v["coffee"], v["table"])])
+    logp = torch.zeros(1, len(mt.vocab.itos))
+    assert _apply_bans(logp, [[v["the"], v["coffee"]]], [row])[0, v["table"]] == 0          # "coffee table": allowed
+    assert _apply_bans(logp, [[v["the"]]], [row])[0, v["table"]] == float("-inf")           # "the table": banned
+    assert _apply_bans(logp, [[v["the"]]], [[(v["table"],)]])[0, v["table"]] == float("-inf")   # plain lists too
 
 
 def test_guarded_greedy_backs_off_from_a_banned_phrase_it_began(world, mt, monkeypatch):

@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lana_explain.explain.episode import (AgentInfo, AttentionView, Candidate, EpisodeInfo, ExplainedEpisode, Report,
-                                          StepRecord)
-from lana_explain.explain.failures import histogram, tag_steps, tag_trajectory
+from lana_explain.explain.episode import (AgentInfo, AttentionView, Attribution, Candidate, EpisodeInfo, ExplainedEpisode,
+                                          Report, StepRecord)
+from lana_explain.explain.failures import failure_tags, histogram, tag_steps, tag_trajectory
 from lana_explain.explain.reports import room_lexicon
 from lana_explain.world.graph import NavGraph
 
@@ -49,6 +49,9 @@ def test_wrong_turn_names_the_step_and_the_reference_move(graph):
 
 
 def test_timeout_from_the_rollout_or_the_budget(graph):
+    short = ["a0", "a1", "a2"]                                          # on the route, 4 m short, no STOP
+    assert kinds(short, graph, stopped=False) == ["timeout"] == kinds(short, graph, max_actions=2)
+    assert kinds(short, graph, stopped=True) == ["early_stop"]
     wander = ["a0", "a1", "b1", "a1", "b1"]
     assert "timeout" in kinds(wander, graph, stopped=False)
     assert "timeout" in kinds(wander, graph, max_actions=4)            # results file: 4 moves = the budget
@@ -127,6 +130,26 @@ def test_landmark_neglect_only_when_failing_and_unattended():
     mentioned = Report("pass the piano", ["pass", "the", "piano"], np.zeros(3, np.float32), np.ones((3, 1), np.float32),
                        [0, 0])
     assert tag_steps(_episode([_step(0, "a0", p, mentioned, ignored)], words, False, {}, ["a0"])) == []
+
+
+def test_wrong_turn_on_an_explained_episode_names_the_words_behind_it(graph):
+    """At the wrong turn (step 1: a1 -> b1) the evidence names the words with the most D^r attention
+    from the chosen token, or, where the step has a word attribution, the highest attributed ones."""
+    words = ["walk", "down", "the", "hall", "then", "turn", "left"]
+    steps = [_step(0, "a0", [0.9, 0.1]),
+             _step(1, "a1", [0.2, 0.7, 0.1], attention=_instruction_view([0.05, 0.05, 0.0, 0.1, 0.1, 0.3, 0.4])),
+             _step(2, "b1", [0.1, 0.9])]
+    ep = _episode(steps, words, False, {}, ["a0", "a1", "b1"])
+    tag = next(t for t in failure_tags(ep, graph) if t.kind == "wrong_turn")
+    assert tag.step == 1 and [w["word"] for w in tag.evidence["words"]] == ["left", "turn", "hall"]
+    assert tag.evidence["words_source"] == "attention" and "'left', 'turn', 'hall'" in tag.message
+    steps[1].attributions["ig"] = Attribution("integrated_gradients", "words", 37, "→ n1", "<pad>",
+                                              np.array([0.1, 2.0, -3.0, 0.5, 0.0, 0.2, 1.0], np.float32), words)
+    tag = next(t for t in failure_tags(ep, graph) if t.kind == "wrong_turn")
+    assert [w["word"] for w in tag.evidence["words"]] == ["down", "left", "hall"]       # signed: 'the' pushed away
+    assert tag.evidence["words"][0]["score"] == pytest.approx(2.0) and tag.evidence["words_source"] == "integrated_gradients"
+    assert tag_trajectory(ep.path, REF, graph, stopped=True)[0].evidence.keys() == {"viewpoint", "chosen", "reference_next",
+                                                                                 "off_route"}   # a results file: no model
 
 
 def test_histogram_counts_each_kind_once_per_episode(graph):

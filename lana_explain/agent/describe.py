@@ -19,7 +19,8 @@ from ..data.vocab import detokenize
 from ..world.world import World
 from .observation import N_VIEWS, Observation, action_features, collate, observe
 
-__all__ = ["Description", "path_observations", "route_states", "routes_states", "describe_states", "beam_search"]
+__all__ = ["Description", "PhraseBans", "path_observations", "route_states", "routes_states", "describe_states",
+           "beam_search"]
 
 
 @dataclass
@@ -108,17 +109,55 @@ def _route_attention(attentions: dict, n_layers: int) -> torch.Tensor:
     return torch.stack([attentions[f"language_decoder.{i}.cross"][:, :, -1, :] for i in range(n_layers)], 1)
 
 
+class PhraseBans(tuple):
+    """A row's banned word-id phrases, with the longer phrases that stay allowed where one of them
+    ends with a banned one ("coffee table" reached, "table" not): the longest name wins."""
+
+    allowed: tuple = ()
+
+    def __new__(cls, phrases=(), allowed=()):
+        out = super().__new__(cls, (tuple(p) for p in phrases))
+        out.allowed = tuple(tuple(q) for q in allowed)
+        return out
+
+    def split(self) -> tuple[list[int], list[tuple[int, ...]]]:
+        """(ids masked after any words: one-word bans no allowed phrase ends with, the phrases to check)."""
+        if not hasattr(self, "_split"):
+            ends = {q[-1] for q in self.allowed}
+            always = sorted({p[0] for p in self if len(p) == 1 and p[0] not in ends})
+            self._split = (always, [p for p in self if len(p) > 1 or p[0] in ends])
+        return self._split
+
+
+def _ends_with(hist: Sequence[int], prefix: Sequence[int]) -> bool:
+    return len(hist) >= len(prefix) and tuple(hist[len(hist) - len(prefix):]) == tuple(prefix)
+
+
+def _banned_here(hist: Sequence[int], ph: tuple[int, ...], allowed: tuple) -> bool:
+    """Whether the next word ph[-1] would complete the banned phrase `ph` (and no longer allowed one)."""
+    if not _ends_with(hist, ph[:-1]):
+        return False
+    return not any(len(q) > len(ph) and q[-len(ph):] == ph and _ends_with(hist, q[:-1]) for q in allowed)
+
+
 def _apply_bans(logp: torch.Tensor, histories: Sequence[Sequence[int]], bans,
                 detours: Sequence[Sequence[tuple[tuple[int, ...], tuple[int, ...]]]] | None = None) -> torch.Tensor:
     """Word sequences a row may not produce (as Hugging Face's bad_words_ids): the last id of a banned
-    phrase is masked where the words so far end with the rest of it. `detours`: per row, (exact words
-    so far, ids) pairs: the ids are masked only after exactly those words. Log-probs stay the model's own."""
+    phrase is masked where the words so far end with the rest of it (unless they end a longer allowed
+    phrase, `PhraseBans.allowed`). `detours`: per row, (exact words so far, ids) pairs: the ids are
+    masked only after exactly those words. Log-probs stay the model's own."""
     if bans is None and not detours:
         return logp
     masked = logp.clone()
     for r, hist in enumerate(histories):
-        for ph in (bans[r] if bans is not None else None) or ():
-            if len(ph) == 1 or tuple(hist[len(hist) - len(ph) + 1:]) == tuple(ph[:-1]):
+        row = (bans[r] if bans is not None else None) or ()
+        if not isinstance(row, PhraseBans):
+            row = PhraseBans(row)
+        always, check = row.split()
+        if always:
+            masked[r, always] = float("-inf")
+        for ph in check:
+            if _banned_here(hist, ph, row.allowed):
                 masked[r, ph[-1]] = float("-inf")
         for words_so_far, ids in (detours[r] if detours else ()):
             if len(hist) == len(words_so_far) and tuple(hist) == words_so_far:
@@ -130,8 +169,9 @@ def _dead_end(hist: Sequence[int], wanted: int, phrases) -> tuple[int, tuple[int
     """If `wanted` (the model's own next word) would complete a banned multi-word phrase: where that
     phrase began, and the first words of every banned phrase with the same rest ("dining", "living"
     ... for "room"), none of which the row may say there."""
+    allowed = getattr(phrases, "allowed", ())
     for ph in phrases or ():
-        if len(ph) > 1 and ph[-1] == wanted and tuple(hist[len(hist) - len(ph) + 1:]) == tuple(ph[:-1]):
+        if len(ph) > 1 and ph[-1] == wanted and _banned_here(hist, ph, allowed):
             firsts = sorted({q[0] for q in phrases if len(q) == len(ph) and q[1:] == ph[1:]})
             return len(hist) - len(ph) + 1, tuple(firsts)
     return None

@@ -10,6 +10,9 @@ Subjects (what the scores are over):
 
 Methods are registered by id (`register_method`), listed by `list_methods()`; Captum does the
 arithmetic, this module only says what the input, baseline, target and interpretable features are.
+Any Captum attribution class registers in one line: the forward is an `nn.Module` (for the methods
+that hook modules: DeepLift, GuidedBackprop), and a gradient method with no layer variant attributes
+words through their embeddings (inputs E(x), baseline E(PAD) = 0) instead of the token ids.
 IG's interpolation points run through the model in batches of `internal_batch_size` (Captum's knob),
 so memory stays bounded at any ``n_steps``.
 """
@@ -35,8 +38,9 @@ SUBJECTS = ("words", "views", "route")
 
 @dataclass(frozen=True)
 class AttributionMethod:
-    """A Captum method under an id. family: "path" (baseline + n_steps, convergence delta), "gradient"
-    (no baseline) or "perturbation" (baseline + interpretable-feature mask, no gradients)."""
+    """A Captum method under an id. family: "path" (baseline + n_steps, convergence delta), "baseline"
+    (a baseline, no points: DeepLift, GradientShap; delta as for path), "gradient" (no baseline) or
+    "perturbation" (baseline + interpretable-feature mask, no gradients)."""
 
     id: str
     captum_class: type
@@ -50,14 +54,15 @@ class AttributionMethod:
 
 
 _METHODS: dict[str, AttributionMethod] = {}
+FAMILIES = ("path", "baseline", "gradient", "perturbation")
 
 
 def register_method(id: str, captum_class: type, family: str, *, layer_class: type | None = None,
                     init_kwargs: dict | None = None, call_kwargs: dict | None = None, absolute: bool = False,
                     description: str = "", layer_init_kwargs: dict | None = None) -> AttributionMethod:
     """Make a Captum method available by `id` (one line per method)."""
-    if family not in ("path", "gradient", "perturbation"):
-        raise ConfigError(f"attribution family must be path, gradient or perturbation, not {family!r}")
+    if family not in FAMILIES:
+        raise ConfigError(f"attribution family must be one of {', '.join(FAMILIES)}, not {family!r}")
     m = AttributionMethod(id, captum_class, family, layer_class, dict(init_kwargs or {}),
                           dict(layer_init_kwargs or {}), dict(call_kwargs or {}), absolute, description)
     _METHODS[id] = m
@@ -104,6 +109,17 @@ class AttributionProblem:
     layer: torch.nn.Module | None = None         # word embeddings: layer methods attach here
     word: int | None = None
     model: torch.nn.Module | None = None         # whose parameters a memory estimate leaves out
+    embedded_forward: Callable[..., torch.Tensor] | None = None   # forward(layer(inputs), *args), for methods
+                                                                 # with no layer variant
+
+    def through_layer(self) -> "AttributionProblem":
+        """The same problem with `layer`'s output as the input (words: embeddings (1, L, d))."""
+        with torch.no_grad():
+            x = self.layer(self.inputs).detach()
+            base = self.layer(_baseline_input(self)).detach()
+        return AttributionProblem(self.subject, self.embedded_forward, x, base, self.baseline_label, self.args,
+                                  self.feature_mask[..., None].expand(x.shape).contiguous(), self.labels, None,
+                                  self.word, self.model)
 
     @property
     def n_features(self) -> int:
@@ -120,19 +136,56 @@ def _group(scores: torch.Tensor, mask: torch.Tensor, n: int, mean: bool = False)
     return out.cpu().numpy().astype(np.float32)
 
 
+#: |delta| below this (in the target's units) counts as converged whatever the gap (`attribute(tolerance=...)`)
+DELTA_FLOOR = 0.01
+
+
 def attribute(problem: AttributionProblem, target: int, method: str = "integrated_gradients", *,
               target_label: str = "", n_steps: int = 50, internal_batch_size: int | None = 64,
-              **kwargs: Any) -> Attribution:
-    """Scores of `method` for output `target` over the problem's interpretable features."""
+              tolerance: float | None = None, max_n_steps: int = 1024, **kwargs: Any) -> Attribution:
+    """Scores of `method` for output `target` over the problem's interpretable features.
+
+    Path methods with a `tolerance`: while the convergence delta exceeds tolerance * |F(x) - F(x')| +
+    `DELTA_FLOOR`, the points are doubled (up to `max_n_steps`); the result records the points used.
+    Route attributions need it: E^r starts with a LayerNorm, so along alpha * r (zero baseline) the
+    output hardly moves until alpha is tiny, and 32 points miss that spike."""
+    a = _attribute_once(problem, target, method, target_label, n_steps, internal_batch_size, **kwargs)
+    while (tolerance is not None and a.delta is not None and n_steps < max_n_steps
+           and abs(a.delta) > tolerance * abs(a.target_value - a.baseline_value) + DELTA_FLOOR):
+        n_steps = min(2 * n_steps, max_n_steps)
+        a = _attribute_once(problem, target, method, target_label, n_steps, internal_batch_size, **kwargs)
+    return a
+
+
+class _Forward(torch.nn.Module):
+    """A problem's forward as a module holding the model (Captum's DeepLift, GuidedBackprop hook modules)."""
+
+    def __init__(self, fn: Callable[..., torch.Tensor], model: torch.nn.Module | None) -> None:
+        super().__init__()
+        self.fn = fn
+        self.model = model
+
+    def forward(self, *args):
+        return self.fn(*args)
+
+
+def _attribute_once(problem: AttributionProblem, target: int, method: str, target_label: str, n_steps: int,
+                    internal_batch_size: int | None, **kwargs: Any) -> Attribution:
     m = get_method(method)
     p = problem
+    if p.layer is not None and m.layer_class is None and m.family != "perturbation":
+        if p.embedded_forward is None:
+            raise ConfigError(f"{m.id} has no layer variant and {p.subject} have no embedding forward")
+        p = p.through_layer()
     call = {**m.call_kwargs, **kwargs}
-    target_value, baseline_value, row_bytes = _end_values(p, target, m.family == "path")
+    with_delta = m.family in ("path", "baseline")
+    target_value, baseline_value, row_bytes = _end_values(p, target, with_delta)
+    forward = _Forward(p.forward, p.model)
     with torch.enable_grad():
         delta = None
         mask_mean = False
         if m.family == "perturbation":
-            algo = m.captum_class(p.forward, **m.init_kwargs)
+            algo = m.captum_class(forward, **m.init_kwargs)
             if m.captum_class is Occlusion:
                 # one window per token row (a word, an O_t token, a route step); each element of the window
                 # carries the window's drop, so a feature's score is the sum of its tokens' drops
@@ -145,20 +198,24 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
                                      feature_mask=p.feature_mask, **call)
                 mask_mean = True             # every element of a group carries the group's score
         else:
-            if p.layer is not None and m.layer_class is not None:     # word embeddings: the layer variant
-                algo = m.layer_class(p.forward, p.layer, **m.layer_init_kwargs)
+            if p.layer is not None:     # word embeddings: the layer variant
+                algo = m.layer_class(forward, p.layer, **m.layer_init_kwargs)
             else:
-                algo = m.captum_class(p.forward, **m.init_kwargs)
+                algo = m.captum_class(forward, **m.init_kwargs)
             if m.family == "path":
                 rows = rows_that_fit(row_bytes, min(internal_batch_size or n_steps, n_steps),
                                      f"{m.id} over {p.subject} (n_steps {n_steps})")
                 raw = algo.attribute(p.inputs, baselines=p.baseline, target=target, additional_forward_args=p.args,
                                      n_steps=n_steps, internal_batch_size=rows, **call)
+            elif m.family == "baseline":
+                raw = algo.attribute(p.inputs, baselines=_baseline_input(p), target=target,
+                                     additional_forward_args=p.args, **call)
+            else:
+                raw = algo.attribute(p.inputs, target=target, additional_forward_args=p.args, **call)
+            if with_delta:
                 # Captum's convergence delta, sum(attributions) - (F(x) - F(x')), from the F values above
                 # (Captum's return_convergence_delta would run both forwards again)
                 delta = float(raw.detach().double().sum()) - (target_value - baseline_value)
-            else:
-                raw = algo.attribute(p.inputs, target=target, additional_forward_args=p.args, **call)
     if m.absolute:
         raw = raw.abs()
     mask = p.feature_mask
@@ -200,10 +257,13 @@ def words_problem(model, ctx, words: list[str]) -> AttributionProblem:
     with torch.no_grad():
         step_tokens = model.encode_step(ctx.history.detach(), ctx.history_mask, obs, ctx.obs_mask)
 
-    def forward(tokens, instr_mask, history, history_mask, obs_tokens, obs_mask, candidate_mask):
-        enc = model.encode_instruction(tokens, mask=instr_mask)
+    def forward(tokens, instr_mask, history, history_mask, obs_tokens, obs_mask, candidate_mask, embedded=False):
+        enc = model.encode_instruction(**({"word_embeds": tokens} if embedded else {"tokens": tokens}), mask=instr_mask)
         return model.follow_step(enc.hidden, instr_mask, history, history_mask, obs_tokens, obs_mask,
                                  candidate_mask, encoded=step_tokens).logits
+
+    def embedded_forward(embeds, *args):
+        return forward(embeds, *args, embedded=True)
 
     n = ctx.tokens.shape[1]
     pad = model.config.pad_id
@@ -212,7 +272,7 @@ def words_problem(model, ctx, words: list[str]) -> AttributionProblem:
         baseline_label="<pad> (zero word embedding)",
         args=(ctx.instruction_mask, ctx.history.detach(), ctx.history_mask, obs, ctx.obs_mask, ctx.candidate_mask),
         feature_mask=torch.arange(n, device=ctx.tokens.device)[None], labels=list(words)[:n],
-        layer=model.word_embedding, model=model)
+        layer=model.word_embedding, model=model, embedded_forward=embedded_forward)
 
 
 def views_problem(model, ctx) -> AttributionProblem:

@@ -141,6 +141,17 @@ class Report:
     guarded: bool = False                    # decoded under the mid-route guard (no stop claim, no unreached room)
     route_attention_heads: np.ndarray | None = None   # (L, layers, heads, T) where requested
 
+    def attention_view(self) -> "AttentionView":
+        """D^l's cross-attention of the report's words over the route steps it describes, as a labelled
+        view: (layer, head, word, step) where the heads were kept, else the mean (word, step); steps are
+        labelled by their route states r_s..r_t."""
+        t = self.route_attention.shape[1] if self.route_attention.ndim == 2 else 0
+        labels = {"word": list(self.words), "step": [f"r_{self.steps[0] + j + 1}" for j in range(t)]}
+        if self.route_attention_heads is not None and self.route_attention_heads.size:
+            return AttentionView("report_route", np.transpose(self.route_attention_heads, (1, 2, 0, 3)),
+                                 ["layer", "head", "word", "step"], labels)
+        return AttentionView("report_route", self.route_attention, ["word", "step"], labels)
+
 
 @dataclass
 class AttentionView:

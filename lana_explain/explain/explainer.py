@@ -30,7 +30,7 @@ from .attribution import SUBJECTS, attribute, get_method, route_problem, views_p
 from .context import candidate_token, step_context
 from .episode import (AgentInfo, Attribution, Candidate, EpisodeInfo, ExplainedEpisode, Report, StepRecord)
 from .failures import failure_tags
-from .reports import guard_bans, segment_starts, to_report, visited_regions, world_lexicon
+from .reports import guard_bans, segment_starts, to_report, visited_regions, world_lexicon, world_objects
 
 __all__ = ["Explainer", "ExplanationRun", "ExplainSettings", "agent_info", "episode_info"]
 
@@ -46,12 +46,14 @@ class ExplainSettings:
     attention: bool = True                    # record the attention views
     attributions: tuple[str, ...] = ()        # method ids computed at every step for the chosen action
     subjects: tuple[str, ...] = ("words",)    # ... over these (words, views)
-    n_steps: int = 32                         # IG interpolation points
+    n_steps: int = 32                         # IG interpolation points (first try)
+    ig_tolerance: float | None = 0.05         # double the points while |delta| > tol * |F(x) - F(x')| + 0.01
+    max_n_steps: int = 1024                   # ... up to this many
     internal_batch_size: int = 64             # Captum's memory knob
     max_actions: int = 15
     beam_size: int = 1
     max_report_words: int | None = None
-    report_guard: bool = True                 # decode a route that has not ended with no stop claim, no unreached room
+    report_guard: bool = True                 # a route that has not ended: no stop claim, no unreached room or object
     decode: str = "cached"                    # cached: reuse r_t and the K/V cache; full: recompute both (reference)
     policy: str = "greedy"
     seed: int = 0
@@ -75,7 +77,10 @@ class ExplainSettings:
         for s in self.subjects:
             if s not in ("words", "views"):
                 raise ConfigError(f"per-step attribution subjects are 'words' and 'views', not {s!r}")
-        for name in ("n_steps", "internal_batch_size", "max_actions", "beam_size"):
+        if self.ig_tolerance is not None and (not isinstance(self.ig_tolerance, (int, float))
+                                              or isinstance(self.ig_tolerance, bool) or not self.ig_tolerance > 0):
+            raise ConfigError(f"ig_tolerance must be a positive number or None, not {self.ig_tolerance!r}")
+        for name in ("n_steps", "internal_batch_size", "max_actions", "beam_size", "max_n_steps"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ConfigError(f"{name} must be a positive integer, not {v!r}")
@@ -239,7 +244,8 @@ class Explainer:
         label = "STOP" if chosen == len(step.candidates) else step.candidates[chosen].viewpoint
         with _eval(model):
             return attribute(problem, candidate_token(ctx, chosen), method, target_label=label, n_steps=s.n_steps,
-                             internal_batch_size=s.internal_batch_size)
+                             internal_batch_size=s.internal_batch_size, tolerance=s.ig_tolerance,
+                             max_n_steps=max(s.max_n_steps, s.n_steps))
 
     def _route_attribution(self, ep: ExplainedEpisode, episode: Episode, t: int, method: str, word: int) -> Attribution:
         step = ep.steps[t]
@@ -259,8 +265,10 @@ class Explainer:
                   for j in range(states.shape[0])]
         problem = route_problem(speaker.model, states, ids, word, labels)
         with _eval(speaker.model):
-            return attribute(problem, ids[word], method, target_label=r.words[word], n_steps=self.settings.n_steps,
-                             internal_batch_size=self.settings.internal_batch_size)
+            s = self.settings
+            return attribute(problem, ids[word], method, target_label=r.words[word], n_steps=s.n_steps,
+                             internal_batch_size=s.internal_batch_size, tolerance=s.ig_tolerance,
+                             max_n_steps=max(s.max_n_steps, s.n_steps))
 
     def _episode(self, ep: ExplainedEpisode) -> Episode:
         e = ep.episode
@@ -408,8 +416,9 @@ class ExplanationRun:
         for i, (first, last, _, _, ended), st in zip(active, spans, states):
             bans = None
             if s.report_guard:
-                visited = visited_regions(ex.world, self.episodes[i].scan, [p[0] for p in ro.trajectories[i]])
-                bans = guard_bans(ex.speaker.vocab, ex.lexicon(self.episodes[i].scan), visited, ended)
+                scan, route = self.episodes[i].scan, [p[0] for p in ro.trajectories[i]]
+                bans = guard_bans(ex.speaker.vocab, ex.lexicon(scan), visited_regions(ex.world, scan, route), ended,
+                                  world_objects(ex.world, scan), route)
             out.append(_ReportRequest(self.records[i][-1], (first, last), ended, bans, st))
         return out
 

@@ -12,7 +12,9 @@ p_0..p_n the trajectory, R the reference path. Step t is the decision at p_t.
   route: every p_i is a viewpoint of R (it stopped along the route, short of the goal). Leaving the
   route is a ``wrong_turn`` instead, so the two never co-occur.
 - ``wrong_turn``: not a success, and the first move p_k -> p_{k+1} to a viewpoint off R made before the
-  agent first came within d_th of g; step k; with the instruction words most attributed (or attended) at k.
+  agent first came within d_th of g; step k. On an explained episode (`failure_tags`) its evidence adds
+  the 3 instruction words most behind the move at k: the highest scores of the step's word attribution
+  (the first one computed), else of D^r's cross-attention from the chosen token.
 - ``loop``: a viewpoint visited twice; steps = the revisits.
 
 Step-level tags need the explained steps:
@@ -221,8 +223,28 @@ def _landmark_neglect(ep: ExplainedEpisode, lexicon: RoomLexicon | None, landmar
 
 def failure_tags(ep: ExplainedEpisode, graph: NavGraph, lexicon: RoomLexicon | None = None,
                  max_actions: int = 15) -> list[FailureTag]:
+    """Every tag of an explained episode: the trajectory's (a wrong turn with the words behind it) and the steps'."""
     tags = tag_trajectory(ep.path, ep.episode.path, graph, stopped=ep.stopped, max_actions=max_actions)
+    for tag in tags:
+        if tag.kind == "wrong_turn" and tag.step < len(ep.steps):
+            _add_words_behind(tag, ep, tag.step)
     return tags + tag_steps(ep, lexicon)
+
+
+def _add_words_behind(tag: FailureTag, ep: ExplainedEpisode, k: int, n: int = 3) -> None:
+    """The n instruction words with the highest scores for the move at step k (evidence and message)."""
+    step = ep.steps[k]
+    words = ep.episode.words
+    attr = next((a for a in step.attributions.values() if a.subject == "words"), None)
+    scores, source = (attr.scores, attr.method) if attr is not None else \
+        (instruction_relevance(step.attention, _chosen_token(step)), "attention")
+    if scores is None or not len(words):
+        return
+    sc = np.asarray(scores, np.float64)[: len(words)]
+    top = [int(i) for i in np.argsort(-sc, kind="stable")[:n]]
+    tag.evidence["words"] = [{"word_index": i, "word": words[i], "score": round(float(sc[i]), 4)} for i in top]
+    tag.evidence["words_source"] = source
+    tag.message += f"; words behind it ({source}): " + ", ".join(repr(words[i]) for i in top)
 
 
 def histogram(tag_lists: Iterable[Iterable[FailureTag | dict]]) -> dict[str, int]:

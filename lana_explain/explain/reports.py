@@ -8,23 +8,28 @@ claim no stop and name no room the route has not reached. `report_checks` says w
 functions the Explainer uses for every step).
 
 Room mentions are found with a lexicon of room names (the world's region labels plus common synonyms);
-stop claims by the words of `STOP_WORDS`. Both work on tokenised text (`data.vocab.tokenize`).
+object mentions, where the world has a scene (toy houses), with one of the house's object types
+(singular and plural; `world_objects`): an object is reached when it stands in a room that holds a
+viewpoint of the route so far. Stop claims are the words of `STOP_WORDS`. All work on tokenised text
+(`data.vocab.tokenize`).
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..agent.describe import Description, describe_states, path_observations, routes_states
+from ..agent.describe import Description, PhraseBans, describe_states, path_observations, routes_states
 from ..data.vocab import tokenize
 from ..world.world import World
 from .episode import Report
 
 __all__ = ["STOP_WORDS", "ROOM_SYNONYMS", "RoomLexicon", "room_lexicon", "report_checks", "ReportChecks",
-           "describe_routes", "segment_starts", "to_report", "prefix_references", "report_quality", "world_lexicon", "guard_bans"]
+           "describe_routes", "segment_starts", "to_report", "prefix_references", "report_quality", "world_lexicon",
+           "guard_bans", "ObjectIndex", "world_objects"]
 
 #: words that claim the agent has stopped / will stop
 STOP_WORDS = frozenset({"stop", "stops", "stopping", "stopped", "halt", "wait", "waiting"})
@@ -94,20 +99,75 @@ def world_lexicon(world: World, scans: Iterable[str]) -> RoomLexicon | None:
 
 
 @dataclass(frozen=True)
+class ObjectIndex:
+    """The objects of one house: names (singular, plural) -> object type, and the object types in the
+    room of each viewpoint."""
+
+    lexicon: RoomLexicon
+    by_viewpoint: dict
+
+    def reached(self, route: Iterable[str]) -> set[str]:
+        """Object types in the rooms of the route's viewpoints."""
+        out: set[str] = set()
+        for v in route:
+            out |= self.by_viewpoint.get(v, frozenset())
+        return out
+
+
+_OBJECT_INDEXES: "weakref.WeakKeyDictionary[World, dict]" = weakref.WeakKeyDictionary()
+
+
+def world_objects(world: World, scan: str) -> ObjectIndex | None:
+    """The ObjectIndex of `scan` (built once per world and scan), or None where the world has no scene
+    (R2R without geometry)."""
+    cache = _OBJECT_INDEXES.setdefault(world, {})
+    if scan not in cache:
+        cache[scan] = _object_index(world, scan)
+    return cache[scan]
+
+
+def _object_index(world: World, scan: str) -> ObjectIndex | None:
+    scene = world.scene(scan)
+    if scene is None or not scene.objects:
+        return None
+    types = sorted({o.type for o in scene.objects})
+    pairs: dict[tuple[str, ...], str] = {}
+    for t in types:
+        pairs.setdefault(tuple(tokenize(t)), t)
+        if not t.endswith("s"):
+            pairs.setdefault(tuple(tokenize(t + "s")), t)
+    in_room: dict[str, set[str]] = {}
+    for o in scene.objects:
+        in_room.setdefault(o.room, set()).add(o.type)
+    g = world.graph(scan)
+    by_vp = {}
+    for v in g.viewpoints:
+        room = scene.room_at(g.position(v))
+        by_vp[v] = frozenset(in_room.get(room.id, ())) if room is not None else frozenset()
+    return ObjectIndex(RoomLexicon(tuple(sorted(pairs.items(), key=lambda kv: (-len(kv[0]), kv[0])))), by_vp)
+
+
+@dataclass(frozen=True)
 class ReportChecks:
-    """Whether a report of a route that has not ended claims a stop or names an unreached room."""
+    """Whether a report of a route that has not ended claims a stop or names an unreached room or object."""
 
     claims_stop: bool
     unvisited_rooms: tuple[str, ...]
     rooms_named: tuple[str, ...]
+    unreached_objects: tuple[str, ...] = ()
+    objects_named: tuple[str, ...] = ()
 
 
-def report_checks(words: Sequence[str], visited_regions: Iterable[str | None], lexicon: RoomLexicon | None
-                  ) -> ReportChecks:
+def report_checks(words: Sequence[str], visited_regions: Iterable[str | None], lexicon: RoomLexicon | None,
+                  objects: ObjectIndex | None = None, route: Sequence[str] = ()) -> ReportChecks:
+    """`objects` and `route` (the viewpoints so far) add the object check."""
     visited = {MATTERPORT_REGIONS.get(r, r).replace("_", " ") for r in visited_regions if r}
     named = tuple(label for _, label in lexicon.mentions(words)) if lexicon else ()
+    things = tuple(label for _, label in objects.lexicon.mentions(words)) if objects else ()
+    reached = objects.reached(route) if objects else set()
     return ReportChecks(claims_stop=any(w in STOP_WORDS for w in words),
-                        unvisited_rooms=tuple(sorted({r for r in named if r not in visited})), rooms_named=named)
+                        unvisited_rooms=tuple(sorted({r for r in named if r not in visited})), rooms_named=named,
+                        unreached_objects=tuple(sorted({o for o in things if o not in reached})), objects_named=things)
 
 
 def segment_starts(regions: Sequence[str | None], moves: int, every: int | None) -> list[int]:
@@ -125,17 +185,27 @@ def segment_starts(regions: Sequence[str | None], moves: int, every: int | None)
     return starts
 
 
-def guard_bans(vocab, lexicon: RoomLexicon | None, visited: Iterable[str | None], ended: bool) -> list[tuple[int, ...]]:
-    """What a report may not say about a route that has not ended: a stop claim, or a room it has not
-    visited (as word-id phrases for `describe_states(bans=...)`). Nothing is banned once it has ended."""
+def guard_bans(vocab, lexicon: RoomLexicon | None, visited: Iterable[str | None], ended: bool,
+               objects: ObjectIndex | None = None, route: Sequence[str] = ()) -> PhraseBans:
+    """What a report may not say about a route that has not ended: a stop claim, a room it has not
+    visited, or (with `objects` and the viewpoints of `route`) an object in none of its rooms, as
+    word-id phrases for `describe_states(bans=...)`; names of reached objects stay allowed where a
+    banned one ends them. Nothing is banned once it has ended."""
     if ended:
-        return []
+        return PhraseBans()
+    ids = lambda phrase: tuple(vocab.stoi[w] for w in phrase) if all(w in vocab.stoi for w in phrase) else None  # noqa: E731
     seen = {MATTERPORT_REGIONS.get(r, r).replace("_", " ") for r in visited if r}
     out = [(vocab.stoi[w],) for w in sorted(STOP_WORDS) if w in vocab.stoi]
     for phrase, label in (lexicon.phrases if lexicon else ()):
-        if label not in seen and all(w in vocab.stoi for w in phrase):
-            out.append(tuple(vocab.stoi[w] for w in phrase))
-    return out
+        if label not in seen and ids(phrase):
+            out.append(ids(phrase))
+    allowed = []
+    if objects is not None:
+        reached = objects.reached(route)
+        for phrase, label in objects.lexicon.phrases:
+            if ids(phrase):
+                (allowed if label in reached else out).append(ids(phrase))
+    return PhraseBans(out, allowed)
 
 
 def describe_routes(speaker, world: World, scan_paths: Sequence[tuple[str, Sequence[str], float, bool]],
@@ -145,7 +215,7 @@ def describe_routes(speaker, world: World, scan_paths: Sequence[tuple[str, Seque
     `guard`, routes that have not ended are described under `guard_bans`."""
     routes = [path_observations(world, scan, path, heading, stop=stopped) for scan, path, heading, stopped in scan_paths]
     states = routes_states(speaker.model, routes)
-    bans = [guard_bans(speaker.vocab, lexicon, visited_regions(world, scan, path), stopped)
+    bans = [guard_bans(speaker.vocab, lexicon, visited_regions(world, scan, path), stopped, world_objects(world, scan), path)
             for scan, path, _, stopped in scan_paths] if guard else None
     return describe_states(speaker.model, speaker.vocab, states, beam_size=beam_size, max_len=max_len, bans=bans)
 
@@ -188,7 +258,8 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
     Mid-route reports come from two sources, both described by `speaker` (default: the agent): the
     route so far at every step of the agent's own rollouts (when it follows) and every proper prefix of
     each reference path. For each: does it claim a stop, does it name a room the route has not visited
-    (regions of the viewpoints so far). Prefixes that end at a sub-instruction boundary are scored with
+    (regions of the viewpoints so far), does it name an object in none of the rooms so far (where the
+    world has a scene). Prefixes that end at a sub-instruction boundary are scored with
     BLEU-4 / CIDEr against the sub-instructions they cover (`prefix_references`); whole reference routes
     (ending with STOP) against their full instructions. `guard` (default, as the Explainer's
     `report_guard`) measures guarded decoding (`guard_bans`); `guard=False` what the decoder says unconstrained.
@@ -215,8 +286,8 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
                     if s.stopped or s.report is None:
                         continue
                     so_far = path[: s.t + 2]
-                    checks.append(("own", report_checks(s.report.words, visited_regions(world, ep.episode.scan,
-                                                                                        so_far), lex)))
+                    checks.append(("own", report_checks(s.report.words, visited_regions(world, ep.episode.scan, so_far),
+                                                        lex, world_objects(world, ep.episode.scan), so_far)))
                     if so_far == ep.episode.path[: len(so_far)]:
                         refs = prefix_references(by_path[(ep.episode.scan, _path_id(ep, episodes))], len(so_far) - 1)
                         if refs:
@@ -240,7 +311,8 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
                 full_hyp[key] = d.text or "."
                 full_refs[key] = [e.instruction for e in by_path[(scan, pid)]]
                 continue
-            checks.append(("reference", report_checks(d.words, visited_regions(world, scan, job[1]), lex)))
+            checks.append(("reference", report_checks(d.words, visited_regions(world, scan, job[1]), lex,
+                                                      world_objects(world, scan), job[1])))
             refs = prefix_references(by_path[(scan, pid)], j)
             if refs:
                 prefix_hyp[key] = d.text or "."
@@ -248,22 +320,26 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
     pre = language_metrics(prefix_hyp, prefix_refs, spice=spice) if prefix_hyp else {}
     full = language_metrics(full_hyp, full_refs, spice=spice) if full_hyp else {}
 
+    has_objects = any(world_objects(world, scan) for scan in {e.scan for e in episodes})
+
     def rates(source=None):
         cs = [c for s, c in checks if source is None or s == source]
         if not cs:
-            return None, None
+            return None, None, None
         unvisited = float(np.mean([bool(c.unvisited_rooms) for c in cs])) if lex else None
-        return unvisited, float(np.mean([c.claims_stop for c in cs]))
+        unreached = float(np.mean([bool(c.unreached_objects) for c in cs])) if has_objects else None
+        return unvisited, float(np.mean([c.claims_stop for c in cs])), unreached
 
-    u, st = rates()
+    u, st, ob = rates()
     out = {"agent": agent.name, "speaker": speaker.name, "guard": guard, "episodes": len(episodes), "reports": len(checks),
            "prefix_reports_scored": len(prefix_hyp), "prefix_bleu_4": pre.get("bleu_4"), "prefix_cider": pre.get("cider"),
-           "unvisited_region_rate": u, "stop_claim_rate": st,
+           "unvisited_region_rate": u, "stop_claim_rate": st, "unreached_object_rate": ob,
            "full_routes": len(full_hyp), "full_bleu_4": full.get("bleu_4"), "full_cider": full.get("cider")}
     for source in ("own", "reference"):
-        u, st = rates(source)
+        u, st, ob = rates(source)
         out[f"{source}_reports"] = sum(1 for s, _ in checks if s == source)
         out[f"{source}_unvisited_region_rate"], out[f"{source}_stop_claim_rate"] = u, st
+        out[f"{source}_unreached_object_rate"] = ob
     return out
 
 
