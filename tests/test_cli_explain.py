@@ -121,6 +121,24 @@ def test_tags_on_a_results_file(tmp_path, world, capsys):
     assert code == 2 and "nope_0" in err
 
 
+def test_tags_on_a_real_r2r_results_file(tmp_path, r2r_dir, capsys):
+    """The trajectory-level tags need no model: a results file over real R2R val_unseen paths."""
+    from lana_explain.world import r2r_world
+
+    eps = r2r_world(r2r_dir).episodes("val_unseen")[:3]
+    results = [{"instr_id": eps[0].instr_id, "trajectory": [[v, 0.0, 0.0] for v in eps[0].path]},
+               {"instr_id": eps[1].instr_id, "trajectory": [[v, 0.0, 0.0] for v in eps[1].path[:1]]}]
+    f = tmp_path / "results.json"
+    f.write_text(json.dumps(results))
+    code, out, _ = run(capsys, "tags", "--trajectories", str(f), "--world", f"r2r:{r2r_dir}", "--split", "val_unseen",
+                       "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert [t["kind"] for t in d["episodes"][eps[0].instr_id]] == ["success"]
+    assert [t["kind"] for t in d["episodes"][eps[1].instr_id]] == ["early_stop"]      # stopped at the start
+    assert d["histogram"]["success"] == d["histogram"]["early_stop"] == 1 and len(d["episodes"]) == 2
+
+
 def test_faithfulness_table_beats_random(capsys):
     code, out, _ = run(capsys, "faithfulness", "--agent", "mt", "--split", "val_unseen", "--limit", "4", "--json")
     assert code == 0

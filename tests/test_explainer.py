@@ -378,3 +378,20 @@ def test_room_lexicon_is_deterministic_where_names_collide():
     assert [lab for _, lab in a.mentions("the study and the family room".split())] == ["study", "family room"]
     assert [lab for _, lab in room_lexicon(["office", "living room"]).mentions("the study , the family room".split())] \
         == ["office", "living room"]
+
+
+def test_compare_runs_every_agent_on_the_episode(world, mt):
+    from lana_explain.explain.compare import compare, divergence_step
+
+    st = Explainer(load_agent("st-follower"), world, speaker=load_agent("st-speaker"), attention=False)
+    e = world.episodes("val_unseen")[0]
+    c = compare({"mt": Explainer(mt, world, attention=False), "st": st}, e)
+    assert set(c.episodes) == {"mt", "st"} and all(ep.instr_id == e.instr_id for ep in c.episodes.values())
+    assert c.divergence == divergence_step([ep.path for ep in c.episodes.values()])
+    d = json.loads(json.dumps(c.to_dict()))
+    for k, ep in c.episodes.items():
+        assert c.metrics[k] == ep.metrics and d["metrics"][k]["nav_error"] == pytest.approx(ep.metrics["nav_error"])
+        assert d["tags"][k] == [t.kind for t in ep.failure_tags] and len(d["reports"][k]) == len(ep.steps)
+    assert c.episodes["st"].steps[0].report.speaker == "LANA_st-speaker"
+    with pytest.raises(ConfigError, match="at least two agents"):
+        compare({"mt": st}, e)

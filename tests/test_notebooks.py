@@ -184,6 +184,11 @@ def test_02_attention_and_attribution(tmp_path, kernel_path, monkeypatch):
         assert finite(row["aopc"]) and -1.0 <= row["aopc"] <= 1.0, m
         assert row["steps"] == s["faithfulness_steps"] > 0
     assert table["integrated_gradients"]["aopc"] > table["random"]["aopc"]     # better than chance
+    views = s["views_faithfulness"]                                             # over the 36 views
+    assert views["integrated_gradients"]["aopc"] > views["random"]["aopc"] and views["random"]["aligned_mass"] is None
+    reports = s["reports"]                  # beside it: the report quality of the same episodes, guarded
+    assert reports["reports"] > 0 and reports["stop_claim_rate"] == reports["unvisited_region_rate"] == 0.0
+    assert reports["unreached_object_rate"] == 0.0 and 0 < reports["full_bleu_4"] < 1
     assert len(run.pngs()) >= 6
 
 
