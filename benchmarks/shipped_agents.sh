@@ -13,6 +13,7 @@ lx table --readme README.md
 into $R/reports_mt_val_unseen_200.json lx reports --agent mt --split val_unseen --limit 200 --json
 into $R/reports_mt_val_unseen_200_noguard.json lx reports --agent mt --split val_unseen --limit 200 --no-guard --json
 into $R/faithfulness_mt_val_unseen_20.json lx faithfulness --agent mt --split val_unseen --limit 20 --json
+into $R/faithfulness_mt_val_unseen_20_views.json lx faithfulness --agent mt --split val_unseen --limit 20 --subject views --json
 OMP_NUM_THREADS=1 "$PY" benchmarks/bench_language_use.py --out $R/language_use.json
 lx figures --out figures/
 echo "done: README.md results table, $R/{reports,faithfulness,language_use}*.json, figures/"

@@ -1,10 +1,10 @@
 """Guarded greedy reports with and without backing off from a banned phrase they have begun.
 
 Usage: .venv/bin/python notes/diag_backoff.py [N_EPISODES] [OUT.json]
-For LANA_mt on the first N toy val_unseen episodes: `report_quality` (guarded) with
-`describe.MAX_BACKOFFS` 0 (the old decoder: mask the phrase's last word only) and the default, plus
-how often a guarded mid-route report repeats a word right after itself ("the dining dining table")
-and how often it says a banned phrase's first word with no way to finish it.
+For LANA_mt on the first N toy val_unseen episodes: `report_quality` under the guard of sessions 3-11
+(stop words and unvisited rooms; the object bans are dropped) with `describe.MAX_BACKOFFS` 0 (mask
+the phrase's last word only, as then) and the default, plus how often a guarded mid-route report
+repeats a word right after itself ("the dining dining table").
 """
 import json
 import sys
@@ -33,7 +33,14 @@ def recording(model, vocab, states, **kw):
 
 
 explainer_mod.describe_states = reports_mod.describe_states = recording
-itos = agent.vocab.itos
+real_bans = reports_mod.guard_bans
+
+
+def rooms_only(vocab, lexicon, visited, ended, objects=None, route=()):
+    return real_bans(vocab, lexicon, visited, ended)
+
+
+explainer_mod.guard_bans = reports_mod.guard_bans = rooms_only
 result = {}
 for backoffs in (0, describe.MAX_BACKOFFS):
     describe.MAX_BACKOFFS, captured[:] = backoffs, []
@@ -41,15 +48,8 @@ for backoffs in (0, describe.MAX_BACKOFFS):
     q = report_quality(agent, world, eps, guard=True)
     secs = time.perf_counter() - t0
     repeats = sum(any(a == b for a, b in zip(w, w[1:])) for w, _ in captured)
-    dangling = 0
-    for w, bans in captured:
-        ids = [agent.vocab.stoi[x] for x in w]
-        firsts = {ph[0] for ph in bans if len(ph) > 1}
-        # a banned phrase's first word, then not its continuation in any allowed phrase of the lexicon
-        dangling += any(ids[k] in firsts and itos[ids[k + 1]] in ("dining", "table", "chair") if k + 1 < len(ids) else False
-                        for k in range(len(ids)))
     result[f"backoffs_{backoffs}"] = {**{k: q[k] for k in ("reports", "prefix_bleu_4", "prefix_cider", "unvisited_region_rate",
-                                                           "stop_claim_rate")},
+                                                           "stop_claim_rate", "unreached_object_rate")},
                                       "guarded_reports": len(captured), "immediate_repeat_rate": repeats / max(len(captured), 1),
                                       "seconds": round(secs, 1),
                                       "examples": [" ".join(w) for w, _ in captured[:12]]}

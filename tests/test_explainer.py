@@ -129,14 +129,17 @@ def test_other_targets_route_attributions_and_the_registry(explained):
     assert r.subject == "route" and len(r.scores) == 1 and r.target_label == s.report.words[0]
     assert r.scores.sum() - (r.target_value - r.baseline_value) == pytest.approx(r.delta, abs=1e-3)
     assert {"integrated_gradients", "saliency", "input_x_gradient", "occlusion", "feature_ablation"} <= set(list_methods())
-    from captum.attr import DeepLift, InputXGradient, IntegratedGradients
+    from captum.attr import DeepLift, GuidedBackprop, InputXGradient, IntegratedGradients
 
     # another Captum method is one line, whatever it needs: no layer variant (words go in as their
     # embeddings), a module to hook (DeepLift), a baseline without points (its delta is recorded)
     register_method("ixg_again", InputXGradient, "gradient")
     register_method("ig_again", IntegratedGradients, "path")
     register_method("deeplift", DeepLift, "baseline")
+    register_method("guided_backprop", GuidedBackprop, "gradient", absolute=True)
     try:
+        gb = ex.attribute(ep, 0, "guided_backprop", "words", store=False)      # hooks the module, |grad| per word
+        assert (gb.scores >= 0).all() and gb.scores.max() > 0 and gb.delta is None
         for subject in ("words", "views"):
             again = ex.attribute(ep, 0, "ixg_again", subject, store=False)
             ixg = ex.attribute(ep, 0, "input_x_gradient", subject, store=False)
@@ -150,7 +153,7 @@ def test_other_targets_route_attributions_and_the_registry(explained):
     finally:
         from lana_explain.explain.attribution import _METHODS
 
-        for m in ("ixg_again", "ig_again", "deeplift"):
+        for m in ("ixg_again", "ig_again", "deeplift", "guided_backprop"):
             _METHODS.pop(m)
     for method in ("saliency", "input_x_gradient", "feature_ablation", "occlusion", "integrated_gradients"):
         for subject in ("words", "views"):
