@@ -34,6 +34,7 @@ def test_every_step_has_a_decision_a_report_and_labelled_views(explained):
         assert sum(c.prob for c in s.candidates) + s.stop_prob == pytest.approx(1.0, abs=1e-5)
         p = sorted(s.probs, reverse=True)
         assert s.margin == pytest.approx(p[0] - p[1], abs=1e-6)
+        assert s.entropy == pytest.approx(-sum(q * np.log(q) for q in s.probs if q > 0), abs=1e-5)
         assert s.report is not None and s.report.words and s.report.text
         assert s.report.route_attention.shape == (len(s.report.words), t + 1)
         assert np.allclose(s.report.route_attention.sum(1), 1.0, atol=1e-4)
