@@ -583,8 +583,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="val_unseen")
     p.add_argument("--limit", type=_int_in(1), default=None)
     p.add_argument("--guard", action=argparse.BooleanOptionalAction, default=True,
-                   help="guarded decoding, the Explainer's default (no stop claim or unreached room while the route "
-                        "has not ended); --no-guard measures what the decoder says unconstrained")
+                   help="guarded decoding, the Explainer's default (no unvisited room or unreached object, and no "
+                        "stop claim while the route has not ended); --no-guard measures what the decoder says "
+                        "unconstrained")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_reports)
     return parser

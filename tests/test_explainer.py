@@ -304,6 +304,9 @@ def test_report_checks_and_the_guard(world, mt):
             chk = report_checks(s.report.words, visited, lexicon, objects, ep.path[: s.t + 2])
             assert s.report.guarded and not chk.claims_stop and not chk.unvisited_rooms and not chk.unreached_objects
             assert not set(s.report.words) & STOP_WORDS
+        final = report_checks(ep.final_report.words, [ep.episode.regions.get(v) for v in ep.path], lexicon, objects,
+                              ep.path)                   # the whole route: it may stop, but names only what it reached
+        assert ep.final_report.guarded and not final.unvisited_rooms and not final.unreached_objects
 
 
 def test_objects_reached_and_the_longest_name_in_the_guard(world, mt):
@@ -325,7 +328,8 @@ def test_objects_reached_and_the_longest_name_in_the_guard(world, mt):
     assert chk.unreached_objects == (far,) and chk.objects_named == (far,)
     bans = guard_bans(mt.vocab, None, [], False, objects, e.path[:2])
     assert tuple(mt.vocab.stoi[w] for w in far.split()) in bans
-    assert guard_bans(mt.vocab, None, [], True, objects, e.path[:2]) == ()        # an ended route: nothing banned
+    ended = guard_bans(mt.vocab, None, [], True, objects, e.path[:2])     # an ended route may say "stop", not `far`
+    assert tuple(mt.vocab.stoi[w] for w in far.split()) in ended and (mt.vocab.stoi["stop"],) not in ended
     v = mt.vocab.stoi
     row = PhraseBans([(v["table"],)], allowed=[(v["coffee"], v["table"])])
     logp = torch.zeros(1, len(mt.vocab.itos))

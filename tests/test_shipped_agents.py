@@ -83,6 +83,10 @@ def test_mid_route_reports_describe_only_what_happened(report_quality_mt):
     assert q["guard"] is True and q["reports"] > 500
     assert q["unvisited_region_rate"] <= 0.10
     assert q["stop_claim_rate"] <= 0.10
+    # routes that ended (whole reference routes, the own rollouts' final reports) name only what they reached
+    for k in ("unreached_object_rate", "full_unvisited_region_rate", "full_unreached_object_rate",
+              "own_final_unvisited_region_rate", "own_final_unreached_object_rate"):
+        assert q[k] == 0.0, k
 
 
 def test_prefix_training_alone_removes_stop_claims(world):

@@ -138,7 +138,7 @@ class Report:
     steps: list[int]                         # [first, last] step described (0-based, inclusive)
     mode: str = "cumulative"                 # cumulative | segment | final
     speaker: str | None = None               # agent name when another agent speaks
-    guarded: bool = False                    # decoded under the mid-route guard (no stop claim, no unreached room)
+    guarded: bool = False                    # decoded under the guard (no unreached room or object; mid-route: no stop)
     route_attention_heads: np.ndarray | None = None   # (L, layers, heads, T) where requested
 
     def attention_view(self) -> "AttentionView":

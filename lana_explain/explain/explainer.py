@@ -53,7 +53,7 @@ class ExplainSettings:
     max_actions: int = 15
     beam_size: int = 1
     max_report_words: int | None = None
-    report_guard: bool = True                 # a route that has not ended: no stop claim, no unreached room or object
+    report_guard: bool = True                 # no unvisited room / unreached object; mid-route also no stop claim
     decode: str = "cached"                    # cached: reuse r_t and the K/V cache; full: recompute both (reference)
     policy: str = "greedy"
     seed: int = 0

@@ -3,7 +3,7 @@
 A report at step t describes the route after the action a_t: cumulative (r_1..r_t) or one segment
 (since the previous boundary: every `segment_every` steps, or where the region changes). A route that
 has not ended is described without a STOP state (as a rollout's route so far); the report then should
-claim no stop and name no room the route has not reached. `report_checks` says whether it does, and
+claim no stop, and no report, ended or not, should name a room or an object the route has not reached. `report_checks` says whether it does, and
 `report_quality` turns reports over a split into the numbers of `lana-explain reports` (the same
 functions the Explainer uses for every step).
 
@@ -149,7 +149,7 @@ def _object_index(world: World, scan: str) -> ObjectIndex | None:
 
 @dataclass(frozen=True)
 class ReportChecks:
-    """Whether a report of a route that has not ended claims a stop or names an unreached room or object."""
+    """Whether a report claims a stop (false while its route has not ended) or names an unreached room or object."""
 
     claims_stop: bool
     unvisited_rooms: tuple[str, ...]
@@ -187,15 +187,13 @@ def segment_starts(regions: Sequence[str | None], moves: int, every: int | None)
 
 def guard_bans(vocab, lexicon: RoomLexicon | None, visited: Iterable[str | None], ended: bool,
                objects: ObjectIndex | None = None, route: Sequence[str] = ()) -> PhraseBans:
-    """What a report may not say about a route that has not ended: a stop claim, a room it has not
-    visited, or (with `objects` and the viewpoints of `route`) an object in none of its rooms, as
-    word-id phrases for `describe_states(bans=...)`; names of reached objects stay allowed where a
-    banned one ends them. Nothing is banned once it has ended."""
-    if ended:
-        return PhraseBans()
+    """What a report may not say: a room its route has not visited or (with `objects` and the
+    viewpoints of `route`) an object in none of its rooms, and, while the route has not ended, a stop
+    claim; as word-id phrases for `describe_states(bans=...)`. Names of reached objects stay allowed
+    where a banned one ends them."""
     ids = lambda phrase: tuple(vocab.stoi[w] for w in phrase) if all(w in vocab.stoi for w in phrase) else None  # noqa: E731
     seen = {MATTERPORT_REGIONS.get(r, r).replace("_", " ") for r in visited if r}
-    out = [(vocab.stoi[w],) for w in sorted(STOP_WORDS) if w in vocab.stoi]
+    out = [] if ended else [(vocab.stoi[w],) for w in sorted(STOP_WORDS) if w in vocab.stoi]
     for phrase, label in (lexicon.phrases if lexicon else ()):
         if label not in seen and ids(phrase):
             out.append(ids(phrase))
@@ -212,7 +210,7 @@ def describe_routes(speaker, world: World, scan_paths: Sequence[tuple[str, Seque
                     beam_size: int = 1, max_len: int | None = None, lexicon: RoomLexicon | None = None,
                     guard: bool = False) -> list[Description]:
     """The speaker's descriptions of routes (scan, viewpoints, start heading, ended-with-STOP); with
-    `guard`, routes that have not ended are described under `guard_bans`."""
+    `guard`, under `guard_bans` (stop words allowed on the routes that have ended)."""
     routes = [path_observations(world, scan, path, heading, stop=stopped) for scan, path, heading, stopped in scan_paths]
     states = routes_states(speaker.model, routes)
     bans = [guard_bans(speaker.vocab, lexicon, visited_regions(world, scan, path), stopped, world_objects(world, scan), path)
@@ -261,7 +259,8 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
     (regions of the viewpoints so far), does it name an object in none of the rooms so far (where the
     world has a scene). Prefixes that end at a sub-instruction boundary are scored with
     BLEU-4 / CIDEr against the sub-instructions they cover (`prefix_references`); whole reference routes
-    (ending with STOP) against their full instructions. `guard` (default, as the Explainer's
+    (ending with STOP) against their full instructions. Routes that ended (whole reference routes,
+    the final reports of the own rollouts) are checked for rooms and objects too (`full_*`, `own_final_*`). `guard` (default, as the Explainer's
     `report_guard`) measures guarded decoding (`guard_bans`); `guard=False` what the decoder says unconstrained.
     """
     from ..metrics.language import language_metrics
@@ -282,6 +281,9 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
                       leave=False):
             for ep in ex.run_batch(episodes[i:i + batch_size], batch_size=batch_size):
                 path = ep.path
+                if ep.final_report is not None:
+                    checks.append(("own_final", report_checks(ep.final_report.words, visited_regions(
+                        world, ep.episode.scan, path), lex, world_objects(world, ep.episode.scan), path)))
                 for s in ep.steps:
                     if s.stopped or s.report is None:
                         continue
@@ -310,6 +312,8 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
             if kind == "full":
                 full_hyp[key] = d.text or "."
                 full_refs[key] = [e.instruction for e in by_path[(scan, pid)]]
+                checks.append(("full", report_checks(d.words, visited_regions(world, scan, job[1]), lex,
+                                                     world_objects(world, scan), job[1])))
                 continue
             checks.append(("reference", report_checks(d.words, visited_regions(world, scan, job[1]), lex,
                                                       world_objects(world, scan), job[1])))
@@ -322,8 +326,8 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
 
     has_objects = any(world_objects(world, scan) for scan in {e.scan for e in episodes})
 
-    def rates(source=None):
-        cs = [c for s, c in checks if source is None or s == source]
+    def rates(source=None):          # None: every mid-route report (own and reference prefixes)
+        cs = [c for s, c in checks if (s in ("own", "reference") if source is None else s == source)]
         if not cs:
             return None, None, None
         unvisited = float(np.mean([bool(c.unvisited_rooms) for c in cs])) if lex else None
@@ -331,7 +335,8 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
         return unvisited, float(np.mean([c.claims_stop for c in cs])), unreached
 
     u, st, ob = rates()
-    out = {"agent": agent.name, "speaker": speaker.name, "guard": guard, "episodes": len(episodes), "reports": len(checks),
+    out = {"agent": agent.name, "speaker": speaker.name, "guard": guard, "episodes": len(episodes),
+           "reports": sum(1 for s, _ in checks if s in ("own", "reference")),
            "prefix_reports_scored": len(prefix_hyp), "prefix_bleu_4": pre.get("bleu_4"), "prefix_cider": pre.get("cider"),
            "unvisited_region_rate": u, "stop_claim_rate": st, "unreached_object_rate": ob,
            "full_routes": len(full_hyp), "full_bleu_4": full.get("bleu_4"), "full_cider": full.get("cider")}
@@ -340,6 +345,9 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
         out[f"{source}_reports"] = sum(1 for s, _ in checks if s == source)
         out[f"{source}_unvisited_region_rate"], out[f"{source}_stop_claim_rate"] = u, st
         out[f"{source}_unreached_object_rate"] = ob
+    for source in ("full", "own_final"):              # routes that ended: a stop is no false claim there
+        u, _, ob = rates(source)
+        out[f"{source}_unvisited_region_rate"], out[f"{source}_unreached_object_rate"] = u, ob
     return out
 
 
