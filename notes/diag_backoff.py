@@ -2,7 +2,7 @@
 
 Usage: .venv/bin/python notes/diag_backoff.py [N_EPISODES] [OUT.json]
 For LANA_mt on the first N toy val_unseen episodes: `report_quality` under the guard of sessions 3-11
-(stop words and unvisited rooms; the object bans are dropped) with `describe.MAX_BACKOFFS` 0 (mask
+(stop words and unvisited rooms mid-route, nothing on ended routes; the object bans are dropped) with `describe.MAX_BACKOFFS` 0 (mask
 the phrase's last word only, as then) and the default, plus how often a guarded mid-route report
 repeats a word right after itself ("the dining dining table").
 """
@@ -37,7 +37,8 @@ real_bans = reports_mod.guard_bans
 
 
 def rooms_only(vocab, lexicon, visited, ended, objects=None, route=()):
-    return real_bans(vocab, lexicon, visited, ended)
+    """Sessions 3-11: stop words and unvisited rooms mid-route, nothing on a route that has ended."""
+    return real_bans(vocab, lexicon, visited, ended) if not ended else []
 
 
 explainer_mod.guard_bans = reports_mod.guard_bans = rooms_only

@@ -148,9 +148,17 @@ def test_other_targets_route_attributions_and_the_registry(explained):
             again = ex.attribute(ep, 0, "ig_again", subject, store=False)      # IG on E(x) = LayerIG on E
             ig = ex.attribute(ep, 0, "integrated_gradients", subject, store=False)
             assert np.allclose(again.scores, ig.scores, atol=1e-4) and again.n_steps == ig.n_steps
-            dl = ex.attribute(ep, 0, "deeplift", subject, store=False)
+            import lana_explain.explain.attribution as attribution
+
+            calls = []
+            once = attribution._attribute_once
+            attribution._attribute_once = lambda *a, **k: calls.append(1) or once(*a, **k)
+            try:
+                dl = ex.attribute(ep, 0, "deeplift", subject, store=False)
+            finally:
+                attribution._attribute_once = once
             assert dl.scores.sum() - (dl.target_value - dl.baseline_value) == pytest.approx(dl.delta, abs=1e-3)
-            assert np.isfinite(dl.scores).all() and dl.n_steps is None
+            assert np.isfinite(dl.scores).all() and dl.n_steps is None and len(calls) == 1   # no points to double
     finally:
         from lana_explain.explain.attribution import _METHODS
 
@@ -322,6 +330,10 @@ def test_objects_reached_and_the_longest_name_in_the_guard(world, mt):
     assert objects.reached(e.path[:1]) == {o.type for o in scene.objects if o.room == room.id}
     assert objects.reached(e.path) == {o.type for o in scene.objects if o.room in
                                        {scene.room_at(g.position(v)).id for v in e.path}}
+    names = {name: label for phrase, label in objects.lexicon.phrases for name in [" ".join(phrase)]}
+    assert "stairs" not in names                 # a room name too: the room guard decides on it
+    assert all(names[p] == t for t, p in (("bench", "benches"), ("coat rack", "coat racks"), ("boxes", "boxes"))
+               if t in names.values())
     far = next(t for t in sorted({o.type for o in scene.objects} - objects.reached(e.path[:2]))
                if all(w in mt.vocab.stoi for w in t.split()))            # clutter ("bag") is not in the vocabulary
     chk = report_checks(["walk", "past", "the", *far.split()], [], None, objects, e.path[:2])

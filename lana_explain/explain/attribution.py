@@ -145,12 +145,13 @@ def attribute(problem: AttributionProblem, target: int, method: str = "integrate
               tolerance: float | None = None, max_n_steps: int = 1024, **kwargs: Any) -> Attribution:
     """Scores of `method` for output `target` over the problem's interpretable features.
 
-    Path methods with a `tolerance`: while the convergence delta exceeds tolerance * |F(x) - F(x')| +
+    Path methods (only they have points) with a `tolerance`: while the convergence delta exceeds tolerance * |F(x) - F(x')| +
     `DELTA_FLOOR`, the points are doubled (up to `max_n_steps`); the result records the points used.
     Route attributions need it: E^r starts with a LayerNorm, so along alpha * r (zero baseline) the
     output hardly moves until alpha is tiny, and 32 points miss that spike."""
     a = _attribute_once(problem, target, method, target_label, n_steps, internal_batch_size, **kwargs)
-    while (tolerance is not None and a.delta is not None and n_steps < max_n_steps
+    doubles = get_method(method).family == "path"          # "baseline" methods have a delta but no points
+    while (doubles and tolerance is not None and a.delta is not None and n_steps < max_n_steps
            and abs(a.delta) > tolerance * abs(a.target_value - a.baseline_value) + DELTA_FLOOR):
         n_steps = min(2 * n_steps, max_n_steps)
         a = _attribute_once(problem, target, method, target_label, n_steps, internal_batch_size, **kwargs)

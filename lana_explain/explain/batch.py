@@ -141,8 +141,9 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
     if run_path.exists():
         old = json.loads(run_path.read_text())
         if old != json.loads(json.dumps(info)):
-            raise ConfigError(f"{out}: holds a run with other settings, agents or episodes ({run_path}); "
-                              "use another --out directory")
+            raise ConfigError(f"{out}: holds a run with other settings, agents or episodes ({run_path}; a run "
+                              "started by another lana_explain version may record other settings); use another "
+                              "--out directory")
     else:
         atomic_write_json(run_path, info, indent=1)
     done = {(r["agent"]["name"], r["instr_id"]) for r in read_episodes(out, repair=True)}

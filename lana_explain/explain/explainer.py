@@ -436,7 +436,7 @@ class ExplanationRun:
                                         decode=s.decode)
             for q, d in zip(chunk, descs):
                 mode = "final" if q.ended and q.span[0] == 0 else s.report_mode
-                q.record.report = to_report(d, q.span, mode, name, guarded=bool(q.bans), heads=s.attention)
+                q.record.report = to_report(d, q.span, mode, name, guarded=q.bans is not None, heads=s.attention)
         self._results = None
 
     def _attributions(self, i: int) -> None:

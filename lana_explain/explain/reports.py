@@ -130,12 +130,13 @@ def _object_index(world: World, scan: str) -> ObjectIndex | None:
     scene = world.scene(scan)
     if scene is None or not scene.objects:
         return None
+    rooms = {tuple(tokenize(name)) for names in ROOM_SYNONYMS.values() for name in names}
     types = sorted({o.type for o in scene.objects})
     pairs: dict[tuple[str, ...], str] = {}
     for t in types:
-        pairs.setdefault(tuple(tokenize(t)), t)
-        if not t.endswith("s"):
-            pairs.setdefault(tuple(tokenize(t + "s")), t)
+        for name in (t, _plural(t)):
+            if tuple(tokenize(name)) not in rooms:         # "stairs" is a room name: the room guard has it
+                pairs.setdefault(tuple(tokenize(name)), t)
     in_room: dict[str, set[str]] = {}
     for o in scene.objects:
         in_room.setdefault(o.room, set()).add(o.type)
@@ -145,6 +146,20 @@ def _object_index(world: World, scan: str) -> ObjectIndex | None:
         room = scene.room_at(g.position(v))
         by_vp[v] = frozenset(in_room.get(room.id, ())) if room is not None else frozenset()
     return ObjectIndex(RoomLexicon(tuple(sorted(pairs.items(), key=lambda kv: (-len(kv[0]), kv[0])))), by_vp)
+
+
+def _plural(name: str) -> str:
+    """English plural of an object name's last word (bench -> benches, shelf -> shelves, tv -> tvs)."""
+    head, _, last = name.rpartition(" ")
+    if last.endswith(("s", "x", "ch", "sh")):
+        last = last if last.endswith("s") else last + "es"
+    elif last.endswith("f"):
+        last = last[:-1] + "ves"
+    elif last.endswith("y") and last[-2:-1] not in ("a", "e", "i", "o", "u"):
+        last = last[:-1] + "ies"
+    else:
+        last = last + "s"
+    return f"{head} {last}" if head else last
 
 
 @dataclass(frozen=True)
