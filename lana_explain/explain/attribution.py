@@ -236,10 +236,13 @@ def _end_values(p: AttributionProblem, target: int, with_baseline: bool) -> tupl
         with torch.no_grad():
             return float(p.forward(p.inputs, *p.args)[0, target]), None, None
     both = torch.cat([p.inputs, _baseline_input(p)])
-    args = tuple(a.expand(2, *a.shape[1:]) if isinstance(a, torch.Tensor) and a.shape[:1] == (1,) else a
-                 for a in p.args)
-    saved, out = saved_bytes_and_output(p.forward, both, args, p.model)
+    saved, out = saved_bytes_and_output(p.forward, both, expand_args(p.args, 2), p.model)
     return float(out[0, target]), float(out[1, target]), saved // 2
+
+
+def expand_args(args: tuple, n: int) -> tuple:
+    """A problem's extra forward arguments for n input rows (batch-1 tensors expanded, the rest as they are)."""
+    return tuple(a.expand(n, *a.shape[1:]) if isinstance(a, torch.Tensor) and a.shape[:1] == (1,) else a for a in args)
 
 
 def _baseline_input(p: AttributionProblem) -> torch.Tensor:

@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 
 from ..data.episodes import Episode
 from .attention import instruction_relevance
-from .attribution import views_problem
+from .attribution import expand_args, views_problem
 from .context import candidate_token, step_context
 from .episode import ExplainedEpisode, StepRecord
 
@@ -54,16 +54,15 @@ def deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int) 
 def view_deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int) -> np.ndarray:
     """p(target) after zeroing the features of the top-k ranked views (every O_t token showing one),
     k = 0..k_max: one batched forward."""
-    prob = views_problem(model, ctx)
     views = np.asarray(ctx.observation.token_views)
     k_max = min(k_max, len(ranking))
     n = k_max + 1
     rows = ctx.features.repeat(n, 1, 1)
     for k in range(1, k_max + 1):
         rows[k:, torch.as_tensor(views == int(ranking[k - 1]))] = 0.0
-    args = tuple(a.expand(n, *a.shape[1:]) if isinstance(a, torch.Tensor) and a.shape[:1] == (1,) else a for a in prob.args)
     with torch.no_grad():
-        p = torch.softmax(prob.forward(rows, *args).float(), -1)[:, target]
+        prob = views_problem(model, ctx)
+        p = torch.softmax(prob.forward(rows, *expand_args(prob.args, n)).float(), -1)[:, target]
     return p.cpu().numpy()
 
 

@@ -164,7 +164,8 @@ def _plural(name: str) -> str:
 
 @dataclass(frozen=True)
 class ReportChecks:
-    """Whether a report claims a stop (false while its route has not ended) or names an unreached room or object."""
+    """What a report says that can be checked: a stop claim (false while its route has not ended), the rooms
+    and objects it names, and those of them its route has not reached."""
 
     claims_stop: bool
     unvisited_rooms: tuple[str, ...]
@@ -275,8 +276,9 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
     world has a scene). Prefixes that end at a sub-instruction boundary are scored with
     BLEU-4 / CIDEr against the sub-instructions they cover (`prefix_references`); whole reference routes
     (ending with STOP) against their full instructions. Routes that ended (whole reference routes,
-    the final reports of the own rollouts) are checked for rooms and objects too (`full_*`, `own_final_*`). `guard` (default, as the Explainer's
-    `report_guard`) measures guarded decoding (`guard_bans`); `guard=False` what the decoder says unconstrained.
+    the final reports of the own rollouts) are checked for rooms and objects too (`full_*`,
+    `own_final_*`). `guard` (default, as the Explainer's `report_guard`) measures guarded decoding
+    (`guard_bans`); `guard=False` what the decoder says unconstrained.
     """
     from ..metrics.language import language_metrics
     from .explainer import Explainer
