@@ -19,12 +19,13 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import DataError
+from ..metrics.claims import Claim
 
-__all__ = ["SCHEMA_VERSION", "SCHEMA", "AgentInfo", "EpisodeInfo", "Candidate", "Report", "AttentionView",
+__all__ = ["SCHEMA_VERSION", "SCHEMA", "AgentInfo", "EpisodeInfo", "Candidate", "Claim", "Report", "AttentionView",
            "Attribution", "FailureTag", "StepRecord", "ExplainedEpisode", "encode_value", "decode_value"]
 
 SCHEMA = "lana_explain.explained_episode"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2          # 2: Report.claims and Report.constrained (the guard beside the model's words)
 
 
 # --------------------------------------------------------------------------- array <-> JSON
@@ -129,7 +130,12 @@ class Candidate:
 
 @dataclass
 class Report:
-    """The agent's own words for a route r_s..r_t: per-word log q_l and D^l attention over the steps."""
+    """The agent's own words for a route r_s..r_t: per-word log q_l and D^l attention over the steps.
+
+    `text`/`words` are always the speaker's own decoding under the Explainer's policy. `claims` judge
+    them against the world (never shaping them). `constrained`, only where a constrained decoding was
+    asked for (the guard), holds its words beside them: {"text", "words", "changed_words": [indices
+    into its words that differ from the model's]}; else None."""
 
     text: str
     words: list[str]
@@ -138,8 +144,13 @@ class Report:
     steps: list[int]                         # [first, last] step described (0-based, inclusive)
     mode: str = "cumulative"                 # cumulative | segment | final
     speaker: str | None = None               # agent name when another agent speaks
-    guarded: bool = False                    # decoded under the guard (no unreached room or object; mid-route: no stop)
+    claims: list[Claim] = field(default_factory=list)
+    constrained: dict | None = None
     route_attention_heads: np.ndarray | None = None   # (L, layers, heads, T) where requested
+
+    @property
+    def false_claims(self) -> list[Claim]:
+        return [c for c in self.claims if c.verdict == "false"]
 
     def attention_view(self) -> "AttentionView":
         """D^l's cross-attention of the report's words over the route steps it describes, as a labelled
@@ -315,7 +326,7 @@ class ExplainedEpisode:
             d["steps"] = [_step(s, source) for s in d["steps"]]
             d["failure_tags"] = [_build(FailureTag, t, source) for t in d.get("failure_tags", [])]
             if d.get("final_report") is not None:
-                d["final_report"] = _build(Report, d["final_report"], source)
+                d["final_report"] = _report(d["final_report"], source)
         except KeyError as exc:
             raise DataError(f"{source}: missing field {exc}") from None
         return _build(cls, d, source)
@@ -368,7 +379,15 @@ def _step(d: Any, source: str) -> StepRecord:
     d = dict(d)
     d["candidates"] = [_build(Candidate, c, source) for c in d.get("candidates", [])]
     if d.get("report") is not None:
-        d["report"] = _build(Report, d["report"], source)
+        d["report"] = _report(d["report"], source)
     d["attention"] = {k: _build(AttentionView, v, source) for k, v in d.get("attention", {}).items()}
     d["attributions"] = {k: _build(Attribution, v, source) for k, v in d.get("attributions", {}).items()}
     return _build(StepRecord, d, source)
+
+
+def _report(d: Any, source: str) -> Report:
+    if not isinstance(d, dict):
+        raise DataError(f"{source}: a report must be an object")
+    d = dict(d)
+    d["claims"] = [_build(Claim, c, source) for c in d.get("claims", [])]
+    return _build(Report, d, source)

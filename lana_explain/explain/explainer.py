@@ -30,7 +30,8 @@ from .attribution import SUBJECTS, attribute, get_method, route_problem, views_p
 from .context import candidate_token, step_context
 from .episode import (AgentInfo, Attribution, Candidate, EpisodeInfo, ExplainedEpisode, Report, StepRecord)
 from .failures import failure_tags
-from .reports import guard_bans, segment_starts, to_report, visited_regions, world_lexicon, world_objects
+from ..metrics.claims import scene_truth
+from .reports import constrained_words, guard_bans, judge, segment_starts, to_report
 
 __all__ = ["Explainer", "ExplanationRun", "ExplainSettings", "agent_info", "episode_info"]
 
@@ -53,7 +54,8 @@ class ExplainSettings:
     max_actions: int = 15
     beam_size: int = 1
     max_report_words: int | None = None
-    report_guard: bool = True                 # no unvisited room / unreached object; mid-route also no stop claim
+    report_guard: bool = False                # also the constrained decoding, stored beside the model's words
+    check_claims: bool = True                 # judge every report's claims against the world (claims.py)
     decode: str = "cached"                    # cached: reuse r_t and the K/V cache; full: recompute both (reference)
     policy: str = "greedy"
     seed: int = 0
@@ -144,7 +146,6 @@ class Explainer:
             from ..world.features import check_feature_dim
 
             check_feature_dim(world.features, speaker.model.config.view_dim, f"speaker {speaker.name}")
-        self._lexicons: dict[str, object] = {}
 
     # ------------------------------------------------------------------ runs
     def start(self, episodes: Episode | Sequence[Episode]) -> "ExplanationRun":
@@ -275,10 +276,6 @@ class Explainer:
         return Episode(instr_id=e.instr_id, path_id=e.instr_id.rsplit("_", 1)[0], scan=e.scan, path=list(e.path),
                        heading=e.heading, instruction=e.instruction)
 
-    def lexicon(self, scan: str):
-        if scan not in self._lexicons:
-            self._lexicons[scan] = world_lexicon(self.world, [scan])
-        return self._lexicons[scan]
 
 
 @contextmanager
@@ -300,13 +297,18 @@ REPORT_BATCH = 32       # routes decoded together when reports are deferred (run
 
 @dataclass
 class _ReportRequest:
-    """One step's report to decode: the record it goes to, its span, its bans and its route states (T, d)."""
+    """One step's report to decode: the record it goes to, its span, the route it describes (scan,
+    viewpoints, start heading, ended), the constrained decoding's bans (None: not asked for) and its
+    route states (T, d)."""
 
     record: StepRecord
     span: tuple[int, int]
     ended: bool
     bans: list | None
     states: torch.Tensor
+    scan: str
+    path: list
+    heading: float
 
 
 class ExplanationRun:
@@ -413,13 +415,13 @@ class ExplanationRun:
             with _eval(ex.speaker.model), torch.no_grad():
                 states = routes_states(ex.speaker.model, routes)
         out = []
-        for i, (first, last, _, _, ended), st in zip(active, spans, states):
+        for i, (first, last, vps, heading, ended), st in zip(active, spans, states):
             bans = None
+            scan = self.episodes[i].scan
             if s.report_guard:
-                scan, route = self.episodes[i].scan, [p[0] for p in ro.trajectories[i]]
-                bans = guard_bans(ex.speaker.vocab, ex.lexicon(scan), visited_regions(ex.world, scan, route), ended,
-                                  world_objects(ex.world, scan), route)
-            out.append(_ReportRequest(self.records[i][-1], (first, last), ended, bans, st))
+                route = [p[0] for p in ro.trajectories[i]]
+                bans = guard_bans(ex.speaker.vocab, scene_truth(ex.world, scan), route, ended)
+            out.append(_ReportRequest(self.records[i][-1], (first, last), ended, bans, st, scan, list(vps), heading))
         return out
 
     def _decode_reports(self) -> None:
@@ -429,14 +431,23 @@ class ExplanationRun:
         queue, self._pending = self._pending, []
         for k in range(0, len(queue), REPORT_BATCH):
             chunk = queue[k:k + REPORT_BATCH]
-            bans = [q.bans for q in chunk] if s.report_guard else None
+            states = [q.states for q in chunk]
             with _eval(speaker.model), torch.no_grad():
-                descs = describe_states(speaker.model, speaker.vocab, [q.states for q in chunk],
-                                        beam_size=s.beam_size, max_len=s.max_report_words, bans=bans,
-                                        decode=s.decode)
-            for q, d in zip(chunk, descs):
+                descs = describe_states(speaker.model, speaker.vocab, states, beam_size=s.beam_size,
+                                        max_len=s.max_report_words, decode=s.decode)
+                guarded = describe_states(speaker.model, speaker.vocab, states, beam_size=s.beam_size,
+                                          max_len=s.max_report_words, bans=[q.bans for q in chunk], decode=s.decode) \
+                    if s.report_guard else [None] * len(chunk)
+            for q, d, g in zip(chunk, descs, guarded):
                 mode = "final" if q.ended and q.span[0] == 0 else s.report_mode
-                q.record.report = to_report(d, q.span, mode, name, guarded=q.bans is not None, heads=s.attention)
+                claims, constrained = [], None
+                if s.check_claims:
+                    claims = judge(ex.world, q.scan, d.words, q.path, q.heading, q.ended)
+                if g is not None:
+                    constrained = constrained_words(d.words, g, judge(ex.world, q.scan, g.words, q.path, q.heading,
+                                                                      q.ended) if s.check_claims else None)
+                q.record.report = to_report(d, q.span, mode, name, heads=s.attention, claims=claims,
+                                            constrained=constrained)
         self._results = None
 
     def _attributions(self, i: int) -> None:
@@ -481,5 +492,5 @@ class ExplanationRun:
                               settings={**ex.settings.to_dict(),
                                         "speaker": None if ex.speaker is None else agent_info(ex.speaker).name})
         if ro.done[i]:
-            ep.failure_tags = failure_tags(ep, graph, ex.lexicon(e.scan), max_actions=ex.settings.max_actions)
+            ep.failure_tags = failure_tags(ep, graph, max_actions=ex.settings.max_actions)
         return ep

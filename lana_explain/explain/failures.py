@@ -20,12 +20,13 @@ p_0..p_n the trajectory, R the reference path. Step t is the decision at p_t.
 Step-level tags need the explained steps:
 - ``hesitation``: a step with at least two options whose normalised entropy H/log(n) >= 0.8 or whose
   top-2 margin p_1 - p_2 <= 0.1.
-- ``room_confusion``: a report word that names a room (region lexicon) other than the region of the
-  viewpoints it describes: the step j it attends to most (D^l cross-attention) covers p_j and p_{j+1},
-  and neither is in that room.
+- ``room_confusion``: a report word that names a room (the claims lexicon, synonyms included) other
+  than the region of the viewpoints it describes: the step j it attends to most (D^l cross-attention)
+  covers p_j and p_{j+1}, and neither is in that room.
 - ``landmark_neglect`` (failures only): an instruction word that names a landmark (an object or a
-  room) that the agent never attends to (never among the 3 words with the most D^r attention from the
-  chosen token, nor twice the uniform share) and never mentions in a report.
+  room: `LANDMARK_WORDS` and the claims lexicon) that the agent never attends to (never among the 3
+  words with the most D^r attention from the chosen token, nor twice the uniform share) and never
+  mentions in a report (by type: "hall" mentions a "hallway").
 """
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ import numpy as np
 from ..world.graph import NavGraph
 from .attention import instruction_relevance
 from .episode import ExplainedEpisode, FailureTag
-from .reports import RoomLexicon
+from ..metrics.claims import object_mentions, room_mentions, room_type
 
 __all__ = ["SUCCESS_DISTANCE", "TAG_KINDS", "tag_trajectory", "tag_steps", "failure_tags", "histogram", "tag_results",
            "LANDMARK_WORDS"]
@@ -143,8 +144,7 @@ def _chosen_token(step) -> int:
     return 36 + step.chosen
 
 
-def tag_steps(ep: ExplainedEpisode, lexicon: RoomLexicon | None = None,
-              landmarks: Iterable[str] = LANDMARK_WORDS) -> list[FailureTag]:
+def tag_steps(ep: ExplainedEpisode, landmarks: Iterable[str] = LANDMARK_WORDS) -> list[FailureTag]:
     """Step-level tags of an explained episode (see the module docstring for the rules)."""
     tags: list[FailureTag] = []
     hes = []
@@ -160,15 +160,15 @@ def tag_steps(ep: ExplainedEpisode, lexicon: RoomLexicon | None = None,
         tags.append(_tag("hesitation", [t for t, _, _ in hes], "minor",
                          f"uncertain at step(s) {', '.join(str(t) for t, _, _ in hes)}",
                          uncertain=[{"step": t, "normalised_entropy": h, "margin": m} for t, h, m in hes]))
-    regions = ep.episode.regions
-    if lexicon is not None and regions:
+    regions = {v: room_type(r) for v, r in ep.episode.regions.items()}
+    if regions:
         path = ep.path
         conf = []
         for s in ep.steps:
             r = s.report
             if r is None or not len(r.words):
                 continue
-            for i, room in lexicon.mentions(r.words):
+            for i, room in room_mentions(r.words):
                 j = r.steps[0] + int(np.argmax(r.route_attention[i])) if r.route_attention.size else r.steps[1]
                 seen = {regions.get(path[j]) if j < len(path) else None,
                         regions.get(path[j + 1]) if j + 1 < len(path) else None}
@@ -181,24 +181,24 @@ def tag_steps(ep: ExplainedEpisode, lexicon: RoomLexicon | None = None,
                              f"step {c['step']}: the report calls step {c['described_step']}'s place a {c['named']} "
                              f"(it is {' / '.join(c['true_regions']) or 'unlabelled'})", mentions=conf))
     if not ep.success:
-        tags.extend(_landmark_neglect(ep, lexicon, landmarks))
+        tags.extend(_landmark_neglect(ep, landmarks, rooms=bool(regions)))
     return tags
 
 
-def _landmark_neglect(ep: ExplainedEpisode, lexicon: RoomLexicon | None, landmarks: Iterable[str]) -> list[FailureTag]:
+def _landmark_neglect(ep: ExplainedEpisode, landmarks: Iterable[str], rooms: bool) -> list[FailureTag]:
     words = ep.episode.words
     marks = set(landmarks)
-    positions = [i for i, w in enumerate(words) if w in marks]
-    if lexicon is not None:
-        positions += [i for i, _ in lexicon.mentions(words)]
-    positions = sorted(set(positions))
+    named = {i: t for i, t in object_mentions(words)}
+    if rooms:
+        named.update(room_mentions(words))
+    positions = sorted(set(named) | {i for i, w in enumerate(words) if w in marks})
     per_step = [_word_scores(ep, s.t) for s in ep.steps]
     if not positions or not per_step or any(sc is None for sc, _ in per_step):
         return []
     uniform = 1.0 / max(len(words), 1)
-    spoken = {w for s in ep.steps if s.report for w in s.report.words}
-    if ep.final_report:
-        spoken |= set(ep.final_report.words)
+    reports = [s.report for s in ep.steps if s.report] + ([ep.final_report] if ep.final_report else [])
+    spoken = {w for r in reports for w in r.words}
+    spoken |= {t for r in reports for _, t in object_mentions(r.words) + room_mentions(r.words)}
     out = []
     for i in positions:
         attended = False
@@ -211,7 +211,7 @@ def _landmark_neglect(ep: ExplainedEpisode, lexicon: RoomLexicon | None, landmar
             if i in np.argsort(-np.abs(sc))[:3] or share >= 2 * uniform:
                 attended = True
                 break
-        if not attended and words[i] not in spoken:
+        if not attended and words[i] not in spoken and named.get(i) not in spoken:
             out.append((i, words[i], best))
     if not out:
         return []
@@ -221,14 +221,13 @@ def _landmark_neglect(ep: ExplainedEpisode, lexicon: RoomLexicon | None, landmar
                  landmarks=[{"word_index": i, "word": w, "max_share": round(b, 4)} for i, w, b in out])]
 
 
-def failure_tags(ep: ExplainedEpisode, graph: NavGraph, lexicon: RoomLexicon | None = None,
-                 max_actions: int = 15) -> list[FailureTag]:
+def failure_tags(ep: ExplainedEpisode, graph: NavGraph, max_actions: int = 15) -> list[FailureTag]:
     """Every tag of an explained episode: the trajectory's (a wrong turn with the words behind it) and the steps'."""
     tags = tag_trajectory(ep.path, ep.episode.path, graph, stopped=ep.stopped, max_actions=max_actions)
     for tag in tags:
         if tag.kind == "wrong_turn" and tag.step < len(ep.steps):
             _add_words_behind(tag, ep, tag.step)
-    return tags + tag_steps(ep, lexicon)
+    return tags + tag_steps(ep)
 
 
 def _add_words_behind(tag: FailureTag, ep: ExplainedEpisode, k: int, n: int = 3) -> None:

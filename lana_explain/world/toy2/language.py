@@ -36,7 +36,7 @@ from .catalog import CLUTTER, LANDMARK_MIN_SALIENCE, OBJECTS, size_word
 from .houses import CORRIDORS, House
 
 __all__ = ["LegFacts", "RouteFacts", "analyse_route", "describe_route", "sample_paths", "make_episodes",
-           "relative_bearing"]
+           "relative_bearing", "SYNONYMS", "FLOOR_ADJECTIVES"]
 
 _DEG = math.pi / 180
 
@@ -325,7 +325,8 @@ def analyse_route(house: House, path: Sequence[str], heading: float) -> RouteFac
 
 
 # --------------------------------------------------------------------------------------- language
-_SYN = {
+#: word -> (synonym, weight) pairs the instructions name it by (rooms, objects, colours, materials)
+SYNONYMS = _SYN = {
     "sofa": (("sofa", 5), ("couch", 4), ("settee", 0.3), ("loveseat", 0.1)), "tv": (("tv", 4), ("television", 3), ("tv screen", 0.5)),
     "fridge": (("fridge", 5), ("refrigerator", 3)), "bathroom": (("bathroom", 8), ("restroom", 1), ("washroom", 0.4)),
     "hallway": (("hallway", 6), ("hall", 3), ("corridor", 2), ("passage", 0.3), ("passageway", 0.2)),
@@ -383,7 +384,8 @@ _OPENERS = (("from where you are, ", 2), ("from here, ", 2), ("okay, ", 1), ("al
             ("now ", 1), ("to begin, ", 1), ("from your starting point, ", 1), ("right away, ", 0.3))
 _ORD = {1: "first", 2: "second", 3: "third", 4: "fourth", 5: "fifth"}
 _NUM = {2: "two", 3: "three", 4: "four", 5: "five"}
-_FLOOR_ADJ = {"wooden": "wood floored", "carpet": "carpeted", "tiled": "tiled", "marble": "marble floored",
+#: flooring -> the adjective that names a room by it ("the carpeted hallway")
+FLOOR_ADJECTIVES = _FLOOR_ADJ = {"wooden": "wood floored", "carpet": "carpeted", "tiled": "tiled", "marble": "marble floored",
               "stone": "stone floored", "concrete": "concrete floored"}
 
 
