@@ -119,9 +119,12 @@ def cmd_demo(args) -> int:
 
     world = load_world(args.world)
     eps = world.episodes(args.split)
-    if not 0 <= args.index < len(eps):
+    if args.episode:
+        ep = _find_episode(world, args.episode, args.split)
+    elif not 0 <= args.index < len(eps):
         raise ConfigError(f"--index {args.index} is outside split {args.split} (0..{len(eps) - 1})")
-    ep = eps[args.index]
+    else:
+        ep = eps[args.index]
     regions = world.regions(ep.scan) or {}
     graph = world.graph(ep.scan)
     out_dir = Path(args.out)
@@ -135,7 +138,10 @@ def cmd_demo(args) -> int:
         print(f"  steps {sub.start}-{sub.end}: {sub.text}")
     agent = load_agent(args.agent)
     explainer = Explainer(agent, world, attributions=("integrated_gradients",))
-    print(f"\n{agent.name} follows it (checkpoint {agent.digest[:12]}), explaining every step:")
+    for w in explainer.provenance["warnings"]:
+        print(f"WARNING: {w}")
+    print(f"\n{agent.name} follows it (checkpoint {agent.digest[:12]}), explaining every step; each report is its "
+          "own words, its claims checked against the house:")
     run = explainer.start(ep)
     while not run.finished:
         s = run.step()
@@ -152,7 +158,13 @@ def cmd_demo(args) -> int:
             top = sorted(range(len(ig.scores)), key=lambda i: -ig.scores[i])[:4]
             print("           words behind it (IG): " + ", ".join(f"{ig.labels[i]!r} {ig.scores[i]:+.2f}" for i in top))
         if s.report is not None:
-            print(f"           route so far, in its own words: \"{s.report.text}\"")
+            r = s.report
+            v = [c.verdict for c in r.claims]
+            print(f"           route so far, in its own words: \"{r.text}\" ({v.count('true')} claims true, "
+                  f"{v.count('false')} false, {v.count('unverifiable')} unverifiable)")
+            for c in r.false_claims:
+                reason = c.evidence.get("reason") or ", ".join(f"{k} {x}" for k, x in c.evidence.items())
+                print(f"             false: \"{' '.join(r.words[c.words[0]:c.words[1]])}\" ({c.kind}: {reason})")
     result = run.result()
     print(f"\nstopped {result.metrics['nav_error']:.2f} m from the goal: "
           f"{'success' if result.success else 'failure'} (success is < 3 m)")
@@ -298,17 +310,26 @@ def _explainer(agent_spec: str, world, args, speaker_spec: str | None = None):
                                segment_every=getattr(args, "segment_every", 3),
                                attention=getattr(args, "attention", True),
                                attributions=tuple(getattr(args, "attribution", None) or ()),
-                               max_actions=getattr(args, "max_actions", 15))
+                               max_actions=getattr(args, "max_actions", 15),
+                               report_guard=getattr(args, "guard", False))
     return Explainer(agent, world, speaker=speaker, settings=settings)
 
 
-def _episodes(world, split: str, limit: int | None):
-    eps = world.episodes(split)
-    if limit is not None:
-        if limit < 1:
-            raise ConfigError(f"--limit must be a positive number of episodes, not {limit}")
-        eps = eps[:limit]
-    return eps
+def _episodes(world, split: str, args):
+    """The episodes --limit N, --sample N [--seed S] or --episodes IDS|FILE ask for (all by default)."""
+    from .data.selection import parse_episode_ids, select_episodes
+
+    ids = parse_episode_ids(args.episodes) if getattr(args, "episodes", None) else None
+    return select_episodes(world.episodes(split), limit=getattr(args, "limit", None), sample=getattr(args, "sample", None),
+                           seed=getattr(args, "sample_seed", 0), ids=ids, source=f"world {world.name} split {split}")
+
+
+def _selection_args(p, limit_default: int | None = None) -> None:
+    p.add_argument("--limit", type=_int_in(1), default=limit_default, help="the first N episodes")
+    p.add_argument("--sample", type=_int_in(1), default=None,
+                   help="N episodes drawn across the split's scans (stratified, reproducible with --seed)")
+    p.add_argument("--seed", dest="sample_seed", type=_int_in(0), default=0, help="the seed of --sample")
+    p.add_argument("--episodes", default=None, metavar="ID[,ID...]|FILE", help="these episodes, in this order")
 
 
 def cmd_explain(args) -> int:
@@ -326,7 +347,7 @@ def cmd_explain(args) -> int:
         ex = _explainer(agent, world, args, speaker)
         explainers[ex.agent.name] = ex
         specs[ex.agent.name] = explainer_spec(ex, agent, args.world, speaker, args.features)
-    episodes = _episodes(world, args.split, args.limit)
+    episodes = _episodes(world, args.split, args)
     client = cluster = None
     if args.workers or args.scheduler:
         from dask.distributed import Client, LocalCluster
@@ -353,6 +374,13 @@ def cmd_explain(args) -> int:
             m = a["metrics"]
             print(f"{name}: {a['episodes']} episodes, SR {m['success_rate']:.3f}, SPL {m['spl']:.3f}, "
                   f"nDTW {m['ndtw']:.3f}; tags " + ", ".join(f"{k} {v}" for k, v in a["failure_modes"].items() if v))
+            rt = a.get("report_truth")
+            if rt and rt.get("reports"):
+                f = lambda x: "n/a" if x is None else f"{x:.3f}"  # noqa: E731
+                print(f"  reports (its own words): {rt['reports']}, no false claim {f(rt['true_rate'])}, claim precision "
+                      f"{f(rt['claim_precision'])}, stale {f(rt['stale_rate'])}, disfluent {f(rt['disfluent_rate'])}")
+            for w in a.get("warnings", []):
+                print(f"  WARNING: {w}")
         print(f"wrote {Path(args.out) / 'episodes.jsonl'} and {Path(args.out) / 'summary.json'}")
     return 0
 
@@ -377,14 +405,16 @@ def cmd_faithfulness(args) -> int:
     """The faithfulness / plausibility table (method x metric) on a split, with the report quality of the
     same episodes beside it (`report_quality`, the code of `lana-explain reports`)."""
     from .explain.faithfulness import FAITHFULNESS_METHODS, faithfulness_table
-    from .explain.reports import report_quality
+    from .explain.report_quality import report_quality
     from .world import load_world
 
     world = load_world(args.world, features=args.features)
     ex = _explainer(args.agent, world, args)
     methods = args.methods.split(",") if args.methods else FAITHFULNESS_METHODS
-    episodes = _episodes(world, args.split, args.limit)
-    table = faithfulness_table(ex, episodes, methods, k_max=args.k, seed=args.seed, progress=not args.json,
+    if args.limit is None and args.sample is None and args.episodes is None:
+        args.limit = 20
+    episodes = _episodes(world, args.split, args)
+    table = faithfulness_table(ex, episodes, methods, k_max=args.k, seed=args.sample_seed, progress=not args.json,
                                subject=args.subject)
     with_reports = (not args.json) if args.reports is None else args.reports
     reports = report_quality(ex.agent, world, episodes, speaker=ex.speaker, progress=not args.json) if with_reports else None
@@ -396,24 +426,37 @@ def cmd_faithfulness(args) -> int:
     for m, v in table.items():
         print(f"{m:22s} {f(v['aopc']):>7s} {f(v['aligned_mass']):>13s} {f(v['pointing_game']):>14s}  {v['steps']}")
     if reports:
-        print(f"reports of the same {len(episodes)} episodes ({reports['speaker']}, guarded, as `lana-explain reports`):")
-        _print_record({k: reports[k] for k in ("reports", "stop_claim_rate", "unvisited_region_rate", "prefix_bleu_4",
+        print(f"reports of the same {len(episodes)} episodes ({reports['speaker']}, its own words, as "
+              "`lana-explain reports`):")
+        _print_record({k: reports[k] for k in ("reports", "true_rate", "claim_precision", "stale_rate", "prefix_bleu_4",
                                                 "prefix_cider", "full_bleu_4", "full_cider")}, False, 22)
     return 0
 
 
 def cmd_reports(args) -> int:
-    """Quality of the route reports: prefix BLEU-4/CIDEr, unvisited-room and stop-claim rates, full routes."""
+    """How true the route reports are (the claim checker's verdicts) and prefix / whole-route BLEU-4, CIDEr."""
     from .agent import load_agent
-    from .explain.reports import report_quality
+    from .explain.report_quality import report_quality
     from .world import load_world
 
     world = load_world(args.world, features=args.features)
-    agent = load_agent(args.agent)
-    speaker = load_agent(args.speaker) if args.speaker else None
-    out = report_quality(agent, world, _episodes(world, args.split, args.limit), speaker=speaker,
+    agent_spec, speaker_spec = _agent_pair(args.agent, args.speaker)
+    agent = load_agent(agent_spec)
+    speaker = load_agent(speaker_spec) if speaker_spec else None
+    out = report_quality(agent, world, _episodes(world, args.split, args), speaker=speaker,
                          progress=not args.json, guard=args.guard)
-    _print_record(out, args.json, 32)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    _print_record({k: v for k, v in out.items() if not isinstance(v, dict)}, False, 32)
+    for part in ("reference",) + (("own",) if "own" in out else ()):
+        r = out[part]
+        print(f"  {part} routes: {r['reports']} reports, no false claim {r['true_rate']:.3f}, claim precision "
+              f"{(r['claim_precision'] or 0):.3f}")
+    if out.get("own", {}).get("constrained"):
+        c = out["own"]["constrained"]
+        print(f"  constrained decoding (the guard, beside the model's words): no false claim {c['true_rate']:.3f}, "
+              f"changed {c['changed_reports']:.3f} of the reports")
     return 0
 
 
@@ -513,6 +556,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--world", default="toy")
     p.add_argument("--split", default="val_unseen")
     p.add_argument("--index", type=_int_in(0), default=0, help="which episode of the split")
+    p.add_argument("--episode", default=None, metavar="INSTR_ID", help="this episode instead of --index")
     p.add_argument("--agent", default="mt", help="mt | st-follower | st-speaker | checkpoint directory")
     p.add_argument("--out", default="out/demo", help="output directory")
     p.set_defaults(func=cmd_demo)
@@ -528,8 +572,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent", default="mt", help="mt | st (st-follower, reported by st-speaker) | name | checkpoint")
     p.add_argument("--speaker", default=None, help="another describing agent for the reports")
     p.add_argument("--split", default="val_unseen")
-    p.add_argument("--limit", type=_int_in(1), default=None, help="first N episodes only")
+    _selection_args(p)
     p.add_argument("--compare", default=None, help="further agents to run on the same episodes, e.g. st")
+    p.add_argument("--guard", action="store_true",
+                   help="also the constrained decoding of every report (no room the route has not visited, no object "
+                        "it has not reached, no stop claim before it ends: it reads the world's region labels and "
+                        "object positions), stored beside the model's own words, its changed words marked")
     p.add_argument("--report", default="cumulative", choices=("cumulative", "segment", "none"))
     p.add_argument("--segment-every", type=_int_in(1, 100), default=3)
     p.add_argument("--attribution", action="append", default=None, metavar="METHOD",
@@ -563,13 +611,12 @@ def build_parser() -> argparse.ArgumentParser:
     _world_arg(p)
     p.add_argument("--agent", default="mt")
     p.add_argument("--split", default="val_unseen")
-    p.add_argument("--limit", type=_int_in(1), default=20)
+    _selection_args(p)          # default: the first 20; --seed also seeds the random ranking
     p.add_argument("--methods", default=None, help="comma list (default: attention, integrated_gradients, "
                                                     "saliency, input_x_gradient, occlusion, random)")
     p.add_argument("--subject", choices=("words", "views"), default="words",
                    help="what is ranked and deleted: instruction words (PAD) or the 36 panorama views (zero features)")
     p.add_argument("--k", type=_int_in(1, 500), default=10, help="words (views) removed in the deletion curve")
-    p.add_argument("--seed", type=_int_in(0), default=0)
     p.add_argument("--reports", action=argparse.BooleanOptionalAction, default=None,
                    help="the report quality of the same episodes beside the table (default: on, off with --json; "
                         "--json --reports adds it under the key 'reports')")
@@ -581,11 +628,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent", default="mt")
     p.add_argument("--speaker", default=None)
     p.add_argument("--split", default="val_unseen")
-    p.add_argument("--limit", type=_int_in(1), default=None)
-    p.add_argument("--guard", action=argparse.BooleanOptionalAction, default=True,
-                   help="guarded decoding, the Explainer's default (no unvisited room or unreached object, and no "
-                        "stop claim while the route has not ended); --no-guard measures what the decoder says "
-                        "unconstrained")
+    _selection_args(p)
+    p.add_argument("--guard", action="store_true",
+                   help="also measure the constrained decoding (the guard: no unvisited room or unreached object, no "
+                        "stop claim before the route ends), beside the model's own words")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_reports)
     return parser

@@ -168,18 +168,77 @@ def test_faithfulness_over_views_and_the_report_quality_beside_it(capsys):
     code, out, _ = run(capsys, "reports", "--agent", "mt", "--split", "val_unseen", "--limit", "3", "--json")
     assert t["reports"] == json.loads(out)
     code, out, _ = run(capsys, "faithfulness", "--limit", "1", "--methods", "random")
-    assert "method (words)" in out and "reports of the same 1 episodes" in out and "prefix_bleu_4" in out
+    assert "method (words)" in out and "reports of the same 1 episodes" in out and "true_rate" in out
 
 
-def test_reports_command_keys(capsys):
-    code, out, _ = run(capsys, "reports", "--agent", "mt", "--split", "val_unseen", "--limit", "6", "--json")
+def test_reports_command_keys_are_summary_jsons_report_truth(tmp_path, capsys):
+    """`reports --json` prints the keys of summary.json's report_truth, computed by the same code: on the
+    same sampled episodes both give the same numbers."""
+    code, out, _ = run(capsys, "reports", "--agent", "mt", "--split", "val_unseen", "--sample", "4", "--seed", "1",
+                       "--json")
     assert code == 0
     d = json.loads(out)
-    for k in ("prefix_bleu_4", "prefix_cider", "unvisited_region_rate", "stop_claim_rate", "full_bleu_4",
-              "full_cider", "reports"):
-        assert k in d and d[k] is not None
-    assert d["reports"] == d["own_reports"] + d["reference_reports"] > 0
-    assert 0 <= d["stop_claim_rate"] <= 1 and 0 <= d["unvisited_region_rate"] <= 1
+    for k in ("true_rate", "claim_precision", "stale_rate", "disfluent_rate", "prefix_bleu_4", "prefix_cider",
+              "full_bleu_4", "full_cider", "reports", "own", "reference"):
+        assert k in d, k
+    assert d["reports"] == d["own"]["reports"] > 0 and d["reference"]["reports"] > 0
+    assert 0 <= d["true_rate"] <= 1 and d["scans"] == 4            # 4 drawn from 4 houses
+    code, out, _ = run(capsys, "explain", "--agent", "mt", "--split", "val_unseen", "--sample", "4", "--seed", "1",
+                       "--no-attention", "--out", str(tmp_path / "run"), "--json")
+    summary = json.loads(out)
+    rt = summary["agents"]["LANA_mt"]["report_truth"]
+    assert summary["report_truth"] == rt
+    for k in ("true_rate", "claim_precision", "stale_rate", "disfluent_rate", "reports", "episodes", "scans"):
+        assert rt[k] == d[k], k
+    recs = [json.loads(x) for x in (tmp_path / "run" / "episodes.jsonl").read_text().splitlines()]
+    for r in recs:
+        for s in r["steps"]:
+            assert s["report"]["constrained"] is None and isinstance(s["report"]["claims"], list)
+            for c in s["report"]["claims"]:
+                assert set(c) == {"kind", "words", "verdict", "evidence"} and c["verdict"] in ("true", "false",
+                                                                                               "unverifiable")
+    no_false = [all(c["verdict"] != "false" for c in s["report"]["claims"]) for r in recs for s in r["steps"]]
+    assert rt["true_rate"] == pytest.approx(sum(no_false) / len(no_false))
+
+
+def test_explain_guard_stores_both_texts(tmp_path, capsys, world):
+    code, out, _ = run(capsys, "explain", "--agent", "mt", "--split", "val_unseen", "--episodes", "30060000_0",
+                       "--guard", "--no-attention", "--out", str(tmp_path / "g"), "--json")
+    assert code == 0
+    (rec,) = [json.loads(x) for x in (tmp_path / "g" / "episodes.jsonl").read_text().splitlines()]
+    own = ExplainedEpisode.from_dict(rec)
+    from lana_explain.agent import load_agent
+
+    plain = Explainer(load_agent("mt"), world, attention=False).run(world.episode("val_unseen", "30060000_0"))
+    for s, p in zip(own.steps, plain.steps):
+        assert s.report.text == p.report.text                      # the model's words, guard or not
+        c = s.report.constrained
+        assert c is not None and set(c) >= {"text", "words", "changed_words", "claims"}
+        assert all(0 <= j < len(c["words"]) for j in c["changed_words"])
+    assert any(s.report.constrained["changed_words"] for s in own.steps)
+    assert json.loads(out)["report_truth"]["constrained"]["changed_reports"] > 0
+
+
+def test_episode_choice_by_sample_ids_and_file(tmp_path, world):
+    from lana_explain.data.selection import parse_episode_ids, sample_episodes, select_episodes
+
+    eps = world.episodes("val_unseen")
+    s = sample_episodes(eps, 30, 0)
+    assert len(s) == 30 and len({e.instr_id for e in s}) == 30
+    assert sorted({e.scan for e in s}) == sorted({e.scan for e in eps})          # 3 from each of the 10 houses
+    assert all(sum(e.scan == x for e in s) == 3 for x in {e.scan for e in eps})
+    assert [e.instr_id for e in sample_episodes(eps, 30, 0)] == [e.instr_id for e in s]
+    assert [e.instr_id for e in sample_episodes(eps, 30, 1)] != [e.instr_id for e in s]
+    f = tmp_path / "ids.txt"
+    f.write_text("30060000_0  # the demo's\n30061003_1,30062003_1\n")
+    assert parse_episode_ids(f) == ["30060000_0", "30061003_1", "30062003_1"]
+    assert [e.instr_id for e in select_episodes(eps, ids=parse_episode_ids("30061003_1,30060000_0"))] == \
+        ["30061003_1", "30060000_0"]
+    from lana_explain.errors import ConfigError, DataError
+    with pytest.raises(DataError, match="no episode 'nope'"):
+        select_episodes(eps, ids=["nope"])
+    with pytest.raises(ConfigError, match="one way"):
+        select_episodes(eps, limit=3, sample=3)
 
 
 def test_demo_explains_and_writes_its_files(tmp_path, capsys):

@@ -13,8 +13,7 @@ from lana_explain.errors import ConfigError, DataError
 from lana_explain.explain import Explainer, ExplainedEpisode, list_methods, register_method
 from lana_explain.explain.attention import attention_rollout
 from lana_explain.explain.context import candidate_token, step_context
-from lana_explain.explain.reports import (STOP_WORDS, report_checks, room_lexicon, segment_starts, world_lexicon,
-                                         world_objects)
+from lana_explain.explain.reports import segment_starts
 
 
 
@@ -299,49 +298,72 @@ def test_segment_reports_restart_at_boundaries(world, mt):
         assert s.report.steps == [first, s.t] and s.report.route_attention.shape[1] == s.t - first + 1
 
 
-def test_report_checks_and_the_guard(world, mt):
-    lex = room_lexicon(["bedroom", "living room", "hallway"])
-    c = report_checks("walk out of the living room and stop in the hall".split(), ["living room"], lex)
-    assert c.claims_stop and c.unvisited_rooms == ("hallway",) and c.rooms_named == ("living room", "hallway")
-    ex = Explainer(mt, world, attention=False, report_guard=True, max_report_words=30)
-    for e in world.episodes("val_unseen")[:3]:
-        ep = ex.run(e)
-        lexicon, objects = world_lexicon(world, [e.scan]), world_objects(world, e.scan)
-        for s in ep.steps[:-1]:
-            visited = [ep.episode.regions.get(v) for v in ep.path[: s.t + 2]]
-            chk = report_checks(s.report.words, visited, lexicon, objects, ep.path[: s.t + 2])
-            assert s.report.guarded and not chk.claims_stop and not chk.unvisited_rooms and not chk.unreached_objects
-            assert not set(s.report.words) & STOP_WORDS
-        final = report_checks(ep.final_report.words, [ep.episode.regions.get(v) for v in ep.path], lexicon, objects,
-                              ep.path)                   # the whole route: it may stop, but names only what it reached
-        assert ep.final_report.guarded and not final.unvisited_rooms and not final.unreached_objects
+def test_reports_are_the_models_own_words_and_the_guard_sits_beside_them(world, mt):
+    """Default: no constrained decoding at all; with report_guard the model's words are unchanged, the
+    constrained words are stored beside them, the changed ones marked, and they obey the bans."""
+    from lana_explain.metrics.claims import LEXICON, room_mentions, scene_truth
+
+    eps = world.episodes("val_unseen")[:3]
+    own = Explainer(mt, world, attention=False, max_report_words=30).run_batch(eps)
+    guarded = Explainer(mt, world, attention=False, report_guard=True, max_report_words=30).run_batch(eps)
+    stops = {" ".join(k) for k, (cat, _) in LEXICON.items() if cat == "stop"}
+    changed = 0
+    for a, b in zip(own, guarded):
+        assert a.path == b.path
+        for s, g in zip(a.steps, b.steps):
+            assert s.report.constrained is None and s.report.words == g.report.words      # the model's, always
+            c = g.report.constrained
+            assert c is not None and c["text"] and isinstance(c["claims"], list)
+            diff = [j for j, w in enumerate(c["words"]) if j >= len(s.report.words) or w != s.report.words[j]]
+            assert (not c["changed_words"]) == (c["words"] == s.report.words)
+            if diff:
+                assert diff[0] in c["changed_words"]                       # the first differing word is marked
+            changed += bool(c["changed_words"])
+            if not g.stopped:                                              # mid-route: no stop phrase
+                assert not stops & set(c["words"])
+            truth = scene_truth(world, a.episode.scan)
+            route = [p[0] for p in b.trajectory][: s.t + (1 if g.stopped else 2)]
+            seen = set().union(*(truth.types_at(v) for v in route))
+            assert {t for _, t in room_mentions(c["words"])} <= seen        # no room the route has not visited
+    assert changed >= 1
 
 
-def test_objects_reached_and_the_longest_name_in_the_guard(world, mt):
-    """An object is reached when it stands in a room of the route so far; the guard bans the names of
-    the others, but a banned name that ends a reached one ("table" in "coffee table") stays sayable there."""
+def test_claims_are_stored_with_every_report_and_judge_its_own_words(world, mt):
+    from lana_explain.explain.reports import report_route
+    from lana_explain.metrics.claims import check_words, scene_truth
+
+    ep = Explainer(mt, world, attention=False).run(world.episodes("val_unseen")[0])
+    truth = scene_truth(world, ep.episode.scan)
+    for s in ep.steps:
+        assert s.report.claims, s.report.text
+        path, heading = report_route(ep.trajectory, s.report, s.stopped)
+        assert path == ep.path[: s.t + (1 if s.stopped else 2)]
+        again = check_words(s.report.words, truth, path, heading, s.stopped)
+        assert [(c.kind, c.words, c.verdict) for c in again] == [(c.kind, c.words, c.verdict) for c in s.report.claims]
+    # the round trip keeps them as Claims
+    back = type(ep).from_json(ep.to_json())
+    assert back.steps[0].report.claims == ep.steps[0].report.claims
+
+
+def test_the_guard_bans_unreached_objects_but_keeps_the_longest_reached_name(world, mt):
+    """The constrained decoding bans every catalog object type in none of the rooms reached, but a
+    banned name that ends a reached one ("table" in "coffee table") stays sayable there."""
     from lana_explain.agent.describe import PhraseBans, _apply_bans
     from lana_explain.explain.reports import guard_bans
+    from lana_explain.metrics.claims import scene_truth
 
     e = world.episodes("val_unseen")[0]
-    scene, g = world.scene(e.scan), world.graph(e.scan)
-    objects = world_objects(world, e.scan)
-    room = scene.room_at(g.position(e.path[0]))
-    assert objects.reached(e.path[:1]) == {o.type for o in scene.objects if o.room == room.id}
-    assert objects.reached(e.path) == {o.type for o in scene.objects if o.room in
-                                       {scene.room_at(g.position(v)).id for v in e.path}}
-    names = {name: label for phrase, label in objects.lexicon.phrases for name in [" ".join(phrase)]}
-    assert "stairs" not in names                 # a room name too: the room guard decides on it
-    assert all(names[p] == t for t, p in (("bench", "benches"), ("coat rack", "coat racks"), ("boxes", "boxes"))
-               if t in names.values())
-    far = next(t for t in sorted({o.type for o in scene.objects} - objects.reached(e.path[:2]))
-               if all(w in mt.vocab.stoi for w in t.split()))            # clutter ("bag") is not in the vocabulary
-    chk = report_checks(["walk", "past", "the", *far.split()], [], None, objects, e.path[:2])
-    assert chk.unreached_objects == (far,) and chk.objects_named == (far,)
-    bans = guard_bans(mt.vocab, None, [], False, objects, e.path[:2])
-    assert tuple(mt.vocab.stoi[w] for w in far.split()) in bans
-    ended = guard_bans(mt.vocab, None, [], True, objects, e.path[:2])     # an ended route may say "stop", not `far`
-    assert tuple(mt.vocab.stoi[w] for w in far.split()) in ended and (mt.vocab.stoi["stop"],) not in ended
+    truth, scene, g = scene_truth(world, e.scan), world.scene(e.scan), world.graph(e.scan)
+    reached_rooms = {r for v in e.path[:2] for r in truth.rooms[v]}
+    reached = {o.type for o in scene.objects if o.room in reached_rooms}
+    far = next(t for t in sorted({o.type for o in scene.objects} - reached) if all(w in mt.vocab.stoi for w in t.split()))
+    ids = lambda t: tuple(mt.vocab.stoi[w] for w in t.split())  # noqa: E731
+    bans = guard_bans(mt.vocab, truth, e.path[:2], False)
+    assert ids(far) in bans and ids("piano") in bans                   # the whole catalog, not just this house's
+    assert all(ids(t) in bans.allowed for t in reached if all(w in mt.vocab.stoi for w in t.split()))
+    assert (mt.vocab.stoi["stop"],) in bans
+    ended = guard_bans(mt.vocab, truth, e.path[:2], True)               # an ended route may say "stop", not `far`
+    assert ids(far) in ended and (mt.vocab.stoi["stop"],) not in ended
     v = mt.vocab.stoi
     row = PhraseBans([(v["table"],)], allowed=[(v["coffee"], v["table"])])
     logp = torch.zeros(1, len(mt.vocab.itos))
@@ -357,10 +379,11 @@ def test_guarded_greedy_backs_off_from_a_banned_phrase_it_began(world, mt, monke
     import lana_explain.agent.describe as describe
     from lana_explain.agent.describe import _dead_end, describe_states, path_observations, routes_states
     from lana_explain.explain.reports import guard_bans
+    from lana_explain.metrics.claims import scene_truth
 
     e = world.episodes("val_unseen")[0]
     path = e.path[:2]
-    bans = guard_bans(mt.vocab, world_lexicon(world, [e.scan]), [world.region(e.scan, v) for v in path], ended=False)
+    bans = guard_bans(mt.vocab, scene_truth(world, e.scan), path, ended=False)
     states = routes_states(mt.model, [path_observations(world, e.scan, path, e.heading, stop=False)])
     monkeypatch.setattr(describe, "MAX_BACKOFFS", 0)
     masked_only = describe_states(mt.model, mt.vocab, states, bans=[bans])[0]
@@ -387,17 +410,6 @@ def test_bad_arguments_are_named(world, mt):
     ep = Explainer(mt, world, attention=False).run(world.episodes("val_unseen")[0])
     with pytest.raises(DataError, match="no step 99"):
         Explainer(mt, world).attribute(ep, 99)
-
-
-def test_room_lexicon_is_deterministic_where_names_collide():
-    """Toy labels "study" and "family room" are also synonyms of "office" and "living room": the label
-    itself wins, whatever order the labels come in (set order varied with PYTHONHASHSEED)."""
-    labels = ["office", "study", "living room", "family room", "hallway"]
-    a, b = room_lexicon(labels), room_lexicon(list(reversed(labels)))
-    assert a == b
-    assert [lab for _, lab in a.mentions("the study and the family room".split())] == ["study", "family room"]
-    assert [lab for _, lab in room_lexicon(["office", "living room"]).mentions("the study , the family room".split())] \
-        == ["office", "living room"]
 
 
 def test_compare_runs_every_agent_on_the_episode(world, mt):

@@ -12,7 +12,6 @@ import pytest
 from lana_explain.explain.episode import (AgentInfo, AttentionView, Attribution, Candidate, EpisodeInfo, ExplainedEpisode,
                                           Report, StepRecord)
 from lana_explain.explain.failures import failure_tags, histogram, tag_steps, tag_trajectory
-from lana_explain.explain.reports import room_lexicon
 from lana_explain.world.graph import NavGraph
 
 POS = {f"a{i}": (2.0 * i, 0.0, 0.0) for i in range(7)}
@@ -99,12 +98,11 @@ def test_room_confusion_reads_where_the_word_attends():
     att2 = att.copy()
     att2[3] = [0, 0, 1.0]                # wrong: attends to step 2 (a2 -> a3: hallway, storeroom)
     bad = Report("walk into the bedroom", words, np.zeros(4, np.float32), att2, [0, 2])
-    lex = room_lexicon(["bedroom", "hallway", "storeroom"])
     p = [1.0, 0.0]
     ep_ok = _episode([_step(2, "a2", p, ok)], ["go"], True, regions, REF)
     ep_bad = _episode([_step(2, "a2", p, bad)], ["go"], True, regions, REF)
-    assert [t.kind for t in tag_steps(ep_ok, lex)] == []
-    (tag,) = tag_steps(ep_bad, lex)
+    assert [t.kind for t in tag_steps(ep_ok)] == []
+    (tag,) = tag_steps(ep_bad)
     assert tag.kind == "room_confusion" and tag.evidence["mentions"][0]["named"] == "bedroom"
     assert tag.evidence["mentions"][0]["true_regions"] == ["hallway", "storeroom"]
 
@@ -130,6 +128,20 @@ def test_landmark_neglect_only_when_failing_and_unattended():
     mentioned = Report("pass the piano", ["pass", "the", "piano"], np.zeros(3, np.float32), np.ones((3, 1), np.float32),
                        [0, 0])
     assert tag_steps(_episode([_step(0, "a0", p, mentioned, ignored)], words, False, {}, ["a0"])) == []
+
+
+def test_landmark_neglect_knows_synonyms_and_entrance_is_no_room():
+    """"hall" in the instruction is mentioned by a report's "hallway"; "entrance" names no room."""
+    words = ["walk", "down", "the", "hall", "to", "the", "entrance"]
+    ignored = _instruction_view([0.4, 0.3, 0.2, 0.0, 0.05, 0.05, 0.0])
+    says = Report("walk down the hallway", ["walk", "down", "the", "hallway"], np.zeros(4, np.float32),
+                  np.ones((4, 1), np.float32), [0, 0])
+    silent = Report("walk", ["walk"], np.zeros(1, np.float32), np.ones((1, 1), np.float32), [0, 0])
+    regions = {"a0": "hallway"}
+    p = [0.05, 0.95]
+    assert tag_steps(_episode([_step(0, "a0", p, says, ignored)], words, False, regions, ["a0"])) == []
+    (tag,) = tag_steps(_episode([_step(0, "a0", p, silent, ignored)], words, False, regions, ["a0"]))
+    assert [x["word"] for x in tag.evidence["landmarks"]] == ["hall"]
 
 
 def test_wrong_turn_on_an_explained_episode_names_the_words_behind_it(graph):

@@ -1,4 +1,5 @@
-"""Self-critical training of the speaker (Rennie et al. 2017): CIDEr-D as the reward of sampled descriptions.
+"""Self-critical training of the speaker (Rennie et al. 2017): CIDEr-D, and the claim checker's verdicts,
+as the reward of sampled descriptions.
 
 A training stage with ``objective="cider"`` (see `train.Stage`) replaces IG's teacher-forced
 cross-entropy by REINFORCE on whole descriptions: for each of a batch of training paths, `SAMPLES`
@@ -10,10 +11,27 @@ F^r) and every route state r_t are untouched: SR cannot move. It is the decoding
 greedy decoding of the shipped LANA_mt had CIDEr 0.334 on the first 900 toy val_unseen episodes, and
 neither beam search, n-gram blocking, MBR nor re-ranking by the agent's own follower lifted it by more
 than 1.5 points (notes/reship_plan.md).
+
+A stage with ``objective="truth"`` (`TruthRoutes`, `truth_loss`) rewards what a report claims about the
+route it describes, on the routes the Explainer reports on: whole reference routes (ended, with their
+instructions as CIDEr-D references), reference prefixes ending at a sub-instruction boundary (not ended,
+the sub-instructions they complete as references), and the routes a follower makes: the model's own
+greedy rollouts where it follows (computed once: a speaker-only stage leaves the follower as it is),
+and reference prefixes that go astray for 1-4 random moves. The reward of a sampled description is
+
+    R = CIDEr-D (where the route has references) + TRUTH_WEIGHT * [no false claim]
+        + INFO_WEIGHT * min(true claims, 4) / 4 + NEWEST_WEIGHT * [a true claim is about the newest step]
+
+(the checker, `metrics.claims`, judges the words against the world's ground truth; the speaker still sees
+only its inputs: the checker is a reward, never an input). The informativeness term keeps "a speaker that
+names nothing is never wrong" from paying; the newest-step term (a true claim matched at the route's last
+move or viewpoint: a turn there, entering or passing the room it ends in, the stop of an ended route)
+works against stale reports, which repeat the previous step's words while the route enters a new room.
 """
 from __future__ import annotations
 
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Hashable, Sequence
 
 import numpy as np
@@ -25,7 +43,8 @@ from ..world.world import World
 from .describe import _pad_routes, _word_log_probs, path_observations, routes_states
 
 __all__ = ["SPEAKER_MODULES", "SAMPLES", "TEMPERATURE", "WARMUP", "TrainingPaths", "speaker_only",
-           "self_critical_loss"]
+           "self_critical_loss", "TruthRoutes", "truth_loss", "truth_reward", "TRUTH_WEIGHT", "INFO_WEIGHT",
+           "NEWEST_WEIGHT", "newest_step_claim"]
 
 #: the modules a self-critical step updates: D^l (language_decoder) and F^l (word_head)
 SPEAKER_MODULES = ("language_decoder", "word_head")
@@ -35,6 +54,8 @@ SAMPLES = 5
 TEMPERATURE = 0.5
 #: linear learning-rate warm-up over a self-critical stage's first steps (its optimizer state starts fresh)
 WARMUP = 20
+#: weights of the truth stage's reward terms (module docstring)
+TRUTH_WEIGHT, INFO_WEIGHT, NEWEST_WEIGHT = 1.0, 0.25, 1.0
 
 
 class TrainingPaths:
@@ -99,24 +120,20 @@ def _sample(model, hidden: torch.Tensor, mask: torch.Tensor, temperature: float,
     return seqs
 
 
-def self_critical_loss(model, vocab, paths: TrainingPaths, keys: Sequence[Hashable], generator: torch.Generator,
-                       samples: int = SAMPLES, temperature: float = TEMPERATURE) -> tuple[torch.Tensor, dict]:
-    """REINFORCE loss of `samples` descriptions per path in `keys`, mean-of-the-others baseline.
-
-    Returns (loss over D^l and F^l only — call inside `speaker_only`, or the graph reaches E^l —, stats:
-    the mean sample reward `scst_reward` and the mean sampled length `scst_words`).
-    """
+def _reinforce(model, vocab, states: Sequence[torch.Tensor], reward, generator: torch.Generator, samples: int,
+               temperature: float) -> tuple[torch.Tensor, np.ndarray, list[list[str]]]:
+    """REINFORCE over `samples` descriptions sampled per route (r_1..r_T in `states`), the baseline of a
+    sample the mean reward of its route's other samples; `reward(route index, words)`. Returns the loss
+    (D^l and F^l only inside `speaker_only`), the rewards (routes, samples) and the sampled words."""
     if samples < 2:
         raise ValueError(f"self-critical training needs >= 2 samples per route (got {samples})")
     cfg = model.config
     with torch.no_grad():
-        states = routes_states(model, [paths.route(k) for k in keys])
         route, mask = _pad_routes([s for s in states for _ in range(samples)])
         enc = model.encode_route(route, mask)
     seqs = _sample(model, enc.hidden, enc.mask, temperature, generator)
     words = [[vocab.itos[t] for t in s if t != cfg.eos_id] for s in seqs]
-    rewards = np.array([paths.reward.score(keys[i // samples], cider_tokens(" ".join(w)))
-                        for i, w in enumerate(words)]).reshape(len(keys), samples)
+    rewards = np.array([reward(i // samples, w) for i, w in enumerate(words)], np.float64).reshape(len(states), samples)
     baseline = (rewards.sum(1, keepdims=True) - rewards) / (samples - 1)
     advantage = torch.tensor((rewards - baseline).reshape(-1), dtype=torch.float32, device=route.device)
     length = max(len(s) for s in seqs)
@@ -131,4 +148,160 @@ def self_critical_loss(model, vocab, paths: TrainingPaths, keys: Sequence[Hashab
     logp = _word_log_probs(out.logits / temperature, cfg).gather(2, tgt[..., None])[..., 0]
     valid = tgt != cfg.pad_id
     loss = -(advantage[:, None] * logp * valid).sum() / valid.sum()
+    return loss, rewards, words
+
+
+def self_critical_loss(model, vocab, paths: TrainingPaths, keys: Sequence[Hashable], generator: torch.Generator,
+                       samples: int = SAMPLES, temperature: float = TEMPERATURE) -> tuple[torch.Tensor, dict]:
+    """REINFORCE loss of `samples` descriptions per path in `keys`, mean-of-the-others baseline.
+
+    Returns (loss over D^l and F^l only — call inside `speaker_only`, or the graph reaches E^l —, stats:
+    the mean sample reward `scst_reward` and the mean sampled length `scst_words`).
+    """
+    with torch.no_grad():
+        states = routes_states(model, [paths.route(k) for k in keys])
+    loss, rewards, words = _reinforce(model, vocab, states,
+                                      lambda i, w: paths.reward.score(keys[i], cider_tokens(" ".join(w))),
+                                      generator, samples, temperature)
     return loss, {"scst_reward": float(rewards.mean()), "scst_words": float(np.mean([len(w) for w in words]))}
+
+
+@dataclass(frozen=True)
+class TruthRoute:
+    """A route the truth stage describes: scan, viewpoints, start heading, ended (with STOP), and the key
+    of its references (None: no references, the claims alone reward it)."""
+
+    scan: str
+    path: tuple
+    heading: float
+    ended: bool
+    refs: Hashable | None = None
+    source: str = "reference"
+
+
+class TruthRoutes:
+    """The routes of a split for the truth stage (module docstring) and their reward."""
+
+    def __init__(self, world: World, episodes: Sequence[Episode], follower=None, vocab=None, rollouts: int = 600,
+                 seed: int = 0) -> None:
+        from ..metrics.claims import scene_truth
+        from .train import prefix_reference
+
+        self.world = world
+        self.truth = lambda scan: scene_truth(world, scan)
+        refs: dict[Hashable, list[list[str]]] = {}
+        self.full: list[TruthRoute] = []
+        self.prefixes: list[TruthRoute] = []
+        by_path: dict[Hashable, list[Episode]] = {}
+        for e in episodes:
+            by_path.setdefault((e.scan, e.path_id), []).append(e)
+        for key, eps in by_path.items():
+            e = eps[0]
+            refs[("full",) + key] = [cider_tokens(x.instruction) for x in eps]
+            self.full.append(TruthRoute(e.scan, tuple(e.path), float(e.heading), True, ("full",) + key))
+            for t in sorted({s.end for x in eps for s in x.sub_instructions or () if 1 <= s.end < len(e.path) - 1}):
+                texts = [r for x in eps if any(s.end == t for s in x.sub_instructions) if (r := prefix_reference(x, t))]
+                if texts:
+                    refs[("prefix",) + key + (t,)] = [cider_tokens(r) for r in texts]
+                    self.prefixes.append(TruthRoute(e.scan, tuple(e.path[: t + 1]), float(e.heading), False,
+                                                    ("prefix",) + key + (t,)))
+        self.reward_cider = CiderD(refs)
+        self.rollouts: list[TruthRoute] = []
+        if follower is not None and rollouts:
+            rng = np.random.default_rng([seed, 77])
+            chosen = [episodes[i] for i in rng.choice(len(episodes), size=min(rollouts, len(episodes)), replace=False)]
+            self.rollouts = _own_rollouts(follower, vocab, world, chosen)
+        self._rng_seed = seed
+
+    def draw(self, rng: np.random.Generator, n: int) -> list[TruthRoute]:
+        """n routes: a quarter whole reference routes, a quarter reference prefixes, half a follower's
+        routes (own rollouts' prefixes and ends where there are rollouts, else and besides: detours)."""
+        out = []
+        for k in range(n):
+            r = k % 4
+            if r == 0:
+                out.append(self.full[int(rng.integers(len(self.full)))])
+            elif r == 1 and self.prefixes:
+                out.append(self.prefixes[int(rng.integers(len(self.prefixes)))])
+            elif r == 2 and self.rollouts:
+                out.append(self.rollouts[int(rng.integers(len(self.rollouts)))])
+            else:
+                out.append(self._detour(rng))
+        return out
+
+    def _detour(self, rng: np.random.Generator) -> TruthRoute:
+        """A reference prefix that goes astray: 1-4 random moves (back-and-forth allowed), not ended."""
+        base = self.full[int(rng.integers(len(self.full)))]
+        g = self.world.graph(base.scan)
+        path = list(base.path[: int(rng.integers(1, len(base.path)))])
+        for _ in range(int(rng.integers(1, 5))):
+            nbrs = g.neighbors(path[-1])
+            path.append(nbrs[int(rng.integers(len(nbrs)))])
+        return TruthRoute(base.scan, tuple(path), base.heading, False, None, "detour")
+
+    def reward(self, route: TruthRoute, words: Sequence[str]) -> float:
+        return truth_reward(self, route, words)
+
+
+def _own_rollouts(model, vocab, world: World, episodes: Sequence[Episode]) -> list[TruthRoute]:
+    """Every route so far of the follower's greedy rollouts (the explainer's reports describe these)."""
+    from .follow import FollowRollout
+
+    was = model.training
+    model.eval()
+    out = []
+    try:
+        with torch.no_grad():
+            for i in range(0, len(episodes), 64):
+                chunk = list(episodes[i:i + 64])
+                for res in FollowRollout(model, vocab, world, chunk, keep_steps=False).run():
+                    path, h = res.path, float(res.trajectory[0][1])
+                    for t in range(1, len(path)):
+                        out.append(TruthRoute(res.episode.scan, tuple(path[: t + 1]), h, False, None, "own"))
+                    if res.stopped:
+                        out.append(TruthRoute(res.episode.scan, tuple(path), h, True, None, "own"))
+    finally:
+        model.train(was)
+    return out
+
+
+def truth_reward(routes: TruthRoutes, route: TruthRoute, words: Sequence[str]) -> float:
+    """The truth stage's reward of one description (module docstring)."""
+    from ..metrics.claims import check_words
+
+    truth = routes.truth(route.scan)
+    claims = check_words(words, truth, route.path, route.heading, route.ended)
+    verdicts = [c.verdict for c in claims]
+    r = TRUTH_WEIGHT * ("false" not in verdicts) + INFO_WEIGHT * min(verdicts.count("true"), 4) / 4
+    if route.refs is not None:
+        r += routes.reward_cider.score(route.refs, cider_tokens(" ".join(words)))
+    if newest_step_claim(claims, route.path, route.ended):
+        r += NEWEST_WEIGHT
+    return float(r)
+
+
+def newest_step_claim(claims, path: Sequence[str], ended: bool) -> bool:
+    """Whether a true claim is about the route's newest step: matched at its last move (a turn at the
+    viewpoint before the last) or last viewpoint, or, on an ended route, its stop."""
+    last = len(path) - 1
+    for c in claims:
+        if c.verdict != "true":
+            continue
+        if ended and c.kind == "stop":
+            return True
+        i = c.evidence.get("index")
+        if i is not None and (i >= last or (c.kind == "turn" and i >= last - 1)):
+            return True
+    return False
+
+
+def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], generator: torch.Generator,
+               samples: int = SAMPLES, temperature: float = TEMPERATURE) -> tuple[torch.Tensor, dict]:
+    """REINFORCE loss of the truth stage over `batch` (call inside `speaker_only`); stats: the mean
+    reward `truth_reward` and the mean sampled length `truth_words`."""
+    with torch.no_grad():
+        states = routes_states(model, [path_observations(routes.world, r.scan, list(r.path), r.heading, stop=r.ended)
+                                       for r in batch])
+    loss, rewards, words = _reinforce(model, vocab, states, lambda i, w: routes.reward(batch[i], w), generator,
+                                      samples, temperature)
+    return loss, {"truth_reward": float(rewards.mean()), "truth_words": float(np.mean([len(w) for w in words]))}

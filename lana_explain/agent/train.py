@@ -48,7 +48,7 @@ from .agent import RECIPES, SHIPPED_AGENTS, LanaAgent
 from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
 from .observation import Observation
-from .self_critical import TrainingPaths, self_critical_loss, speaker_only
+from .self_critical import TrainingPaths, TruthRoutes, self_critical_loss, speaker_only, truth_loss
 
 __all__ = ["Stage", "parse_stages", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages",
            "TrainConfig", "train", "train_recipes", "if_loss", "ig_loss", "ig_examples", "prefix_reference",
@@ -63,15 +63,22 @@ _SINGLE = {"st-follower": "follow", "st-speaker": "describe", "scratch-follower"
 _ONLY = {"follow": (0, 1), "describe": (1, 0)}      # IG:IF ratio of a single-task stage
 
 
+#: IG objectives of a stage; the self-critical ones train the speaker alone
+OBJECTIVES = ("xe", "cider", "truth")
+SPEAKER_OBJECTIVES = ("cider", "truth")
+
+
 @dataclass
 class Stage:
     """One stage of a schedule: its steps, IG:IF mini-batch ratio, teacher forcing, learning-rate shape,
     IG objective and learning rate.
 
-    ``objective``: "xe" (IG batches: teacher-forced cross-entropy, every module) or "cider" (IG batches:
+    ``objective``: "xe" (IG batches: teacher-forced cross-entropy, every module), "cider" (IG batches:
     self-critical CIDEr-D of sampled descriptions, D^l and F^l only, `agent.self_critical`; the stage
     must be IG only, its optimizer state starts fresh and its lr warms up over its first
-    `self_critical.WARMUP` steps). ``lr``: the stage's peak learning rate (None: the run's).
+    `self_critical.WARMUP` steps) or "truth" (the same, rewarded by the claim checker's verdicts and
+    CIDEr-D on whole routes, reference prefixes and a follower's routes: `self_critical.truth_loss`).
+    ``lr``: the stage's peak learning rate (None: the run's).
     """
 
     name: str
@@ -79,7 +86,7 @@ class Stage:
     ig_if_ratio: tuple[int, int]      # IG : IF mini-batches; (0, 1) = IF only, (1, 0) = IG only
     teacher_forcing: float = 0.5      # share of IF batches that are teacher-forced (else sampled)
     lr_schedule: str = "cosine"       # "constant" (after warm-up) or "cosine" (from lr to 0.05 lr over the stage)
-    objective: str = "xe"             # IG objective: "xe" or "cider" (self-critical, speaker only)
+    objective: str = "xe"             # IG objective: "xe", or "cider" / "truth" (self-critical, speaker only)
     lr: float | None = None           # peak learning rate of the stage (None: TrainConfig.lr)
 
     def __post_init__(self) -> None:
@@ -92,10 +99,11 @@ class Stage:
         if self.lr_schedule not in ("constant", "cosine"):
             raise ConfigError(f"stage {self.name!r}: field 'lr_schedule' must be 'constant' or 'cosine' "
                               f"(got {self.lr_schedule!r})")
-        if self.objective not in ("xe", "cider"):
-            raise ConfigError(f"stage {self.name!r}: field 'objective' must be 'xe' or 'cider' (got {self.objective!r})")
-        if self.objective == "cider" and self.ig_if_ratio[1]:
-            raise ConfigError(f"stage {self.name!r}: a 'cider' stage trains the speaker alone, its IG:IF ratio must "
+        if self.objective not in OBJECTIVES:
+            raise ConfigError(f"stage {self.name!r}: field 'objective' must be one of {', '.join(OBJECTIVES)} "
+                              f"(got {self.objective!r})")
+        if self.objective in SPEAKER_OBJECTIVES and self.ig_if_ratio[1]:
+            raise ConfigError(f"stage {self.name!r}: a {self.objective!r} stage trains the speaker alone, its IG:IF ratio must "
                               f"be n:0 (got {self.ig_if_ratio[0]}:{self.ig_if_ratio[1]})")
         if self.lr is not None and (isinstance(self.lr, bool) or not isinstance(self.lr, (int, float))
                                     or not 0.0 < self.lr < 1.0):
@@ -427,7 +435,7 @@ def _lr_at(cfg: TrainConfig, step: int) -> float:
 
     stage, first, end = cfg.stage_bounds(step)
     peak = cfg.lr if stage.lr is None else stage.lr
-    warm_from, warm = (first, WARMUP) if stage.objective == "cider" else (0, cfg.warmup_steps)
+    warm_from, warm = (first, WARMUP) if stage.objective in SPEAKER_OBJECTIVES else (0, cfg.warmup_steps)
     if step - warm_from < warm:
         return peak * (step - warm_from + 1) / warm
     if stage.lr_schedule == "constant":
@@ -543,6 +551,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     running: dict[str, list[float]] = {}
     final_eval: dict = {}
     paths = None                     # the split's paths and CIDEr-D reward, built by the first 'cider' step
+    truth_routes = None              # the truth stage's routes and reward, built by its first step
     model.train()
     for step in range(start, cfg.total_steps):
         torch.manual_seed(cfg.seed * 1_000_003 + step)
@@ -567,6 +576,16 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
             gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
             with speaker_only(model):
                 loss, stats = self_critical_loss(model, vocab, paths, keys, gen)
+        elif stage.objective == "truth":
+            if step == stage_start:
+                opt.state.clear()
+            if truth_routes is None:
+                truth_routes = TruthRoutes(world, world.episodes(cfg.split),
+                                           follower=model if "follow" in tasks else None, vocab=vocab, seed=cfg.seed)
+            gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
+            routes = truth_routes.draw(np.random.default_rng([cfg.seed, step, 3]), max(cfg.batch_size // 2, 1))
+            with speaker_only(model):
+                loss, stats = truth_loss(model, vocab, truth_routes, routes, gen)
         else:
             loss, stats = ig_loss(model, vocab, world, batch, cfg.label_smoothing, cfg.prefix_share,
                                   np.random.default_rng([cfg.seed, step, 2]))

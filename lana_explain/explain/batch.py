@@ -23,6 +23,7 @@ from ..metrics.navigation import aggregate_navigation
 from .compare import split_comparison
 from .episode import ExplainedEpisode
 from .failures import histogram
+from .report_truth import report_truth
 
 __all__ = ["explain_split", "explainer_spec", "read_episodes", "summarize", "EPISODES_FILE", "SUMMARY_FILE"]
 
@@ -195,6 +196,11 @@ def describe_scores(explainers: Mapping[str, object], episodes: Sequence[Episode
     return out
 
 
+def _mean(xs):
+    xs = [x for x in xs if x is not None]
+    return round(sum(xs) / len(xs), 4) if xs else None
+
+
 def summarize(out_dir: str | os.PathLike, agent_order: Sequence[str] | None = None,
               generation: Mapping[str, Mapping] | None = None) -> dict:
     """summary.json's content from the records on disk; `generation` (name -> bleu_4, cider, ...:
@@ -205,14 +211,21 @@ def summarize(out_dir: str | os.PathLike, agent_order: Sequence[str] | None = No
         by_agent.setdefault(r["agent"]["name"], []).append(r)
     if not by_agent:
         raise DataError(f"{out_dir}: no explained episodes")
-    agents = {}
+    agents, explained = {}, {}
     for name, rs in by_agent.items():
+        eps = explained[name] = [ExplainedEpisode.from_dict(r) for r in rs]
+        prov = rs[0].get("provenance") or {}
+        warnings = sorted({w for r in rs for w in (r.get("provenance") or {}).get("warnings", [])})
         agents[name] = {"episodes": len(rs), "metrics": aggregate_navigation([r["metrics"] for r in rs]),
-                        "failure_modes": histogram([r["failure_tags"] for r in rs])}
+                        "failure_modes": histogram([r["failure_tags"] for r in rs]),
+                        "report_truth": report_truth(eps),
+                        "provenance": {k: prov.get(k) for k in ("features", "world", "trained_on")}
+                        | {"oov_share": _mean([(r.get("provenance") or {}).get("oov_share") for r in rs])},
+                        "warnings": warnings}
     first = next(iter(by_agent))
     summary = {"episodes": agents[first]["episodes"], "agent": first, "metrics": agents[first]["metrics"],
-               "failure_modes": agents[first]["failure_modes"], "agents": agents}
+               "failure_modes": agents[first]["failure_modes"], "report_truth": agents[first]["report_truth"],
+               "warnings": agents[first]["warnings"], "agents": agents}
     if len(by_agent) > 1:
-        eps = {n: [ExplainedEpisode.from_dict(r) for r in rs] for n, rs in by_agent.items()}
-        summary["comparison"] = split_comparison(eps, generation=generation)
+        summary["comparison"] = split_comparison(explained, generation=generation)
     return summary

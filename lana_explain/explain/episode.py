@@ -270,6 +270,7 @@ class ExplainedEpisode:
     final_report: Report | None = None        # the whole route described (with its STOP)
     world: str | None = None
     settings: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)   # features, training worlds, out-of-vocabulary share, warnings
     schema_version: int = SCHEMA_VERSION
 
     # ------------------------------------------------------------------ views
@@ -284,6 +285,11 @@ class ExplainedEpisode:
     @property
     def success(self) -> bool:
         return bool(self.metrics.get("success", 0.0))
+
+    @property
+    def warnings(self) -> list[str]:
+        """What makes this explanation unlike any other result (synthetic features, another world)."""
+        return list(self.provenance.get("warnings", []))
 
     def tags(self, kind: str | None = None) -> list[FailureTag]:
         return [t for t in self.failure_tags if kind is None or t.kind == kind]

@@ -33,7 +33,10 @@ from .failures import failure_tags
 from ..metrics.claims import scene_truth
 from .reports import constrained_words, guard_bans, judge, segment_starts, to_report
 
-__all__ = ["Explainer", "ExplanationRun", "ExplainSettings", "agent_info", "episode_info"]
+__all__ = ["Explainer", "ExplanationRun", "ExplainSettings", "agent_info", "episode_info", "provenance"]
+
+#: an instruction with more of its words outside the agent's vocabulary than this gets a warning
+OOV_WARNING = 0.10
 
 REPORT_MODES = ("cumulative", "segment", "none")
 
@@ -117,6 +120,23 @@ def episode_info(world: World, episode: Episode, max_words: int, extra_viewpoint
                        sub_instructions=subs, regions=regions)
 
 
+def provenance(world: World, agent: LanaAgent, speaker: LanaAgent | None = None) -> dict:
+    """Where an explanation's inputs came from: the view features (a named file, the toy generator, in
+    memory; synthetic or not), the world each agent was trained on against the world explained, and
+    the warnings that follow (synthetic features, another world)."""
+    feats = world.features.provenance() if world.features is not None else {"kind": "none", "source": None,
+                                                                            "synthetic": False}
+    trained = {a.name: a.identity()["world"] for a in (agent, speaker) if a is not None}
+    warnings = []
+    if feats["synthetic"]:
+        warnings.append(f"the view features are synthetic ({feats['source']}): the agent sees no real views, "
+                        "its actions and words say nothing of this world's scenes")
+    for name, w in trained.items():
+        if w != world.name:
+            warnings.append(f"{name} was trained on world {w or 'unknown'}, explained on world {world.name}")
+    return {"features": feats, "world": world.name, "trained_on": trained, "warnings": warnings}
+
+
 class Explainer:
     """Explains an agent's episodes; `speaker` (default: the agent, if it describes) writes the reports."""
 
@@ -146,6 +166,7 @@ class Explainer:
             from ..world.features import check_feature_dim
 
             check_feature_dim(world.features, speaker.model.config.view_dim, f"speaker {speaker.name}")
+        self.provenance = provenance(world, agent, speaker)
 
     # ------------------------------------------------------------------ runs
     def start(self, episodes: Episode | Sequence[Episode]) -> "ExplanationRun":
@@ -486,11 +507,18 @@ class ExplanationRun:
         final = None
         if ro.done[i] and steps and steps[-1].report is not None and steps[-1].report.mode == "final":
             final = steps[-1].report
+        words = tokenize(e.instruction)
+        oov = sum(w not in ex.agent.vocab.stoi for w in words) / max(len(words), 1)
+        prov = {**ex.provenance, "oov_share": round(oov, 4), "warnings": list(ex.provenance["warnings"])}
+        if oov > OOV_WARNING:
+            prov["warnings"].append(f"{oov:.0%} of the instruction's words are outside {ex.agent.name}'s vocabulary "
+                                    "(it reads them as <unk>)")
         ep = ExplainedEpisode(episode=info, agent=agent_info(ex.agent), steps=steps, trajectory=traj,
                               stopped=bool(ro.stopped[i]), metrics=metrics, final_report=final,
                               world=ex.world.name,
                               settings={**ex.settings.to_dict(),
-                                        "speaker": None if ex.speaker is None else agent_info(ex.speaker).name})
+                                        "speaker": None if ex.speaker is None else agent_info(ex.speaker).name},
+                              provenance=prov)
         if ro.done[i]:
             ep.failure_tags = failure_tags(ep, graph, max_actions=ex.settings.max_actions)
         return ep

@@ -3,7 +3,48 @@ from __future__ import annotations
 
 import html
 
-__all__ = ["episode_html", "comparison_html"]
+__all__ = ["episode_html", "comparison_html", "claims_html", "warnings_html", "VERDICT_CSS"]
+
+#: a claim's verdict as a text colour (as viz.style.VERDICT_COLORS)
+VERDICT_CSS = {"true": "#009E73", "false": "#D55E00", "unverifiable": "#6e6e6e"}
+
+
+def _claim_get(c, k):
+    return c[k] if isinstance(c, dict) else getattr(c, k)
+
+
+def claims_html(words, claims, changed=()) -> str:
+    """The words with every claim coloured by its verdict; hovering a claim shows its kind, verdict and
+    evidence (`title`); `changed` word indices (a constrained decoding's) are framed. Everything escaped."""
+    spans: list[tuple[int, int, object]] = sorted(((int(_claim_get(c, "words")[0]), int(_claim_get(c, "words")[1]), c)
+                                                   for c in claims), key=lambda x: (x[0], -x[1]))
+    out, i, n, changed = [], 0, len(words), set(int(j) for j in changed)
+
+    def word(j):
+        w = html.escape(str(words[j]))
+        return f'<span style="outline:1px solid #000">{w}</span>' if j in changed else w
+
+    for a, b, c in spans:
+        a, b = max(a, i), min(b, n)
+        if a >= b:
+            continue
+        out += [word(j) for j in range(i, a)]
+        v = str(_claim_get(c, "verdict"))
+        ev = _claim_get(c, "evidence") or {}
+        tip = f"{_claim_get(c, 'kind')}: {v}" + "".join(f"; {k} {ev[k]}" for k in sorted(ev))
+        out.append(f'<span style="color:{VERDICT_CSS.get(v, "#000")};border-bottom:1px dotted" '
+                   f'title="{html.escape(tip, quote=True)}">' + " ".join(word(j) for j in range(a, b)) + "</span>")
+        i = b
+    out += [word(j) for j in range(i, n)]
+    return " ".join(out)
+
+
+def warnings_html(warnings) -> str:
+    """A visible banner for what makes an explanation unlike other results (synthetic features, another world)."""
+    if not warnings:
+        return ""
+    return ('<div style="border:2px solid #D55E00;padding:4px;margin:4px 0"><b>⚠ read with care:</b><ul>'
+            + "".join(f"<li>{html.escape(str(w))}</li>" for w in warnings) + "</ul></div>")
 
 
 def _tags(ep) -> str:
@@ -17,14 +58,16 @@ def episode_html(ep) -> str:
     rows = []
     for s in ep.steps:
         p = s.stop_prob if s.stopped else s.candidates[s.chosen].prob
-        report = html.escape(s.report.text) if s.report else ""
+        report = claims_html(s.report.words, s.report.claims) if s.report else ""
         rows.append(f"<tr><td>{s.t}</td><td>{html.escape(s.viewpoint)} ({html.escape(s.region or '?')})</td>"
                     f"<td>{html.escape(s.action)}</td><td>{p:.2f}</td><td>{s.entropy:.2f}</td><td>{report}</td></tr>")
-    return (f"<div><b>{html.escape(ep.agent.name)}</b> on <code>{html.escape(ep.instr_id)}</code> "
+    return (f"<div>{warnings_html(ep.warnings)}<b>{html.escape(ep.agent.name)}</b> on <code>{html.escape(ep.instr_id)}</code> "
             f"(scan {html.escape(ep.episode.scan)}): NE {m.get('nav_error', float('nan')):.2f} m, "
             f"{'success' if ep.success else 'failure'}; tags {_tags(ep)}"
             f"<p><i>{html.escape(ep.episode.instruction)}</i></p>"
-            "<table><tr><th>t</th><th>at</th><th>action</th><th>p</th><th>H</th><th>report of the route so far</th></tr>"
+            "<table><tr><th>t</th><th>at</th><th>action</th><th>p</th><th>H</th><th>report of the route so far (its own "
+            "words; claims coloured <span style='color:#009E73'>true</span> / <span style='color:#D55E00'>false</span>"
+            " / <span style='color:#6e6e6e'>unverifiable</span>, hover for the evidence)</th></tr>"
             + "".join(rows) + "</table></div>")
 
 

@@ -28,7 +28,7 @@ from matplotlib.transforms import ScaledTranslation
 from ..errors import ConfigError, DataError
 from ..explain.attention import instruction_relevance
 from ..explain.episode import ExplainedEpisode, Report, StepRecord
-from .style import PALETTE, RC, ROLE, TEXT_WIDTH, new_figure, styled
+from .style import PALETTE, RC, ROLE, TEXT_WIDTH, VERDICT_COLORS, new_figure, styled
 
 __all__ = ["word_scores", "score_keys", "draw_candidates", "draw_instruction", "draw_report", "draw_step_panel",
            "shaded_words"]
@@ -78,10 +78,12 @@ def word_scores(step: StepRecord, key: str, n_words: int) -> np.ndarray:
 
 def shaded_words(ax, words: Sequence[str], scores: Sequence[float] | None, *, size: float = 8.0,
                  width_pt: float | None = None, top: float = 1.0, gid: str = "word",
-                 bold: Sequence[int] = ()) -> list:
+                 bold: Sequence[int] = (), colors: Sequence[str | None] | None = None, framed: Sequence[int] = (),
+                 face: str | None = None) -> list:
     """Lay `words` out in lines inside `ax` (axes off), each a text with a box shaded by its score
-    (vermillion positive, blue negative, opacity |s| / max|s|); returns the Text artists (gid
-    ``{gid}-{i}``). `bold`: word indices set in bold (e.g. the aligned sub-instruction)."""
+    (vermillion positive, blue negative, opacity |s| / max|s|; `face`: one colour for every score);
+    returns the Text artists (gid ``{gid}-{i}``). `bold`: word indices set in bold (e.g. the aligned
+    sub-instruction); `colors`: a text colour per word (None: black); `framed`: words in a black frame."""
     ax.set_axis_off()
     fig = ax.figure
     if width_pt is None:
@@ -92,25 +94,50 @@ def shaded_words(ax, words: Sequence[str], scores: Sequence[float] | None, *, si
     space, line_h = _text_width(" ", size) + 2.5, size * 1.9
     x = y = 0.0
     out = []
-    bold = set(bold)
+    bold, framed = set(bold), set(framed)
     for i, w in enumerate(words):
         weight = "bold" if i in bold else "normal"
         wpt = _text_width(w, size, weight) + 3.0
         if x > 0 and x + wpt > width_pt:
             x, y = 0.0, y + line_h
-        face, alpha = "white", 0.0
+        fill, alpha = "white", 0.0
         if s is not None and i < len(s) and math.isfinite(s[i]):
-            face = ROLE["positive"] if s[i] >= 0 else ROLE["negative"]
+            fill = face or (ROLE["positive"] if s[i] >= 0 else ROLE["negative"])
             alpha = min(1.0, abs(s[i]) / peak)
         off = ScaledTranslation(x / 72, -y / 72, fig.dpi_scale_trans)
+        color = (colors[i] if colors is not None and i < len(colors) else None) or "black"
         txt = ax.text(0, top, w, transform=ax.transAxes + off, ha="left", va="top", fontsize=size,
-                      fontweight=weight,
-                      bbox=dict(boxstyle="square,pad=0.15", facecolor=_blend(face, alpha), edgecolor="none"))
+                      fontweight=weight, color=color,
+                      bbox=dict(boxstyle="square,pad=0.15", facecolor=_blend(fill, alpha),
+                                edgecolor="black" if i in framed else "none", linewidth=0.8))
         txt.set_gid(f"{gid}-{i}")
         txt.set_in_layout(False)
         out.append(txt)
         x += wpt + space - 3.0
     return out
+
+
+#: which verdict a word shows where claims overlap: a false claim's words show false
+_VERDICT_RANK = {"false": 3, "unverifiable": 2, "true": 1}
+
+
+def claim_colors(n_words: int, claims) -> list[str | None]:
+    """A text colour per word from the claims over it (`VERDICT_COLORS`; None outside every claim)."""
+    best: list[str | None] = [None] * n_words
+    for c in claims:
+        verdict = c["verdict"] if isinstance(c, dict) else c.verdict
+        a, b = c["words"] if isinstance(c, dict) else c.words
+        for i in range(max(a, 0), min(b, n_words)):
+            if best[i] is None or _VERDICT_RANK[verdict] > _VERDICT_RANK[best[i]]:
+                best[i] = verdict
+    return [VERDICT_COLORS[v] if v else None for v in best]
+
+
+def _verdict_legend(ax, y: float = -0.05) -> None:
+    for k, (v, col) in enumerate(VERDICT_COLORS.items()):
+        ax.text(0.0 + 0.16 * k, y, f"■ {v}", transform=ax.transAxes, fontsize=6, color=col, va="top")
+    ax.text(0.5, y, "text colour: the claim checker's verdict; shade: the speaker's doubt 1 − q(word)",
+            transform=ax.transAxes, fontsize=5.5, color=PALETTE["grey"], va="top")
 
 
 def _blend(color: str, alpha: float) -> str:
@@ -188,8 +215,12 @@ def draw_instruction(ep: ExplainedEpisode, t: int, key: str | None = None, ax=No
 
 
 @styled
-def draw_report(report: Report | None, ax=None, size: float = 8.0, title: str | None = None) -> Figure:
-    """The report's words, each shaded by 1 - q_l(word) (the speaker's doubt)."""
+def draw_report(report: Report | None, ax=None, size: float = 8.0, title: str | None = None,
+                constrained: bool = False) -> Figure:
+    """The report's own words, each coloured by the verdict of the claims over it (true, false,
+    unverifiable: the claim checker) and shaded by 1 - q_l(word) (the speaker's doubt). With
+    `constrained` (only where the report has one): the constrained decoding's words instead, the words
+    it changed framed — they are not the model's own choice."""
     if ax is None:
         fig = new_figure(TEXT_WIDTH, 0.8)
         ax = fig.add_subplot()
@@ -199,12 +230,25 @@ def draw_report(report: Report | None, ax=None, size: float = 8.0, title: str | 
                 color=PALETTE["grey"])
         ax.set_title(title or "report", loc="left")
         return ax.figure
-    doubt = 1.0 - np.exp(np.asarray(report.log_probs, np.float64))
-    shaded_words(ax, report.words, doubt, size=size, top=0.82, gid="report-word")
     a, b = report.steps
     who = f" by {report.speaker}" if report.speaker else ""
-    ax.set_title(title or f"report of steps {a}–{b} ({report.mode}{who})\nshade: 1 − q(word)", loc="left",
-                 fontsize=7)
+    if constrained:
+        c = report.constrained
+        if c is None:
+            raise ConfigError("this report has no constrained decoding (explain with report_guard=True / --guard)")
+        words = c["words"]
+        shaded_words(ax, words, None, size=size, top=0.82, gid="constrained-word",
+                     colors=claim_colors(len(words), c.get("claims") or []), framed=c["changed_words"])
+        ax.set_title(title or f"constrained decoding of steps {a}–{b} (the guard: not the model's own words; "
+                     f"{len(c['changed_words'])} changed, framed)", loc="left", fontsize=7)
+    else:
+        doubt = 1.0 - np.exp(np.asarray(report.log_probs, np.float64))
+        shaded_words(ax, report.words, doubt, size=size, top=0.82, gid="report-word",
+                     colors=claim_colors(len(report.words), report.claims), face=PALETTE["grey"])
+        false = sum(c.verdict == "false" for c in report.claims)
+        ax.set_title(title or f"report of steps {a}–{b} ({report.mode}{who}), its own words: "
+                     f"{len(report.claims)} claims, {false} false", loc="left", fontsize=7)
+    _verdict_legend(ax)
     return ax.figure
 
 
@@ -241,4 +285,7 @@ def draw_step_panel(ep: ExplainedEpisode, t: int, key: str | None = None, *, gra
     if graph is not None:
         draw_episode_map(ep, graph, scene, t, ax=axes[3], title=f"step {t} at {step.viewpoint}", step_numbers=False,
                          legend=False)
+    if ep.warnings:
+        axes[0].figure.text(0.01, 0.005, "⚠ " + "; ".join(ep.warnings), fontsize=5.5, color=VERDICT_COLORS["false"],
+                            va="bottom", gid="provenance-warning")
     return axes[0].figure

@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 
 from ..explain.episode import ExplainedEpisode, Report
 from ..explain.reports import segment_starts
-from .style import PALETTE, ROLE, TEXT_WIDTH, new_figure, styled
+from .style import PALETTE, ROLE, TEXT_WIDTH, VERDICT_COLORS, new_figure, styled
 
 __all__ = ["Segment", "report_segments", "draw_step_strip", "detokenize"]
 
@@ -133,6 +133,9 @@ def draw_step_strip(ep: ExplainedEpisode, ax=None, every: int | None = 3, width:
         span = max(s.last - s.first + 1, 2.6)          # a box is at least 2.6 steps wide
         cols = max(10, int(span * step_in * chars_per_in * 0.85))
         txt = textwrap.fill(s.text or "(no report)", cols)
+        if s.report is not None and s.report.claims:
+            v = [c.verdict for c in s.report.claims]
+            txt += f"\n✓ {v.count('true')}  ✗ {v.count('false')}  ? {v.count('unverifiable')}"
         c = (s.first + s.last) / 2
         boxes.append((txt, c, (c - span / 2, c + span / 2)))
     rows = _rows([b[2] for b in boxes])
@@ -170,10 +173,16 @@ def draw_step_strip(ep: ExplainedEpisode, ax=None, every: int | None = 3, width:
         ax.plot([x0, x0, x1, x1], [-0.55, -0.65, -0.65, -0.55], color="#333333", lw=0.7)
         if r:
             ax.plot([c, c], [-0.65, tops[r]], color="#bbbbbb", lw=0.5, zorder=0)
+        claims = seg.report.claims if seg.report is not None else []
+        edge = (VERDICT_COLORS["false"] if any(c.verdict == "false" for c in claims) else
+                VERDICT_COLORS["true"] if any(c.verdict == "true" for c in claims) else "#bbbbbb")
         t = ax.text(c, tops[r], txt, ha="center", va="top", fontsize=fontsize, linespacing=1.2,
                     fontstyle="italic" if seg.report is None else "normal",
-                    bbox=dict(boxstyle="round,pad=0.25", facecolor="#f7f7f7", edgecolor="#bbbbbb", lw=0.5))
+                    bbox=dict(boxstyle="round,pad=0.25", facecolor="#f7f7f7", edgecolor=edge,
+                              lw=1.0 if claims else 0.5))
         t.set_gid(f"segment-{i}")
+    warn = f"\n⚠ {'; '.join(ep.warnings)}" if ep.warnings else ""
     ax.set_title(f"{ep.agent.name} on {ep.instr_id}: the route in steps and, under each segment, "
-                 f"its report ({'success' if ep.success else 'failure'})", loc="left")
+                 f"its report ({'success' if ep.success else 'failure'}; box edge: a false claim in "
+                 f"vermillion, else green where a claim is true; ✓ true ✗ false ? unverifiable){warn}", loc="left")
     return fig

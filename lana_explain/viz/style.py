@@ -40,6 +40,8 @@ ROLE = {
     "failure": PALETTE["black"], "positive": PALETTE["vermillion"], "negative": PALETTE["blue"],
     "graph": "#9e9e9e", "viewpoint": "#424242",
 }
+#: a claim's verdict (the claim checker) as a text colour
+VERDICT_COLORS = {"true": PALETTE["bluish_green"], "false": PALETTE["vermillion"], "unverifiable": "#6e6e6e"}
 #: agents in the order they are drawn (the first is LANA_mt in the paper figures)
 AGENT_COLORS = (PALETTE["vermillion"], PALETTE["blue"], PALETTE["orange"], PALETTE["reddish_purple"],
                 PALETTE["sky_blue"], PALETTE["bluish_green"])

@@ -10,7 +10,9 @@ jslinked to the slider), `back_button`/`forward_button`, `advance_button`/`finis
 `view_select`/`layer_select`/`head_select` (attention), `rows_checkbox` (every query row of an
 attention map, else the action tokens' only), `compute_all_button`, `progress` (IntProgress
 of on-demand work), `header_html`, `step_html`, `map_image`, `candidates_image`, `instruction_image`,
-`report_html`, `report_image`, `detail_image` (attention matrix or attribution bars), `detail_html`
+`report_html` (the model's own words, each claim coloured by its verdict, the evidence on hover and the
+false ones listed), `constrained_checkbox` (shows the constrained decoding beside them, where it ran),
+`report_image`, `detail_image` (attention matrix or attribution bars), `detail_html`
 (why the detail is missing, when it is), `tags_html`, `errors` (an ErrorArea).
 """
 from __future__ import annotations
@@ -21,14 +23,21 @@ import numpy as np
 from ..errors import ConfigError, DataError
 from ..explain.attribution import list_methods
 from ..explain.episode import ExplainedEpisode
+from ..explain.html import claims_html, warnings_html
 from ..viz.matrices import draw_attention, draw_attribution
 from ..viz.step import draw_candidates, draw_instruction, draw_report, shaded_words
-from ..viz.strip import detokenize
 from ..viz.style import TEXT_WIDTH, new_figure
 from ..viz.topdown import draw_episode_map
 from ._common import ErrorArea, PngCache, esc, image, tags_html
 
 __all__ = ["StepExplorer", "ATTENTION", "SUBJECTS", "path_summary", "metrics_summary"]
+
+
+def _reason(evidence: dict) -> str:
+    """A claim's evidence in a line: its reason first."""
+    ev = dict(evidence)
+    head = ev.pop("reason", None)
+    return "; ".join(([str(head)] if head else []) + [f"{k} {v}" for k, v in sorted(ev.items())])
 
 ATTENTION = "attention"
 SUBJECTS = ("words", "views")
@@ -96,6 +105,9 @@ class StepExplorer(W.VBox):
         self.compute_all_button = W.Button(description="for every step", tooltip="compute the selected "
                                            "attribution at every step", disabled=explainer is None)
         self.progress = W.IntProgress(value=0, min=0, max=1, description="", layout=W.Layout(visibility="hidden"))
+        self.constrained_checkbox = W.Checkbox(value=False, description="show the constrained decoding", indent=False,
+                                               tooltip="the guard's words beside the model's (only where it ran)",
+                                               layout=W.Layout(display="none"))
         self.header_html, self.step_html, self.report_html = W.HTML(), W.HTML(), W.HTML()
         self.detail_html, self.tags_html = W.HTML(), W.HTML()
         self.map_image, self.candidates_image = image("480px"), image("260px")
@@ -111,6 +123,7 @@ class StepExplorer(W.VBox):
         for w in (self.method_select, self.subject_select, self.view_select, self.layer_select, self.head_select,
                   self.rows_checkbox):
             w.observe(g(self._selection_changed), names="value")
+        self.constrained_checkbox.observe(g(lambda _: self._show_report()), names="value")
         self.compute_all_button.on_click(g(lambda _: self.compute_all()))
 
         controls = W.HBox([self.play, self.back_button, self.slider, self.forward_button, self.advance_button,
@@ -120,7 +133,8 @@ class StepExplorer(W.VBox):
                            layout=W.Layout(flex_flow="row wrap"))
         side = W.VBox([self.candidates_image, self.step_html], layout=W.Layout(width="280px"))
         super().__init__([self.header_html, controls, selectors, W.HBox([self.map_image, side]),
-                          self.instruction_image, self.report_html, self.report_image, self.detail_html,
+                          self.instruction_image, self.constrained_checkbox, self.report_html, self.report_image,
+                          self.detail_html,
                           self.detail_image, self.tags_html, self.errors])
         self.refresh()
 
@@ -285,7 +299,8 @@ class StepExplorer(W.VBox):
         ep = self.ep
         facts = metrics_summary(ep, self.finished) if self.goal_known else path_summary(ep, self.graph)
         live = "" if self.run is None else (" · live run" + (", ended" if self.run.finished else ""))
-        return (f"<b>{esc(ep.agent.name)}</b> on <code>{esc(ep.instr_id)}</code> (scan {esc(ep.episode.scan)}){live}"
+        return (warnings_html(ep.warnings)
+                + f"<b>{esc(ep.agent.name)}</b> on <code>{esc(ep.instr_id)}</code> (scan {esc(ep.episode.scan)}){live}"
                 f"<br>{esc(facts)}<br><i>{esc(ep.episode.instruction)}</i>")
 
     def _draw_instruction(self, key: str | None):
@@ -304,9 +319,22 @@ class StepExplorer(W.VBox):
             self.report_image.value = b""
             return
         who = f" by {esc(r.speaker)}" if r.speaker else ""
-        self.report_html.value = (f"<b>report of steps {r.steps[0]}–{r.steps[1]}</b> ({esc(r.mode)}{who}): "
-                                  f"<q>{esc(detokenize(r.words))}</q>")
-        self.report_image.value = self._cache(("report", t), lambda: draw_report(r))
+        self.constrained_checkbox.layout.display = None if r.constrained is not None else "none"
+        constrained = bool(self.constrained_checkbox.value and r.constrained is not None)
+        false = [c for c in r.claims if c.verdict == "false"]
+        why = "".join(f"<li><span style='color:#D55E00'>{esc(' '.join(r.words[c.words[0]:c.words[1]]))}</span> "
+                      f"({esc(c.kind)}): {esc(_reason(c.evidence))}</li>" for c in false)
+        text = (f"<b>report of steps {r.steps[0]}–{r.steps[1]}</b> ({esc(r.mode)}{who}), its own words: "
+                f"<q>{claims_html(r.words, r.claims)}</q> — {len(r.claims)} claims, {len(false)} false"
+                + (f"<ul>{why}</ul>" if why else ""))
+        if constrained:
+            c = r.constrained
+            text += (f"<br><b>constrained decoding</b> (the guard, from the world's labels; not the model's own "
+                     f"words, changed words framed): <q>{claims_html(c['words'], c.get('claims') or [], c['changed_words'])}"
+                     "</q>")
+        self.report_html.value = text
+        self.report_image.value = self._cache(("report", t, constrained),
+                                              lambda: draw_report(r, constrained=constrained))
 
     def _show_detail(self) -> None:
         step, t, m = self.step, self.t, self.method_select.value

@@ -24,7 +24,8 @@ import ipywidgets as W
 from ..data.episodes import Episode
 from ..errors import ConfigError
 from ..explain.failures import LANDMARK_WORDS
-from ..explain.reports import ROOM_SYNONYMS, describe_routes
+from ..explain.reports import describe_routes
+from ..metrics.claims import ROOM_NAMES, room_type
 from ..viz.topdown import draw_topdown
 from ._common import ErrorArea, esc, image, png
 from .compare import CompareWidget
@@ -47,8 +48,9 @@ def swap_left_right(text: str) -> str:
 
 def drop_landmarks(text: str, rooms: Iterable[str] = ()) -> str:
     """`text` without its landmarks (with their article): objects (`LANDMARK_WORDS`) and the rooms in
-    `rooms` (region labels, with their synonyms from `ROOM_SYNONYMS`)."""
-    names = {n for r in rooms for n in ROOM_SYNONYMS.get(r, (r,))}
+    `rooms` (region labels, with every name of their room types in the claims lexicon)."""
+    types = {room_type(r) for r in rooms}
+    names = {" ".join(k) for k, t in ROOM_NAMES.items() if t in types} | types
     phrases = sorted(set(LANDMARK_WORDS) | names, key=lambda p: (-len(p), p))
     pattern = re.compile(r"\b(?:(?:the|a|an)\s+)?(?:" + "|".join(re.escape(p) for p in phrases) + r")\b",
                          re.IGNORECASE)
@@ -140,8 +142,7 @@ class Playground(W.VBox):
             raise ConfigError(f"{ex.agent.name} does not describe routes: give the Explainer a speaker=")
         graph = self.world.graph(scan)
         path = graph.shortest_path(start, goal)
-        (d,) = describe_routes(ex.speaker, self.world, [(scan, path, math.radians(self.heading_slider.value), True)],
-                               lexicon=ex.lexicon(scan))
+        (d,) = describe_routes(ex.speaker, self.world, [(scan, path, math.radians(self.heading_slider.value), True)])
         self.description = d.text
         self.instruction_text.value = d.text
         self.description_html.value = (f"<b>{esc(ex.speaker.name)}</b> describes {esc(start)} → {esc(goal)} "

@@ -59,12 +59,24 @@ def check_feature_dim(features: "FeatureStore | None", view_dim: int, who: str =
                            f"but {who} expects view_dim {view_dim}")
 
 
+#: the HDF5 file attribute that says where its features came from ("synthetic": made up, not images)
+PROVENANCE_ATTR = "lana_explain.provenance"
+
+
 class FeatureStore(ABC):
     """Interface: `get(scan, viewpoint) -> (36, D) float32`, `dim`, `holds(scan, viewpoint)` (`in` with a
     (scan, viewpoint) tuple), `keys()`."""
 
     dim: int
     source: str = "features"
+    #: where the features came from: "file" (a named feature file), "generator" (toy houses), "memory"
+    #: (given in memory), each with `synthetic` True where they are made up rather than seen
+    kind: str = "memory"
+    synthetic: bool = False
+
+    def provenance(self) -> dict:
+        """{"kind", "source", "synthetic"}: what an explanation records of its view features."""
+        return {"kind": self.kind, "source": self.source, "synthetic": bool(self.synthetic)}
 
     @abstractmethod
     def get(self, scan: str, viewpoint: str) -> np.ndarray:
@@ -93,8 +105,9 @@ class InMemoryFeatureStore(FeatureStore):
     """Features held in a dict {(scan, viewpoint): (36, D) array}."""
 
     def __init__(self, features: Mapping[tuple[str, str], np.ndarray] | None = None,
-                 dim: int | None = None, source: str = "in-memory features") -> None:
+                 dim: int | None = None, source: str = "in-memory features", synthetic: bool = False) -> None:
         self.source = source
+        self.synthetic = bool(synthetic)
         self._data: dict[tuple[str, str], np.ndarray] = {}
         self.dim = dim  # type: ignore[assignment]
         if features is not None and not isinstance(features, Mapping):
@@ -143,6 +156,7 @@ class LazyScanFeatureStore(FeatureStore):
                  compute: Callable[[str], np.ndarray], dim: int, max_cached_houses: int | None = 16,
                  source: str = "features") -> None:
         self.dim, self.source, self.max_cached_houses = int(dim), source, max_cached_houses
+        self.kind = "generator"
         self._scans = list(scans)
         self._scan_set = set(self._scans)
         self._viewpoints, self._compute = viewpoints, compute
@@ -214,6 +228,7 @@ class HDF5FeatureStore(FeatureStore):
 
         self.path = as_path(path, "feature file", FeatureError)
         self.source = str(self.path)
+        self.kind = "file"
         if not self.path.is_file():
             raise FeatureError(f"{self.path}: feature file not found")
         try:
@@ -221,6 +236,9 @@ class HDF5FeatureStore(FeatureStore):
         except OSError as exc:
             raise FeatureError(f"{self.path}: not a readable HDF5 file ({exc})") from None
         try:  # nothing half-opened: on any refusal the file is closed again
+            mark = self._file.attrs.get(PROVENANCE_ATTR)
+            self.synthetic = str(mark.decode() if isinstance(mark, bytes) else mark).startswith("synthetic") \
+                if mark is not None else False
             self._keys = set(self._file.keys())
             if not self._keys:
                 raise FeatureError(f"{self.path}: the feature file holds no datasets")
@@ -298,13 +316,15 @@ class HDF5FeatureStore(FeatureStore):
 
 
 def write_hdf5_features(path: str | os.PathLike,
-                        items: Iterable[tuple[str, str, np.ndarray]] | FeatureStore) -> Path:
-    """Write (scan, viewpoint, (36, D) array) items to `path` atomically (temp file, then rename)."""
+                        items: Iterable[tuple[str, str, np.ndarray]] | FeatureStore, synthetic: bool = False) -> Path:
+    """Write (scan, viewpoint, (36, D) array) items to `path` atomically (temp file, then rename);
+    `synthetic` marks the file as made-up features (an explanation on them then carries a warning)."""
     import h5py
 
     path = as_path(path, "feature file", FeatureError)
     if isinstance(items, FeatureStore):
         store = items
+        synthetic = synthetic or store.synthetic
         items = ((s, v, store.get(s, v)) for s, v in store.keys())
     elif isinstance(items, (str, bytes, Mapping)) or not isinstance(items, Iterable):
         raise FeatureError(f"{path}: items must be (scan, viewpoint, array) triples or a FeatureStore, "
@@ -313,6 +333,8 @@ def write_hdf5_features(path: str | os.PathLike,
         dim = None
         written: set[str] = set()
         with h5py.File(tmp, "w") as f:
+            if synthetic:
+                f.attrs[PROVENANCE_ATTR] = "synthetic"
             for k, item in enumerate(items):
                 if not isinstance(item, (tuple, list)) or len(item) != 3 or \
                         not all(isinstance(x, str) and x for x in item[:2]):
