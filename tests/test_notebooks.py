@@ -186,9 +186,11 @@ def test_02_attention_and_attribution(tmp_path, kernel_path, monkeypatch):
     assert table["integrated_gradients"]["aopc"] > table["random"]["aopc"]     # better than chance
     views = s["views_faithfulness"]                                             # over the 36 views
     assert views["integrated_gradients"]["aopc"] > views["random"]["aopc"] and views["random"]["aligned_mass"] is None
-    reports = s["reports"]                  # beside it: the report quality of the same episodes, guarded
-    assert reports["reports"] > 0 and reports["stop_claim_rate"] == reports["unvisited_region_rate"] == 0.0
-    assert reports["unreached_object_rate"] == 0.0 and 0 < reports["full_bleu_4"] < 1
+    reports = s["reports"]                  # beside it: how true the reports of the same episodes are
+    assert reports["reports"] > 0 and reports["scans"] == 3 and reports["guard"] is False
+    assert 0.0 <= reports["true_rate"] <= 1.0 and 0 < reports["full_bleu_4"] < 1
+    own = reports["own"]
+    assert sum(sum(v.values()) for v in own["by_kind"].values()) == round(own["claims_per_report"] * own["reports"])
     assert len(run.pngs()) >= 6
 
 
@@ -196,7 +198,7 @@ def test_03_failure_modes(tmp_path, kernel_path, monkeypatch):
     run = execute("03_failure_modes", tmp_path, kernel_path, monkeypatch)
     s = run.summary
     assert s["episodes"] == s["records"] >= 8
-    assert 0.0 <= s["success_rate"] <= 1.0
+    assert 0.0 <= s["success_rate"] <= 1.0 and s["scans"] == 10          # drawn across the 10 houses
     hist = s["failure_modes"]
     assert hist["success"] == round(s["success_rate"] * s["episodes"])
     assert all(0 <= v <= s["episodes"] for v in hist.values())
@@ -221,8 +223,10 @@ def test_04_mt_vs_st(tmp_path, kernel_path, monkeypatch):
     from lana_explain.agent.evaluate import evaluate_follow
     from lana_explain.world import load_world
 
+    from lana_explain.data.selection import sample_episodes
+
     world = load_world("toy")
-    episodes = world.episodes("val_unseen")[:s["split_episodes"]]
+    episodes = sample_episodes(world.episodes("val_unseen"), s["split_episodes"], seed=0)
     for name, follower in (("LANA_mt", "mt"), ("LANA_st", "st-follower")):   # the notebook's numbers are right
         nav, _ = evaluate_follow(load_agent(follower), world, episodes)
         assert table[name]["success_rate"] == pytest.approx(nav["success_rate"]), name
@@ -264,6 +268,12 @@ def test_06_bring_your_own_r2r(tmp_path, kernel_path, monkeypatch, r2r_dir):
     # the perturbed copy is built in four equal parts: unchanged, halfway stop, past the goal, wrong first turn
     assert hist["success"] == hist["early_stop"] == hist["overshoot"] == hist["wrong_turn"] == s["results"] // 4
     assert s["synthetic_features"] is True and s["feature_dim"] == 512
+    # flagged, never presented like any other result: synthetic features, and an agent of another world
+    assert any("synthetic" in w for w in s["warnings"]) and any("trained on world toy" in w for w in s["warnings"])
+    assert s["room_claim_verdicts"] in ([], ["unverifiable"])          # no region labels: rooms are never "true"
+    explorer = next(m for m in run.widget_models() if m["model_name"] == "VBoxModel")
+    assert any("read with care" in m["state"].get("value", "") for m in run.descendants(explorer)
+               if m["model_name"] == "HTMLModel")                     # the warning shows in the widget
     assert 1 <= s["explained_steps"] <= 16
     assert s["explained_scan"] in s["feature_scans"]
     assert len(run.pngs()) >= 2
@@ -280,5 +290,7 @@ def test_07_teaching_vln(tmp_path, kernel_path, monkeypatch):
     assert s["reports"] >= 1 and s["words_last_report"] >= 3
     assert len(run.pngs()) >= 3
     assert s["playground_steps"] >= 1                        # Follow made a live explorer with a step
+    assert s["claims"] >= s["reports"]                       # every report's claims checked
+    assert f"walk out of the {s['start_room']}" in s["preset"]   # the preset names the room it starts in
     playground = [m for m in run.widget_models() if m["model_name"] == "VBoxModel"]
     assert playground and run.images_with_data(playground[-1]) >= 1    # ... whose map is in the widget

@@ -137,3 +137,80 @@ def test_continue_from_is_refused_before_any_work(tmp_path):
     with pytest.raises(CheckpointError, match="no finished mt agent at"):
         train_recipes(["mt"], out_dir=tmp_path / "c", continue_from=str(tmp_path / "nowhere"))
     assert not any((tmp_path / d / "mt").exists() for d in "abc")
+
+
+# ------------------------------------------------------------------ the truth stage
+TRUTH = Stage("truth", 3, (1, 0), 1.0, "constant", "truth", 1e-4)
+
+
+def test_truth_reward_by_hand(world):
+    """R = 2 CIDEr-D (routes with references) + [no false claim] + 0.25 min(true, 4) / 4 + [newest step]
+    - [stale], on the 30060013_0 route of toyhouse060 (tests/test_claims.py gives its facts)."""
+    from lana_explain.agent.self_critical import TruthRoute, TruthRoutes, truth_reward
+    from lana_explain.data.vocab import tokenize
+
+    routes = TruthRoutes(world, world.episodes("val_unseen")[:40])
+    path = ("v022", "v023", "v075", "v011")
+    h = 0.7820626998879947
+    r = TruthRoute("toyhouse060", path, h, False)
+    # true exit (at v075) and pass (at v075): 2 true claims, none at the last viewpoint v011 ... but the pass
+    # of the hallway holds at v075 first: newest only where a claim is matched at the last viewpoint
+    w = tokenize("walk out of the bedroom and walk down the hallway .")
+    assert truth_reward(routes, r, w) == pytest.approx(1.0 + 0.25 * 2 / 4)
+    # a false claim: no truth term; the true turn at v022 still counts as informative
+    w = tokenize("turn slightly left and walk into the kitchen .")
+    assert truth_reward(routes, r, w) == pytest.approx(0.25 * 1 / 4)
+    # the newest step: the last move (v075 -> v011) turns -34.3 deg, a slight left at v075 (index 2 = last - 1);
+    # the first slight left is the one at the start (v022), the second one that of the last move
+    w = tokenize("turn slightly left and walk out of the bedroom .")
+    assert truth_reward(routes, r, w) == pytest.approx(1.0 + 0.25 * 2 / 4)
+    w = tokenize("turn slightly left , walk out of the bedroom and walk down the hallway , turn slightly left .")
+    assert truth_reward(routes, r, w) == pytest.approx(1.0 + 0.25 * 4 / 4 + 1.0)
+    # stale: the same words as the route one move shorter
+    assert truth_reward(routes, r, w, previous=w) == pytest.approx(1.0 + 0.25 * 4 / 4 + 1.0 - 1.0)
+    # a whole reference route with references earns 2 x its CIDEr-D
+    full = routes.full[0]
+    e = next(x for x in world.episodes("val_unseen")[:40] if (x.scan, x.path_id) == full.refs[1:])
+    words = tokenize(e.instruction)
+    from lana_explain.metrics.claims import check_words, scene_truth
+    from lana_explain.agent.self_critical import newest_step_claim
+
+    cl = check_words(words, scene_truth(world, full.scan), full.path, full.heading, True)
+    v = [c.verdict for c in cl]
+    expect = (2.0 * routes.reward_cider.score(full.refs, cider_tokens(e.instruction)) + ("false" not in v)
+              + 0.25 * min(v.count("true"), 4) / 4 + newest_step_claim(cl, full.path, True))
+    assert truth_reward(routes, full, words) == pytest.approx(expect) and expect > 3.0
+
+
+def test_a_truth_stage_moves_only_the_speaker(world, tmp_path):
+    first = train(_cfg(BASE), tmp_path / "base", world=world, progress=False, eval_splits=())
+    cfg = _cfg([*BASE, TRUTH])
+    seed_continuation(cfg, tmp_path / "base" / "final", tmp_path / "truth")
+    after = train(cfg, tmp_path / "truth", world=world, progress=False, eval_splits=())
+    w0, w1 = _weights(first), _weights(after)
+    moved = {k for k in w0 if not torch.equal(w0[k], w1[k])}
+    assert moved and all(k.startswith(SPEAKER_MODULES) for k in moved)
+    log = [json.loads(x) for x in (tmp_path / "truth" / "train_log.jsonl").read_text().splitlines()]
+    rows = [r for r in log if r.get("stage") == "truth"]
+    assert [r["step"] for r in rows] == [6, 7, 8]
+    assert all(0.0 <= r["truth_reward"] and r["truth_words"] > 0 and 0.0 <= r["truth_stale"] <= 1.0 for r in rows)
+    assert Stage.parse("truth:600:1:0:1.0:constant:truth:5e-05") == Stage("truth", 600, (1, 0), 1.0, "constant",
+                                                                          "truth", 5e-05)
+    with pytest.raises(ConfigError, match="trains the speaker alone"):
+        Stage("t", 10, (1, 1), 1.0, "constant", "truth")
+
+
+def test_truth_routes_hold_whole_routes_prefixes_rollouts_and_detours(world):
+    from lana_explain.agent.self_critical import TruthRoutes
+
+    agent = LanaAgent.load(continued_agent_dir("shipped", "mt"))
+    eps = world.episodes("train")[:24]
+    routes = TruthRoutes(world, eps, follower=agent.model, vocab=agent.vocab, rollouts=8)
+    assert len(routes.full) == len({(e.scan, e.path_id) for e in eps}) and all(r.ended for r in routes.full)
+    assert routes.prefixes and all(not r.ended and r.refs[0] == "prefix" for r in routes.prefixes)
+    assert routes.rollouts and {r.source for r in routes.rollouts} == {"own"}
+    drawn = routes.draw(__import__("numpy").random.default_rng(0), 16)
+    assert [r.source for r in drawn[:8]].count("reference") == 5 and {r.source for r in drawn} >= {"own", "detour"}
+    for r in drawn:
+        g = world.graph(r.scan)
+        assert all(g.has_edge(a, b) for a, b in zip(r.path, r.path[1:]))

@@ -19,14 +19,17 @@ the sub-instructions they complete as references), and the routes a follower mak
 greedy rollouts where it follows (computed once: a speaker-only stage leaves the follower as it is),
 and reference prefixes that go astray for 1-4 random moves. The reward of a sampled description is
 
-    R = CIDEr-D (where the route has references) + TRUTH_WEIGHT * [no false claim]
+    R = CIDER_WEIGHT * CIDEr-D (where the route has references) + TRUTH_WEIGHT * [no false claim]
         + INFO_WEIGHT * min(true claims, 4) / 4 + NEWEST_WEIGHT * [a true claim is about the newest step]
+        - STALE_WEIGHT * [the route's last move enters another room and the words are the greedy
+                          description of the route without that move, word for word]
 
 (the checker, `metrics.claims`, judges the words against the world's ground truth; the speaker still sees
 only its inputs: the checker is a reward, never an input). The informativeness term keeps "a speaker that
 names nothing is never wrong" from paying; the newest-step term (a true claim matched at the route's last
 move or viewpoint: a turn there, entering or passing the room it ends in, the stop of an ended route)
-works against stale reports, which repeat the previous step's words while the route enters a new room.
+and the stale penalty work against stale reports, which repeat the previous step's words while the route
+enters a new room (the previous description is the model's own greedy one, decoded without gradients).
 """
 from __future__ import annotations
 
@@ -40,11 +43,11 @@ import torch
 from ..data.episodes import Episode
 from ..metrics.cider import CiderD, cider_tokens
 from ..world.world import World
-from .describe import _pad_routes, _word_log_probs, path_observations, routes_states
+from .describe import _pad_routes, _word_log_probs, describe_states, path_observations, routes_states
 
 __all__ = ["SPEAKER_MODULES", "SAMPLES", "TEMPERATURE", "WARMUP", "TrainingPaths", "speaker_only",
            "self_critical_loss", "TruthRoutes", "truth_loss", "truth_reward", "TRUTH_WEIGHT", "INFO_WEIGHT",
-           "NEWEST_WEIGHT", "newest_step_claim"]
+           "NEWEST_WEIGHT", "STALE_WEIGHT", "CIDER_WEIGHT", "newest_step_claim", "enters_a_room"]
 
 #: the modules a self-critical step updates: D^l (language_decoder) and F^l (word_head)
 SPEAKER_MODULES = ("language_decoder", "word_head")
@@ -55,7 +58,7 @@ TEMPERATURE = 0.5
 #: linear learning-rate warm-up over a self-critical stage's first steps (its optimizer state starts fresh)
 WARMUP = 20
 #: weights of the truth stage's reward terms (module docstring)
-TRUTH_WEIGHT, INFO_WEIGHT, NEWEST_WEIGHT = 1.0, 0.25, 1.0
+CIDER_WEIGHT, TRUTH_WEIGHT, INFO_WEIGHT, NEWEST_WEIGHT, STALE_WEIGHT = 2.0, 1.0, 0.25, 1.0, 1.0
 
 
 class TrainingPaths:
@@ -214,16 +217,16 @@ class TruthRoutes:
         self._rng_seed = seed
 
     def draw(self, rng: np.random.Generator, n: int) -> list[TruthRoute]:
-        """n routes: a quarter whole reference routes, a quarter reference prefixes, half a follower's
-        routes (own rollouts' prefixes and ends where there are rollouts, else and besides: detours)."""
+        """n routes, of every 8: 3 whole reference routes, 2 reference prefixes, 3 a follower's routes
+        (2 own rollouts' prefixes and ends where there are rollouts, else detours; 1 detour)."""
         out = []
         for k in range(n):
-            r = k % 4
-            if r == 0:
+            r = k % 8
+            if r < 3:
                 out.append(self.full[int(rng.integers(len(self.full)))])
-            elif r == 1 and self.prefixes:
+            elif r < 5 and self.prefixes:
                 out.append(self.prefixes[int(rng.integers(len(self.prefixes)))])
-            elif r == 2 and self.rollouts:
+            elif r < 7 and self.rollouts:
                 out.append(self.rollouts[int(rng.integers(len(self.rollouts)))])
             else:
                 out.append(self._detour(rng))
@@ -239,8 +242,8 @@ class TruthRoutes:
             path.append(nbrs[int(rng.integers(len(nbrs)))])
         return TruthRoute(base.scan, tuple(path), base.heading, False, None, "detour")
 
-    def reward(self, route: TruthRoute, words: Sequence[str]) -> float:
-        return truth_reward(self, route, words)
+    def reward(self, route: TruthRoute, words: Sequence[str], previous: Sequence[str] | None = None) -> float:
+        return truth_reward(self, route, words, previous)
 
 
 def _own_rollouts(model, vocab, world: World, episodes: Sequence[Episode]) -> list[TruthRoute]:
@@ -265,8 +268,10 @@ def _own_rollouts(model, vocab, world: World, episodes: Sequence[Episode]) -> li
     return out
 
 
-def truth_reward(routes: TruthRoutes, route: TruthRoute, words: Sequence[str]) -> float:
-    """The truth stage's reward of one description (module docstring)."""
+def truth_reward(routes: TruthRoutes, route: TruthRoute, words: Sequence[str],
+                 previous: Sequence[str] | None = None) -> float:
+    """The truth stage's reward of one description (module docstring); `previous`: the greedy words of
+    the route without its last move, where that move enters another room (else None)."""
     from ..metrics.claims import check_words
 
     truth = routes.truth(route.scan)
@@ -274,10 +279,17 @@ def truth_reward(routes: TruthRoutes, route: TruthRoute, words: Sequence[str]) -
     verdicts = [c.verdict for c in claims]
     r = TRUTH_WEIGHT * ("false" not in verdicts) + INFO_WEIGHT * min(verdicts.count("true"), 4) / 4
     if route.refs is not None:
-        r += routes.reward_cider.score(route.refs, cider_tokens(" ".join(words)))
+        r += CIDER_WEIGHT * routes.reward_cider.score(route.refs, cider_tokens(" ".join(words)))
     if newest_step_claim(claims, route.path, route.ended):
         r += NEWEST_WEIGHT
+    if previous is not None and list(words) == list(previous):
+        r -= STALE_WEIGHT
     return float(r)
+
+
+def enters_a_room(truth, path: Sequence[str]) -> bool:
+    """Whether the route's last move ends in a room type it was not in just before."""
+    return len(path) >= 3 and bool(truth.types_at(path[-1]) - truth.types_at(path[-2]))
 
 
 def newest_step_claim(claims, path: Sequence[str], ended: bool) -> bool:
@@ -302,6 +314,17 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
     with torch.no_grad():
         states = routes_states(model, [path_observations(routes.world, r.scan, list(r.path), r.heading, stop=r.ended)
                                        for r in batch])
-    loss, rewards, words = _reinforce(model, vocab, states, lambda i, w: routes.reward(batch[i], w), generator,
-                                      samples, temperature)
-    return loss, {"truth_reward": float(rewards.mean()), "truth_words": float(np.mean([len(w) for w in words]))}
+        entering = [i for i, r in enumerate(batch) if not r.ended and enters_a_room(routes.truth(r.scan), r.path)]
+        previous: list = [None] * len(batch)
+        if entering:            # the model's own greedy words for the route one move shorter
+            was = model.training
+            model.eval()
+            before = describe_states(model, vocab, [states[i][:-1] for i in entering])
+            model.train(was)
+            for i, d in zip(entering, before):
+                previous[i] = d.words
+    loss, rewards, words = _reinforce(model, vocab, states, lambda i, w: routes.reward(batch[i], w, previous[i]),
+                                      generator, samples, temperature)
+    stale = [w == previous[i // samples] for i, w in enumerate(words) if previous[i // samples] is not None]
+    return loss, {"truth_reward": float(rewards.mean()), "truth_words": float(np.mean([len(w) for w in words])),
+                  "truth_stale": float(np.mean(stale)) if stale else 0.0}
