@@ -178,3 +178,9 @@ def test_turn_of_the_start_heading_is_measured_against_it(truth):
     assert [(c.kind, c.verdict) for c in cl] == [("turn", "true")]
     cl = check_words(tokenize("turn left ."), truth, PATH[:2], -math.pi / 2, False)
     assert [(c.kind, c.verdict) for c in cl] == [("turn", "false")]
+    # from a heading 100 deg to the left: no slight turn (15-75), no turn around (>= 120), a sharp one (>= 90)
+    for text in ("turn slightly right .", "bear right .", "turn around ."):
+        cl = check_words(tokenize(text), truth, PATH[:2], math.radians(-100), False)
+        assert [(c.kind, c.verdict) for c in cl] == [("turn", "false")], text
+    cl = check_words(tokenize("turn sharply right ."), truth, PATH[:2], math.radians(-100), False)
+    assert [(c.kind, c.verdict) for c in cl] == [("turn", "true")]
