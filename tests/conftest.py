@@ -42,10 +42,10 @@ def r2r(r2r_dir):
     return r2r_world(r2r_dir)
 
 
-# ------------------------------------------------------------------ the README's robustness table
+# ------------------------------------------------------------------ the robustness table of docs/reliability.md
 # Produced by the suite: after a full, green run of the files below, the table is written to
-# tests/out/robustness.md, and with LANA_WRITE_README=1 into the README block. The fuzz counts vary a
-# little from run to run (hypothesis' inputs), so a README block from another run is reported, not failed.
+# tests/out/robustness.md, and with LANA_WRITE_TABLES=1 into docs/reliability.md's block. The fuzz counts vary
+# a little from run to run (hypothesis' inputs), so a block from another run is reported, not failed.
 ROBUSTNESS_FILES = {
     "tests/test_bad_input.py": "malformed files and values built by hand (annotations, connectivity, regions, "
                                "features, checkpoints, results)",
@@ -105,15 +105,15 @@ def pytest_sessionfinish(session, exitstatus):
         return                                   # a partial or failing run says nothing about the table
     table = robustness_table()
     (OUT_DIR / "robustness.md").write_text(table)
-    readme = REPO / "README.md"
-    text = readme.read_text()
+    doc = REPO / "docs" / "reliability.md"
+    text = doc.read_text()
     pattern = re.compile(r"(<!-- robustness-table:begin -->\n).*?(<!-- robustness-table:end -->)", re.S)
-    if os.environ.get("LANA_WRITE_README") == "1":
-        readme.write_text(pattern.sub(lambda m: m.group(1) + table + m.group(2), text))
+    if os.environ.get("LANA_WRITE_TABLES") == "1":
+        doc.write_text(pattern.sub(lambda m: m.group(1) + table + m.group(2), text))
         return
     m = pattern.search(text)
     if not m or not text[m.end(1):m.start(2)].strip():
-        print("\nREADME.md has no robustness table; write it with LANA_WRITE_README=1 .venv/bin/python -m pytest -q")
+        print("\ndocs/reliability.md has no robustness table; write it with LANA_WRITE_TABLES=1 .venv/bin/python -m pytest -q")
         session.exitstatus = 1
     elif text[m.end(1):m.start(2)] != table:
-        print("\nREADME.md's robustness table is from another run; this run's is in tests/out/robustness.md")
+        print("\ndocs/reliability.md's robustness table is from another run; this run's is in tests/out/robustness.md")

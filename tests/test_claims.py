@@ -111,6 +111,10 @@ def test_stop_doorway_and_inside(truth):
     assert verdicts(truth, "wait in the doorway of the kitchen .") == [("stop", "true"), ("doorway", "false")]
     assert verdicts(truth, "stop in the doorway of the bathroom .", PATH[:4]) == [("stop", "true"), ("doorway", "false")]
     assert verdicts(truth, "stop just inside the bathroom .") == [("stop", "true"), ("inside", "true")]
+    back = ["v011", "v075", "v023"]             # hallway -> the bedroom's doorway -> into the bedroom
+    assert verdicts(truth, "stop just inside the bedroom .", back) == [("stop", "true"), ("inside", "true")]
+    assert verdicts(truth, "stop in the doorway of the bedroom .", back) == [("stop", "true"), ("doorway", "false")]
+    assert verdicts(truth, "stop in the doorway of the bedroom .", back[:2]) == [("stop", "true"), ("doorway", "true")]
 
 
 def test_stairs_claims_against_the_height_change():

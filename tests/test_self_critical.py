@@ -144,8 +144,9 @@ TRUTH = Stage("truth", 3, (1, 0), 1.0, "constant", "truth", 1e-4)
 
 
 def test_truth_reward_by_hand(world):
-    """R = 2 CIDEr-D (routes with references) + [no false claim] + 0.25 min(true, 4) / 4 + [newest step]
-    - [stale], on the 30060013_0 route of toyhouse060 (tests/test_claims.py gives its facts)."""
+    """C = [no false claim] + 0.25 min(true, 4) / 4 + [newest step] - [stale] on routes without references
+    (the 30060013_0 route of toyhouse060: tests/test_claims.py gives its facts); 0.5 C + 1.5 CIDEr-D on
+    whole reference routes."""
     from lana_explain.agent.self_critical import TruthRoute, TruthRoutes, truth_reward
     from lana_explain.data.vocab import tokenize
 
@@ -168,7 +169,7 @@ def test_truth_reward_by_hand(world):
     assert truth_reward(routes, r, w) == pytest.approx(1.0 + 0.25 * 4 / 4 + 1.0)
     # stale: the same words as the route one move shorter
     assert truth_reward(routes, r, w, previous=w) == pytest.approx(1.0 + 0.25 * 4 / 4 + 1.0 - 1.0)
-    # a whole reference route with references earns 2 x its CIDEr-D
+    # a whole reference route with references earns 1.5 x its CIDEr-D and half its claim reward
     full = routes.full[0]
     e = next(x for x in world.episodes("val_unseen")[:40] if (x.scan, x.path_id) == full.refs[1:])
     words = tokenize(e.instruction)
@@ -177,8 +178,8 @@ def test_truth_reward_by_hand(world):
 
     cl = check_words(words, scene_truth(world, full.scan), full.path, full.heading, True)
     v = [c.verdict for c in cl]
-    expect = (2.0 * routes.reward_cider.score(full.refs, cider_tokens(e.instruction)) + ("false" not in v)
-              + 0.25 * min(v.count("true"), 4) / 4 + newest_step_claim(cl, full.path, True))
+    expect = (1.5 * routes.reward_cider.score(full.refs, cider_tokens(e.instruction)) + 0.5 * (
+        ("false" not in v) + 0.25 * min(v.count("true"), 4) / 4 + newest_step_claim(cl, full.path, True)))
     assert truth_reward(routes, full, words) == pytest.approx(expect) and expect > 3.0
 
 

@@ -39,14 +39,16 @@ def test_shipped_agents_load_with_identity():
 
 
 def test_mt_floors_on_val_unseen(tables):
-    """The issue's floors SR >= 0.50, BLEU-4 >= 0.20 and CIDEr >= 0.5 (README table: SR 51.8, BLEU-4 33.2,
-    CIDEr 52.5), and a regression floor on BLEU-4 just under what ships."""
+    """SR >= 0.50; whole-route descriptions (`evaluate`, the paper's metric, never guarded) BLEU-4 >= 0.30
+    and CIDEr >= 0.45 for both speakers (the truth issue's floors: the truth stage must not buy true reports
+    with worse descriptions)."""
     nav = tables["rows"]["LANA_mt"]["val_unseen"]
-    gen = tables["rows"]["LANA_mt"]["generation"]["val_unseen"]
-    assert nav["episodes"] == 1200 and gen["episodes"] == 1200
-    assert nav["success_rate"] >= 0.50
-    assert gen["bleu_4"] >= 0.32
-    assert gen["cider"] >= 0.50
+    assert nav["episodes"] == 1200 and nav["success_rate"] >= 0.50
+    for row in ("LANA_mt", "LANA_st"):
+        gen = tables["rows"][row]["generation"]["val_unseen"]
+        assert gen["episodes"] == 1200
+        assert gen["bleu_4"] >= 0.30, row
+        assert gen["cider"] >= 0.45, row
 
 
 def test_mt_reads_the_instruction(world):
@@ -70,32 +72,30 @@ def test_lana_st_is_the_papers_definition():
 
 
 @pytest.fixture(scope="session")
-def report_quality_mt(world):
-    from lana_explain.explain.reports import report_quality
+def truth_runs(world, tmp_path_factory):
+    """`lana-explain explain --agent {mt,st} --split val_unseen --sample 30 --seed 0` (the issue's command),
+    its summary.json's report_truth per agent: the model's own words, no guard."""
+    from lana_explain.cli import main
 
-    return report_quality(load_agent("mt"), world, world.episodes("val_unseen")[:150])
-
-
-def test_mid_route_reports_describe_only_what_happened(report_quality_mt):
-    """The Explainer's default (guarded decoding): no stop claim, no unreached room; the prefix
-    references are matched at least as well as unconstrained (README: report quality)."""
-    q = report_quality_mt
-    assert q["guard"] is True and q["reports"] > 500
-    assert q["unvisited_region_rate"] <= 0.10
-    assert q["stop_claim_rate"] <= 0.10
-    # routes that ended (whole reference routes, the own rollouts' final reports) name only what they reached
-    for k in ("unreached_object_rate", "full_unvisited_region_rate", "full_unreached_object_rate",
-              "own_final_unvisited_region_rate", "own_final_unreached_object_rate"):
-        assert q[k] == 0.0, k
+    out = tmp_path_factory.mktemp("truth") / "run"
+    assert main(["explain", "--agent", "mt", "--compare", "st", "--split", "val_unseen", "--sample", "30", "--seed", "0",
+                 "--no-attention", "--out", str(out), "--json"]) == 0
+    return __import__("json").loads((out / "summary.json").read_text())
 
 
-def test_prefix_training_alone_removes_stop_claims(world):
-    """Unconstrained decoding: prefix training of D^l alone keeps stop claims out of mid-route reports."""
-    from lana_explain.explain.reports import report_quality
-
-    q = report_quality(load_agent("mt"), world, world.episodes("val_unseen")[:60], guard=False)
-    assert q["guard"] is False and q["reports"] > 200
-    assert q["stop_claim_rate"] <= 0.05
+@pytest.mark.parametrize("name", ["LANA_mt", "LANA_st-follower"])
+def test_reports_tell_the_truth_in_the_models_own_words(truth_runs, name):
+    """The issue's floors on 30 val_unseen episodes drawn from all 10 houses: reports with no false claim
+    >= 0.75, stale reports at region-entering steps <= 0.20, words repeated back to back <= 0.02; the
+    words are the speaker's own (no constrained decoding stored) and say something checkable."""
+    rt = truth_runs["agents"][name]["report_truth"]
+    assert rt["episodes"] == 30 and rt["scans"] == 10 and rt["reports"] >= 150
+    assert "constrained" not in rt
+    assert rt["true_rate"] >= 0.75, rt
+    assert rt["stale_rate"] <= 0.20, rt
+    assert rt["disfluent_rate"] <= 0.02, rt
+    assert rt["empty_rate"] <= 0.05 and rt["claims_per_report"] >= 2.0, rt       # not by saying nothing
+    assert truth_runs["agents"][name]["warnings"] == []                          # trained on this world
 
 
 # Another kind of CPU rounds differently and flips a few close argmax decisions of the rollouts and the

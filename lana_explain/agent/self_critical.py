@@ -12,24 +12,27 @@ greedy decoding of the shipped LANA_mt had CIDEr 0.334 on the first 900 toy val_
 neither beam search, n-gram blocking, MBR nor re-ranking by the agent's own follower lifted it by more
 than 1.5 points (notes/reship_plan.md).
 
-A stage with ``objective="truth"`` (`TruthRoutes`, `truth_loss`) rewards what a report claims about the
-route it describes, on the routes the Explainer reports on: whole reference routes (ended, with their
-instructions as CIDEr-D references), reference prefixes ending at a sub-instruction boundary (not ended,
-the sub-instructions they complete as references), and the routes a follower makes: the model's own
-greedy rollouts where it follows (computed once: a speaker-only stage leaves the follower as it is),
-and reference prefixes that go astray for 1-4 random moves. The reward of a sampled description is
+A stage with ``objective="truth"`` (`TruthRoutes`, `truth_loss`) rewards what a description claims about
+the route it describes, on the routes the Explainer reports on: whole reference routes (ended, with their
+instructions as CIDEr-D references), every proper prefix of a reference route (not ended), and the routes a
+follower makes: the model's own greedy rollouts where it follows (computed once: a speaker-only stage leaves
+the follower as it is), and reference prefixes that go astray for 1-4 random moves. The reward of a sampled
+description is the claim reward
 
-    R = CIDER_WEIGHT * CIDEr-D (where the route has references) + TRUTH_WEIGHT * [no false claim]
-        + INFO_WEIGHT * min(true claims, 4) / 4 + NEWEST_WEIGHT * [a true claim is about the newest step]
+    C = TRUTH_WEIGHT * [no false claim] + INFO_WEIGHT * min(true claims, 4) / 4
+        + NEWEST_WEIGHT * [a true claim is about the newest step]
         - STALE_WEIGHT * [the route's last move enters another room and the words are the greedy
                           description of the route without that move, word for word]
 
-(the checker, `metrics.claims`, judges the words against the world's ground truth; the speaker still sees
-only its inputs: the checker is a reward, never an input). The informativeness term keeps "a speaker that
-names nothing is never wrong" from paying; the newest-step term (a true claim matched at the route's last
-move or viewpoint: a turn there, entering or passing the room it ends in, the stop of an ended route)
-and the stale penalty work against stale reports, which repeat the previous step's words while the route
-enters a new room (the previous description is the model's own greedy one, decoded without gradients).
+on routes without references, and FULL_ROUTE_TRUTH * C + CIDER_WEIGHT * CIDEr-D on whole reference routes
+(so that descriptions of whole routes stay good by the paper's metric). The checker (`metrics.claims`)
+judges the words against the world's ground truth; the speaker still sees only its inputs: the checker is a
+reward, never an input. The informativeness term keeps "a speaker that names nothing is never wrong" from
+paying; the newest-step term (a true claim matched at the route's last move or viewpoint: a turn there,
+entering or passing the room it ends in, the stop of an ended route), the stale penalty and an unlikelihood
+term on ending where the shorter route's greedy description ended (`STALE_UNLIKELIHOOD`) work against stale
+reports, which repeat the previous step's words while the route enters a new room. The previous description
+is the model's own greedy one, decoded without gradients.
 """
 from __future__ import annotations
 
@@ -58,7 +61,11 @@ TEMPERATURE = 0.5
 #: linear learning-rate warm-up over a self-critical stage's first steps (its optimizer state starts fresh)
 WARMUP = 20
 #: weights of the truth stage's reward terms (module docstring)
-CIDER_WEIGHT, TRUTH_WEIGHT, INFO_WEIGHT, NEWEST_WEIGHT, STALE_WEIGHT = 2.0, 1.0, 0.25, 1.0, 1.0
+CIDER_WEIGHT, TRUTH_WEIGHT, INFO_WEIGHT, NEWEST_WEIGHT, STALE_WEIGHT = 1.5, 1.0, 0.25, 1.0, 1.0
+#: whole reference routes: the claim terms at this share (CIDEr-D keeps their descriptions the paper's metric's)
+FULL_ROUTE_TRUTH = 0.5
+#: weight of the unlikelihood of ending a stale description (-log(1 - q(EOS)) after the previous words)
+STALE_UNLIKELIHOOD = 0.2
 
 
 class TrainingPaths:
@@ -188,7 +195,6 @@ class TruthRoutes:
     def __init__(self, world: World, episodes: Sequence[Episode], follower=None, vocab=None, rollouts: int = 600,
                  seed: int = 0) -> None:
         from ..metrics.claims import scene_truth
-        from .train import prefix_reference
 
         self.world = world
         self.truth = lambda scan: scene_truth(world, scan)
@@ -202,12 +208,8 @@ class TruthRoutes:
             e = eps[0]
             refs[("full",) + key] = [cider_tokens(x.instruction) for x in eps]
             self.full.append(TruthRoute(e.scan, tuple(e.path), float(e.heading), True, ("full",) + key))
-            for t in sorted({s.end for x in eps for s in x.sub_instructions or () if 1 <= s.end < len(e.path) - 1}):
-                texts = [r for x in eps if any(s.end == t for s in x.sub_instructions) if (r := prefix_reference(x, t))]
-                if texts:
-                    refs[("prefix",) + key + (t,)] = [cider_tokens(r) for r in texts]
-                    self.prefixes.append(TruthRoute(e.scan, tuple(e.path[: t + 1]), float(e.heading), False,
-                                                    ("prefix",) + key + (t,)))
+            for t in range(1, len(e.path) - 1):      # every proper prefix: the claims alone reward it
+                self.prefixes.append(TruthRoute(e.scan, tuple(e.path[: t + 1]), float(e.heading), False))
         self.reward_cider = CiderD(refs)
         self.rollouts: list[TruthRoute] = []
         if follower is not None and rollouts:
@@ -217,8 +219,8 @@ class TruthRoutes:
         self._rng_seed = seed
 
     def draw(self, rng: np.random.Generator, n: int) -> list[TruthRoute]:
-        """n routes, of every 8: 3 whole reference routes, 2 reference prefixes, 3 a follower's routes
-        (2 own rollouts' prefixes and ends where there are rollouts, else detours; 1 detour)."""
+        """n routes, of every 8: 3 whole reference routes, 2 reference prefixes (any length), 3 a follower's
+        routes (2 own rollouts' prefixes and ends where there are rollouts, else detours; 1 detour)."""
         out = []
         for k in range(n):
             r = k % 8
@@ -278,10 +280,10 @@ def truth_reward(routes: TruthRoutes, route: TruthRoute, words: Sequence[str],
     claims = check_words(words, truth, route.path, route.heading, route.ended)
     verdicts = [c.verdict for c in claims]
     r = TRUTH_WEIGHT * ("false" not in verdicts) + INFO_WEIGHT * min(verdicts.count("true"), 4) / 4
-    if route.refs is not None:
-        r += CIDER_WEIGHT * routes.reward_cider.score(route.refs, cider_tokens(" ".join(words)))
     if newest_step_claim(claims, route.path, route.ended):
         r += NEWEST_WEIGHT
+    if route.refs is not None:
+        r = FULL_ROUTE_TRUTH * r + CIDER_WEIGHT * routes.reward_cider.score(route.refs, cider_tokens(" ".join(words)))
     if previous is not None and list(words) == list(previous):
         r -= STALE_WEIGHT
     return float(r)
@@ -326,5 +328,31 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
     loss, rewards, words = _reinforce(model, vocab, states, lambda i, w: routes.reward(batch[i], w, previous[i]),
                                       generator, samples, temperature)
     stale = [w == previous[i // samples] for i, w in enumerate(words) if previous[i // samples] is not None]
+    eos = 0.0
+    if entering:
+        ul, eos = _stale_unlikelihood(model, vocab, [states[i] for i in entering], [previous[i] for i in entering])
+        loss = loss + STALE_UNLIKELIHOOD * ul
     return loss, {"truth_reward": float(rewards.mean()), "truth_words": float(np.mean([len(w) for w in words])),
-                  "truth_stale": float(np.mean(stale)) if stale else 0.0}
+                  "truth_stale": float(np.mean(stale)) if stale else 0.0, "truth_stale_eos": eos}
+
+
+def _stale_unlikelihood(model, vocab, states: Sequence[torch.Tensor], previous: Sequence[Sequence[str]]
+                        ) -> tuple[torch.Tensor, float]:
+    """-log(1 - q(EOS)) after the previous route's words, given the longer route (Welleck et al. 2020's
+    unlikelihood, on the one token that makes a description stale: ending where the shorter route's ended),
+    averaged; and the mean q(EOS) there."""
+    cfg = model.config
+    with torch.no_grad():
+        route, mask = _pad_routes(list(states))
+        enc = model.encode_route(route, mask)
+    n = max(len(w) for w in previous) + 1
+    inp = torch.full((len(previous), n), cfg.pad_id, dtype=torch.long)
+    last = torch.zeros(len(previous), dtype=torch.long)
+    for i, w in enumerate(previous):
+        ids = [cfg.bos_id] + [vocab.stoi.get(x, vocab.unk_id) for x in w]
+        inp[i, :len(ids)] = torch.tensor(ids, dtype=torch.long)
+        last[i] = len(ids) - 1
+    out = model.decode_words(inp.to(route.device), enc.hidden, enc.mask)
+    logp = _word_log_probs(out.logits[torch.arange(len(previous)), last.to(route.device)], cfg)
+    p_eos = logp[:, cfg.eos_id].exp().clamp(max=1 - 1e-6)
+    return -torch.log1p(-p_eos).mean(), float(p_eos.detach().mean())

@@ -21,6 +21,7 @@ from ..errors import DataError
 from ..explain.batch import SUMMARY_FILE, read_episodes
 from ..explain.episode import ExplainedEpisode
 from ..explain.failures import TAG_KINDS, histogram
+from ..explain.html import warnings_html
 from ..viz.charts import draw_failure_histogram
 from ._common import ErrorArea, esc, image, png
 from .explorer import StepExplorer
@@ -85,9 +86,13 @@ class FailureBrowser(W.VBox):
         for name, a in self.summary.get("agents", {}).items():
             m = a.get("metrics", {})
             nan = float("nan")
-            rows.append(f"<b>{esc(name)}</b>: {a.get('episodes', '?')} episodes, "
+            rt = a.get("report_truth") or {}
+            truth = (f"; reports {float(rt['true_rate']):.0%} with no false claim" if isinstance(rt.get("true_rate"),
+                                                                                              (int, float)) else "")
+            rows.append(warnings_html(a.get("warnings") or [])
+                        + f"<b>{esc(name)}</b>: {esc(str(a.get('episodes', '?')))} episodes, "
                         f"SR {m.get('success_rate', nan):.2f}, SPL {m.get('spl', nan):.2f}, "
-                        f"NE {m.get('nav_error', nan):.2f} m")
+                        f"NE {m.get('nav_error', nan):.2f} m{truth}")
         return "<br>".join(rows)
 
     # ------------------------------------------------------------------ the list

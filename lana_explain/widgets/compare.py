@@ -14,6 +14,7 @@ import ipywidgets as W
 
 from ..explain.compare import AgentComparison
 from ..explain.episode import ExplainedEpisode
+from ..explain.html import warnings_html
 from ..viz.compare import comparison_episodes, draw_comparison
 from ..viz.step import draw_candidates
 from ..viz.strip import detokenize
@@ -68,7 +69,7 @@ class CompareWidget(W.VBox):
 
     def _title(self, k: int, e: ExplainedEpisode, same_words: bool) -> str:
         facts = metrics_summary(e) if self.goal_known else path_summary(e, self.graph)
-        return (f'<b style="color:{agent_color(k)}">{esc(e.agent.name)}</b><br><small>{esc(facts)}</small>'
+        return (warnings_html(e.warnings) + f'<b style="color:{agent_color(k)}">{esc(e.agent.name)}</b><br><small>{esc(facts)}</small>'
                 + ("" if same_words else f"<br><i>{esc(e.episode.instruction)}</i>")
                 + (f"<br>{tags_html(e.failure_tags)}" if self.goal_known else ""))
 
