@@ -105,6 +105,13 @@ def test_turns_by_direction_and_size(truth):
     assert verdicts(truth, "walk down the hallway and turn left .") == [("pass", "true"), ("turn", "true")]
 
 
+def test_doors_reached_and_their_ordinals_left_unverifiable(truth):
+    assert verdicts(truth, "walk until you reach the doorway .") == [("door", "true")]
+    assert verdicts(truth, "walk until you reach the doorway .", PATH[:2], ended=False) == [("door", "false")]
+    assert verdicts(truth, "take the second door on the left .") == [("door", "true"), ("door_order", "unverifiable")]
+    assert verdicts(truth, "pass two doors on your right .") == [("door_order", "unverifiable")]
+
+
 def test_stop_doorway_and_inside(truth):
     assert verdicts(truth, "stop .", ended=False) == [("stop", "false")]
     assert verdicts(truth, "wait in the doorway of the bathroom .") == [("stop", "true"), ("doorway", "true")]

@@ -65,7 +65,7 @@ CIDER_WEIGHT, TRUTH_WEIGHT, INFO_WEIGHT, NEWEST_WEIGHT, STALE_WEIGHT = 1.5, 1.0,
 #: whole reference routes: the claim terms at this share (CIDEr-D keeps their descriptions the paper's metric's)
 FULL_ROUTE_TRUTH = 0.5
 #: weight of the unlikelihood of ending a stale description (-log(1 - q(EOS)) after the previous words)
-STALE_UNLIKELIHOOD = 0.2
+STALE_UNLIKELIHOOD = 0.05
 
 
 class TrainingPaths:

@@ -25,8 +25,9 @@ word span [start, end), a verdict and the evidence that decided it:
   120 deg) against the heading change at some step (also summed over consecutive turns one way), in order.
 - ``stairs``: up or down, against the height change of the route (>= 1 m, >= 2.7 m for "two flights"),
   in order; "until you reach the stairs": a viewpoint on or next to the stairs.
-- ``door``: "walk until you reach the doorway": a doorway viewpoint on the route, in order; door
-  ordinals ("the second door on the left") are left ``unverifiable``.
+- ``door``: "walk until you reach the doorway", "take the second door on the left": a doorway
+  viewpoint on the route, in order; ``door_order``: the ordinal or count of such a phrase ("second",
+  "pass two doors"), left ``unverifiable``.
 - ``stop``: a stop or wait claim: true only where the route has ended; ``stop_near`` / ``stop_facing`` /
   ``stop_side`` (the last viewpoint within 2 m of the object's footprint; within 45 deg of the last
   heading and 5 m; 45-135 deg to that side and 4 m), ``doorway`` ("stop in the doorway of X": the last
@@ -55,7 +56,7 @@ __all__ = ["Claim", "CLAIM_KINDS", "VERDICTS", "LEXICON", "ROOM_NAMES", "OBJECT_
            "scene_truth", "check_report", "check_words", "room_type", "room_mentions", "object_mentions"]
 
 CLAIM_KINDS = ("room", "enter", "exit", "pass", "start", "flooring", "walls", "shape", "object", "side", "between",
-               "turn", "stairs", "door", "stop", "stop_near", "stop_facing", "stop_side", "doorway", "inside")
+               "turn", "stairs", "door", "door_order", "stop", "stop_near", "stop_facing", "stop_side", "doorway", "inside")
 VERDICTS = ("true", "false", "unverifiable")
 EVENT_KINDS = ("enter", "exit", "pass", "start", "turn", "stairs", "door")
 
@@ -531,7 +532,9 @@ def _parse(words: Sequence[str]) -> list[_Pending]:
                 side = _side_follows(items, m + 1)
                 if side:
                     end = items[_side_end(items, m + 1) - 1].end
-                out.append(_Pending("door", (it.start, end), rank[it.start], {"ordinal": it.value, "count": True}))
+                if it.cat == "ordinal":       # "take the second door on the left": a doorway reached, in order
+                    out.append(_Pending("door", (it.start, end), rank[it.start], {"reach": True}))
+                out.append(_Pending("door_order", (it.start, end), rank[it.start], {"ordinal": it.value}))
                 k = m + 1
                 continue
         role = None
@@ -546,7 +549,7 @@ def _parse(words: Sequence[str]) -> list[_Pending]:
             continue
         start = it.start if role else np_.start
         stopping = after_stop(np_.start) or (role == "enter" and np_.head == "object" and before_stop(np_.start))
-        side = _side_follows(items, after) if np_.head == "object" else None
+        side = _side_follows(items, after) if np_.head in ("object", "door") else None
         side_end = items[_side_end(items, after) - 1].end if side else None
         out.extend(_np_claims(np_, role, start, rank[start], stopping, side, side_end))
         if role == "between":
@@ -600,7 +603,9 @@ def _np_claims(np_: _NP, role: str | None, start: int, rank: int, stopping: bool
             out.append(_Pending("stairs", (start, np_.end), rank, {"direction": None, "reach": True}))
         return out
     if np_.head == "door":
-        if role in ("enter", "pass", "near") and np_.count is None:
+        if np_.count is not None:                       # "pass two doors on your right"
+            out.append(_Pending("door_order", (start, side_end or np_.end), rank, {"count": np_.count}))
+        elif role in ("enter", "pass", "near"):
             out.append(_Pending("door", (start, np_.end), rank, {"reach": True}))
         return out
     # rooms
@@ -813,10 +818,10 @@ def check_words(words: Sequence[str], truth: SceneTruth, path: Sequence[str], he
                 last_turn = verdicts[i][1]["index"]      # one turn of the route backs one turn claim
         elif p.kind == "stairs":
             verdicts[i], cursor = _judge_stairs(route, p, cursor)
+        elif p.kind == "door_order":
+            verdicts[i] = ("unverifiable", {"reason": "door ordinals and counts are not checked"})
         elif p.kind == "door":
-            if p.data.get("count"):
-                verdicts[i] = ("unverifiable", {"reason": "door ordinals and counts are not checked"})
-            elif not truth.has_kinds:
+            if not truth.has_kinds:
                 verdicts[i] = ("unverifiable", {"reason": "the world does not say which viewpoints are doorways"})
             else:
                 hits = [j for j, v in enumerate(route.path) if truth.kinds.get(v) == "door"]
