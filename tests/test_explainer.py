@@ -187,12 +187,12 @@ def test_json_round_trip_is_lossless(explained, tmp_path):
     d["schema_version"] = 99
     with pytest.raises(DataError, match="schema_version 99 is not supported"):
         ExplainedEpisode.from_dict(d)
-    for older in (0, None):                   # an older file (or one with no version) is refused by name, too
+    for older in (1, 0, None):                # an older file (or one with no version) is refused by name, too
         d = ep.to_dict()
         d["schema_version"] = older
         old_file = tmp_path / "older.json"
         old_file.write_text(json.dumps(d))
-        with pytest.raises(DataError, match=f"older.json: schema_version {older!r} is not supported .* reads version 1"):
+        with pytest.raises(DataError, match=f"older.json: schema_version {older!r} is not supported .* reads version 2"):
             ExplainedEpisode.load(old_file)
     d = ep.to_dict()
     del d["steps"][0]["chosen"]

@@ -145,7 +145,7 @@ TRUTH = Stage("truth", 3, (1, 0), 1.0, "constant", "truth", 1e-4)
 
 def test_truth_reward_by_hand(world):
     """C = [no false claim] + 0.25 min(true, 4) / 4 + [newest step] - [stale] on routes without references
-    (the 30060013_0 route of toyhouse060: tests/test_claims.py gives its facts); 0.5 C + 1.5 CIDEr-D on
+    (the 30060013_0 route of toyhouse060: tests/test_claims.py gives its facts); its CIDEr-D alone on
     whole reference routes."""
     from lana_explain.agent.self_critical import TruthRoute, TruthRoutes, truth_reward
     from lana_explain.data.vocab import tokenize
@@ -169,7 +169,7 @@ def test_truth_reward_by_hand(world):
     assert truth_reward(routes, r, w) == pytest.approx(1.0 + 0.25 * 4 / 4 + 1.0)
     # stale: the same words as the route one move shorter
     assert truth_reward(routes, r, w, previous=w) == pytest.approx(1.0 + 0.25 * 4 / 4 + 1.0 - 1.0)
-    # a whole reference route with references earns 1.5 x its CIDEr-D and half its claim reward
+    # a whole reference route with references earns its CIDEr-D (the claim terms at weight 0 there)
     full = routes.full[0]
     e = next(x for x in world.episodes("val_unseen")[:40] if (x.scan, x.path_id) == full.refs[1:])
     words = tokenize(e.instruction)
@@ -178,9 +178,9 @@ def test_truth_reward_by_hand(world):
 
     cl = check_words(words, scene_truth(world, full.scan), full.path, full.heading, True)
     v = [c.verdict for c in cl]
-    expect = (1.5 * routes.reward_cider.score(full.refs, cider_tokens(e.instruction)) + 0.5 * (
-        ("false" not in v) + 0.25 * min(v.count("true"), 4) / 4 + newest_step_claim(cl, full.path, True)))
-    assert truth_reward(routes, full, words) == pytest.approx(expect) and expect > 3.0
+    expect = routes.reward_cider.score(full.refs, cider_tokens(e.instruction))
+    assert truth_reward(routes, full, words) == pytest.approx(expect) and expect > 2.0
+    assert ("false" not in v) and newest_step_claim(cl, full.path, True)        # the claim terms would add 2.25
 
 
 def test_a_truth_stage_moves_only_the_speaker(world, tmp_path):
@@ -208,10 +208,36 @@ def test_truth_routes_hold_whole_routes_prefixes_rollouts_and_detours(world):
     eps = world.episodes("train")[:24]
     routes = TruthRoutes(world, eps, follower=agent.model, vocab=agent.vocab, rollouts=8)
     assert len(routes.full) == len({(e.scan, e.path_id) for e in eps}) and all(r.ended for r in routes.full)
-    assert routes.prefixes and all(not r.ended and r.refs[0] == "prefix" for r in routes.prefixes)
+    n_prefixes = sum(len(e.path) - 2 for e in {(e.scan, e.path_id): e for e in eps}.values())
+    assert len(routes.prefixes) == n_prefixes and all(not r.ended and r.refs is None for r in routes.prefixes)
     assert routes.rollouts and {r.source for r in routes.rollouts} == {"own"}
     drawn = routes.draw(__import__("numpy").random.default_rng(0), 16)
     assert [r.source for r in drawn[:8]].count("reference") == 5 and {r.source for r in drawn} >= {"own", "detour"}
     for r in drawn:
         g = world.graph(r.scan)
         assert all(g.has_edge(a, b) for a, b in zip(r.path, r.path[1:]))
+
+
+def test_generated_descriptions_of_routes_so_far_have_no_stop_and_are_true(world):
+    """The truth stage's targets for routes without references: the toy generator's description of the
+    route so far, with no stop clause where it has not ended, and true of it by the claim checker."""
+    import random as _random
+
+    from lana_explain.agent.self_critical import TruthRoute, generated_description
+    from lana_explain.data.vocab import tokenize
+    from lana_explain.metrics.claims import check_words, scene_truth
+
+    rng = _random.Random(0)
+    n = bad = 0
+    for e in world.episodes("val_unseen")[:60:3]:
+        for k in range(1, len(e.path) - 1):
+            r = TruthRoute(e.scan, tuple(e.path[: k + 1]), e.heading, False)
+            text = generated_description(world, r, rng)
+            claims = check_words(tokenize(text), scene_truth(world, e.scan), r.path, r.heading, False)
+            assert not any(c.kind == "stop" for c in claims), text
+            n += 1
+            bad += any(c.verdict == "false" for c in claims)
+    assert n > 50 and bad / n <= 0.02, (bad, n)
+    whole = TruthRoute(e.scan, tuple(e.path), e.heading, True)
+    assert any(c.kind == "stop" for c in check_words(tokenize(generated_description(world, whole, rng)),
+                                                      scene_truth(world, e.scan), e.path, e.heading, True))

@@ -257,7 +257,7 @@ def test_playground_follows_a_typed_instruction_and_describes_a_route(world, epi
     p.goal_select.value = e.path[-1]
     p.describe_button.click()
     path = world.graph(e.scan).shortest_path(e.path[0], e.path[-1])
-    (d,) = describe_routes(ex.speaker, world, [(e.scan, path, 0.0, True)], lexicon=ex.lexicon(e.scan))
+    (d,) = describe_routes(ex.speaker, world, [(e.scan, path, 0.0, True)])
     assert p.description == d.text == p.instruction_text.value and is_png(p.route_image.value)
     assert html.escape(d.text) in p.description_html.value
     p.instruction_text.value = "Turn left and walk out of the bedroom. Turn right into the hallway."
@@ -283,3 +283,29 @@ def test_explore(world, explainer, episodes):
         explore(explainer.agent, 1.5, world)
     with pytest.raises(DataError):
         explore(explainer.agent, "no_such_id", world)
+
+
+def test_the_report_shows_its_claims_by_verdict_and_the_constrained_decoding_on_request(world, episodes):
+    ex = Explainer(load_agent("mt"), world, attention=False, report_guard=True)
+    ep = ex.run(episodes[0])
+    x = StepExplorer(ep, world)
+    t = next(i for i, s in enumerate(ep.steps) if s.report.false_claims and s.report.constrained["changed_words"])
+    x.show(t)
+    r = ep.steps[t].report
+    value = x.report_html.value
+    assert "its own words" in value and f"{len(r.false_claims)} false" in value
+    assert value.count("color:#D55E00") >= len(r.false_claims) + 1          # each false claim, and the list
+    assert html.escape(r.false_claims[0].evidence.get("reason", ""), quote=True) in value   # its evidence
+    assert x.constrained_checkbox.layout.display is None and "constrained decoding" not in value
+    own_png = bytes(x.report_image.value)
+    x.constrained_checkbox.value = True
+    assert "constrained decoding" in x.report_html.value and "outline:1px solid" in x.report_html.value
+    assert bytes(x.report_image.value) != own_png
+    plain = StepExplorer(Explainer(load_agent("mt"), world, attention=False).run(episodes[0]), world)
+    assert plain.constrained_checkbox.layout.display == "none"
+
+
+def test_an_explanation_with_warnings_says_so_in_every_widget(world, episodes, ep):
+    ep.provenance = {**ep.provenance, "warnings": ["the view features are synthetic (x.hdf5)"]}
+    assert "read with care" in StepExplorer(ep, world).header_html.value
+    assert "synthetic" in "".join(t.value for t in CompareWidget([ep, ep], world).titles)

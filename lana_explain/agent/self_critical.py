@@ -50,7 +50,8 @@ from .describe import _pad_routes, _word_log_probs, describe_states, path_observ
 
 __all__ = ["SPEAKER_MODULES", "SAMPLES", "TEMPERATURE", "WARMUP", "TrainingPaths", "speaker_only",
            "self_critical_loss", "TruthRoutes", "truth_loss", "truth_reward", "TRUTH_WEIGHT", "INFO_WEIGHT",
-           "NEWEST_WEIGHT", "STALE_WEIGHT", "CIDER_WEIGHT", "newest_step_claim", "enters_a_room"]
+           "NEWEST_WEIGHT", "STALE_WEIGHT", "CIDER_WEIGHT", "XE_WEIGHT", "newest_step_claim", "enters_a_room",
+           "generated_description"]
 
 #: the modules a self-critical step updates: D^l (language_decoder) and F^l (word_head)
 SPEAKER_MODULES = ("language_decoder", "word_head")
@@ -61,11 +62,18 @@ TEMPERATURE = 0.5
 #: linear learning-rate warm-up over a self-critical stage's first steps (its optimizer state starts fresh)
 WARMUP = 20
 #: weights of the truth stage's reward terms (module docstring)
-CIDER_WEIGHT, TRUTH_WEIGHT, INFO_WEIGHT, NEWEST_WEIGHT, STALE_WEIGHT = 1.5, 1.0, 0.25, 1.0, 1.0
-#: whole reference routes: the claim terms at this share (CIDEr-D keeps their descriptions the paper's metric's)
-FULL_ROUTE_TRUTH = 0.5
-#: weight of the unlikelihood of ending a stale description (-log(1 - q(EOS)) after the previous words)
-STALE_UNLIKELIHOOD = 0.05
+CIDER_WEIGHT, TRUTH_WEIGHT, INFO_WEIGHT, NEWEST_WEIGHT, STALE_WEIGHT = 1.0, 1.0, 0.25, 1.0, 1.0
+#: whole reference routes: the claim terms at this share beside CIDEr-D
+FULL_ROUTE_TRUTH = 0.0
+#: weight of the unlikelihood of ending a stale description (-log(1 - q(EOS)) after the previous words);
+#: 0.2 and 0.05 both taught the speaker never to stop (sampled lengths 20 -> 45 words in 100 steps)
+STALE_UNLIKELIHOOD = 0.0
+#: weight of the teacher-forced cross-entropy mixed into a truth step (Paulus et al. 2018's mixed
+#: objective), on the same routes: a whole reference route's own instruction, and for every other route
+#: the toy generator's description of it (`generated_description`: measured on the house, no stop clause
+#: where the route has not ended), true of it and up to its newest step. Whole-route references alone
+#: (0.25) kept BLEU-4 but brought back the false "walk out of X" of routes still inside X
+XE_WEIGHT = 0.5
 
 
 class TrainingPaths:
@@ -211,6 +219,7 @@ class TruthRoutes:
             for t in range(1, len(e.path) - 1):      # every proper prefix: the claims alone reward it
                 self.prefixes.append(TruthRoute(e.scan, tuple(e.path[: t + 1]), float(e.heading), False))
         self.reward_cider = CiderD(refs)
+        self.instructions = {k: [x.instruction for x in eps] for k, eps in by_path.items()}
         self.rollouts: list[TruthRoute] = []
         if follower is not None and rollouts:
             rng = np.random.default_rng([seed, 77])
@@ -243,6 +252,11 @@ class TruthRoutes:
             nbrs = g.neighbors(path[-1])
             path.append(nbrs[int(rng.integers(len(nbrs)))])
         return TruthRoute(base.scan, tuple(path), base.heading, False, None, "detour")
+
+    def reference(self, route: TruthRoute, rng) -> str:
+        """One of a whole reference route's instructions."""
+        texts = self.instructions[route.refs[1:]]
+        return texts[rng.randrange(len(texts))]
 
     def reward(self, route: TruthRoute, words: Sequence[str], previous: Sequence[str] | None = None) -> float:
         return truth_reward(self, route, words, previous)
@@ -309,10 +323,31 @@ def newest_step_claim(claims, path: Sequence[str], ended: bool) -> bool:
     return False
 
 
+def generated_description(world: World, route: TruthRoute, rng) -> str | None:
+    """The toy generator's description of a route (None outside toy worlds): analysed on the house
+    (`world.toy2.language`), with a stop clause only where the route has ended."""
+    from ..errors import ConfigError, DataError
+    from ..world.toy2 import toy2_house
+    from ..world.toy2.language import analyse_route, describe_route
+
+    try:
+        house = toy2_house(world, route.scan)
+        return describe_route(analyse_route(house, list(route.path), route.heading), rng, stop=route.ended)[0]
+    except (ConfigError, DataError):
+        return None
+
+
 def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], generator: torch.Generator,
-               samples: int = SAMPLES, temperature: float = TEMPERATURE) -> tuple[torch.Tensor, dict]:
-    """REINFORCE loss of the truth stage over `batch` (call inside `speaker_only`); stats: the mean
-    reward `truth_reward` and the mean sampled length `truth_words`."""
+               samples: int = SAMPLES, temperature: float = TEMPERATURE, label_smoothing: float = 0.0,
+               seed=0) -> tuple[torch.Tensor, dict]:
+    """The truth stage's loss over `batch` (call inside `speaker_only`): REINFORCE with the claim reward,
+    plus XE_WEIGHT x the teacher-forced cross-entropy of each route's target (its reference instruction,
+    else its generated description). Stats: the mean reward `truth_reward`, the mean sampled length
+    `truth_words`, the share of stale samples `truth_stale`, the cross-entropy `truth_xe`."""
+    import random
+
+    from .train import teacher_forced_loss
+
     with torch.no_grad():
         states = routes_states(model, [path_observations(routes.world, r.scan, list(r.path), r.heading, stop=r.ended)
                                        for r in batch])
@@ -328,12 +363,23 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
     loss, rewards, words = _reinforce(model, vocab, states, lambda i, w: routes.reward(batch[i], w, previous[i]),
                                       generator, samples, temperature)
     stale = [w == previous[i // samples] for i, w in enumerate(words) if previous[i // samples] is not None]
-    eos = 0.0
-    if entering:
-        ul, eos = _stale_unlikelihood(model, vocab, [states[i] for i in entering], [previous[i] for i in entering])
+    stats = {"truth_reward": float(rewards.mean()), "truth_words": float(np.mean([len(w) for w in words])),
+             "truth_stale": float(np.mean(stale)) if stale else 0.0}
+    if entering and STALE_UNLIKELIHOOD:
+        ul, stats["truth_stale_eos"] = _stale_unlikelihood(model, vocab, [states[i] for i in entering],
+                                                           [previous[i] for i in entering])
         loss = loss + STALE_UNLIKELIHOOD * ul
-    return loss, {"truth_reward": float(rewards.mean()), "truth_words": float(np.mean([len(w) for w in words])),
-                  "truth_stale": float(np.mean(stale)) if stale else 0.0, "truth_stale_eos": eos}
+    if XE_WEIGHT:
+        rng = random.Random(f"truth-xe/{seed}")
+        targets = [(i, routes.reference(r, rng) if r.refs is not None else generated_description(routes.world, r, rng))
+                   for i, r in enumerate(batch)]
+        targets = [(i, t) for i, t in targets if t]
+        if targets:
+            xe, _ = teacher_forced_loss(model, vocab, [states[i] for i, _ in targets], [t for _, t in targets],
+                                        label_smoothing)
+            loss = loss + XE_WEIGHT * xe
+            stats["truth_xe"] = float(xe.detach())
+    return loss, stats
 
 
 def _stale_unlikelihood(model, vocab, states: Sequence[torch.Tensor], previous: Sequence[Sequence[str]]

@@ -48,6 +48,7 @@ from .agent import RECIPES, SHIPPED_AGENTS, LanaAgent
 from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
 from .observation import Observation
+from . import self_critical
 from .self_critical import TrainingPaths, TruthRoutes, self_critical_loss, speaker_only, truth_loss
 
 __all__ = ["Stage", "parse_stages", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages",
@@ -377,22 +378,29 @@ def ig_examples(world: World, episodes: Sequence[Episode], prefix_share: float =
 def ig_loss(model, vocab, world: World, episodes: Sequence[Episode], label_smoothing: float = 0.0,
             prefix_share: float = 0.0, rng: np.random.Generator | None = None) -> tuple[torch.Tensor, dict]:
     """Teacher-forced language-model loss of D^l (BOS ... EOS) given r̄ of each route (`ig_examples`)."""
-    from ..model.lana import word_loss
-
     examples = ig_examples(world, episodes, prefix_share, rng)
     states = routes_states(model, [(x.observations, x.actions) for x in examples])
+    loss, acc = teacher_forced_loss(model, vocab, states, [x.text for x in examples], label_smoothing)
+    return loss, {"ig_loss": float(loss.detach()), "ig_acc": acc,
+                  "ig_prefix": sum(x.prefix for x in examples) / max(len(examples), 1)}
+
+
+def teacher_forced_loss(model, vocab, states: Sequence[torch.Tensor], texts: Sequence[str],
+                        label_smoothing: float = 0.0) -> tuple[torch.Tensor, float]:
+    """D^l's cross-entropy of `texts` (BOS ... EOS) given r̄ of each route (`states`: (T_i, d) each), and
+    the next-word accuracy."""
+    from ..model.lana import word_loss
+
     route, mask = _pad_routes(states)
     enc = model.encode_route(route, mask)
     cfg = model.config
-    inp, tgt = instruction_tensors(vocab, [x.text for x in examples], cfg.max_words, cfg.pad_id, decoder=True,
-                                   device=route.device)
+    inp, tgt = instruction_tensors(vocab, list(texts), cfg.max_words, cfg.pad_id, decoder=True, device=route.device)
     out = model.decode_words(inp, enc.hidden, enc.mask)
     loss = word_loss(out.logits, tgt, pad_id=cfg.pad_id, label_smoothing=label_smoothing)
     with torch.no_grad():
         valid = tgt != cfg.pad_id
         acc = float((out.logits.argmax(-1)[valid] == tgt[valid]).float().mean())
-    return loss, {"ig_loss": float(loss.detach()), "ig_acc": acc,
-                  "ig_prefix": sum(x.prefix for x in examples) / max(len(examples), 1)}
+    return loss, acc
 
 
 # ------------------------------------------------------------------------------------------ evaluation
@@ -585,7 +593,8 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
             gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
             routes = truth_routes.draw(np.random.default_rng([cfg.seed, step, 3]), max(cfg.batch_size // 2, 1))
             with speaker_only(model):
-                loss, stats = truth_loss(model, vocab, truth_routes, routes, gen)
+                loss, stats = truth_loss(model, vocab, truth_routes, routes, gen, label_smoothing=cfg.label_smoothing,
+                                         seed=(cfg.seed, step))
         else:
             loss, stats = ig_loss(model, vocab, world, batch, cfg.label_smoothing, cfg.prefix_share,
                                   np.random.default_rng([cfg.seed, step, 2]))

@@ -614,14 +614,16 @@ def _typos(rng: random.Random, text: str, p: float = 0.005) -> str:
     return " ".join(words)
 
 
-def describe_route(facts: RouteFacts, rng: random.Random | int | None = None
+def describe_route(facts: RouteFacts, rng: random.Random | int | None = None, stop: bool = True
                    ) -> tuple[str, list[SubInstruction]]:
-    """One instruction for the analysed route and its sub-instructions (spans of legs, in order)."""
+    """One instruction for the analysed route and its sub-instructions (spans of legs, in order).
+
+    `stop=False` describes a route that has not ended (a route so far): no stop clause, no terse form."""
     if not isinstance(rng, random.Random):
         rng = random.Random(rng)
     legs = facts.legs
     n = len(facts.path) - 1
-    if rng.random() < 0.07 and legs[-1].kind == "room":         # terse: the goal only
+    if stop and rng.random() < 0.07 and legs[-1].kind == "room":         # terse: the goal only
         doorways = facts.kinds[1:n].count("door")
         go = _pick(rng, (("go to", 3), ("find", 1), ("head to", 1), ("get to", 0.5)))
         if doorways in _NUM and rng.random() < 0.5:
@@ -653,15 +655,15 @@ def describe_route(facts: RouteFacts, rng: random.Random | int | None = None
         else:
             clauses = _leg_clauses(rng, facts, g[0])
         first = ("first, " if rng.random() < 0.6 else _pick(rng, _OPENERS)) if gi == 0 and rng.random() < 0.13 else ""
-        if legs[g[-1]].last:
-            stop = _stop_clause(rng, facts)
+        if legs[g[-1]].last and stop:
+            end = _stop_clause(rng, facts)
             if len(groups) > 1 and rng.random() < 0.12:
-                stop = _pick(rng, (("finally, ", 3), ("lastly, ", 1.5), ("at last, ", 0.3))) + stop
-                text = _sentence(first + _join(rng, clauses)) + " " + _sentence(stop)
+                end = _pick(rng, (("finally, ", 3), ("lastly, ", 1.5), ("at last, ", 0.3))) + end
+                text = _sentence(first + _join(rng, clauses)) + " " + _sentence(end)
             elif rng.random() < 0.2:
-                text = _sentence(first + _join(rng, clauses)) + " " + _sentence(stop)
+                text = _sentence(first + _join(rng, clauses)) + " " + _sentence(end)
             else:
-                text = _sentence(first + _join(rng, clauses + [stop]))
+                text = _sentence(first + _join(rng, clauses + [end]))
         else:
             text = _sentence(first + _join(rng, clauses))
         subs.append(SubInstruction(_typos(rng, text), legs[g[0]].start, legs[g[-1]].end))
