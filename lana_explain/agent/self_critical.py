@@ -71,9 +71,10 @@ STALE_UNLIKELIHOOD = 0.0
 #: weight of the teacher-forced cross-entropy mixed into a truth step (Paulus et al. 2018's mixed
 #: objective), on the same routes: a whole reference route's own instruction, and for every other route
 #: the toy generator's description of it (`generated_description`: measured on the house, no stop clause
-#: where the route has not ended), true of it and up to its newest step. Whole-route references alone
-#: (0.25) kept BLEU-4 but brought back the false "walk out of X" of routes still inside X
-XE_WEIGHT = 0.5
+#: where the route has not ended), true of it and up to its newest step. Measured on LANA_mt (600-900
+#: steps, docs/reports.md): 0 lost a third of BLEU-4; whole-route references alone at 0.25 kept it but
+#: brought back the false "walk out of X"; 0.5 on both held BLEU-4 and moved the truth least; 0.15 between
+XE_WEIGHT = 0.15
 
 
 class TrainingPaths:

@@ -51,7 +51,7 @@ from .observation import Observation
 from . import self_critical
 from .self_critical import TrainingPaths, TruthRoutes, self_critical_loss, speaker_only, truth_loss
 
-__all__ = ["Stage", "parse_stages", "DEFAULT_STAGES", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages",
+__all__ = ["Stage", "parse_stages", "DEFAULT_STAGES", "TRUTH_STAGE", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages",
            "TrainConfig", "train", "train_recipes", "if_loss", "ig_loss", "ig_examples", "prefix_reference",
            "quick_eval", "expand_recipes", "recipe_config", "scaled_stages", "seed_continuation",
            "continued_agent_dir"]
@@ -178,6 +178,12 @@ def _draw_task(seed: int, step: int, ratio: tuple[int, int]) -> str:
         return "describe" if if_ == 0 else "follow"
     u = np.random.default_rng([seed, step, 1]).random()
     return "describe" if u < ig / (ig + if_) else "follow"
+
+
+#: the stage the shipped mt and st-speaker continued the default schedule with (docs/agents.md): the speaker
+#: alone, rewarded for true claims (self_critical.truth_loss); `train --continue-from shipped --stage ...
+#: --stage truth:1200:1:0:1.0:constant:truth:0.0001`
+TRUTH_STAGE = Stage("truth", 1200, (1, 0), 1.0, "constant", "truth", 1e-4)
 
 
 def recipe_stages(recipe: str, stages: Sequence[Stage] = DEFAULT_STAGES, seed: int = 0) -> list[Stage]:
