@@ -180,10 +180,10 @@ def _draw_task(seed: int, step: int, ratio: tuple[int, int]) -> str:
     return "describe" if u < ig / (ig + if_) else "follow"
 
 
-#: the stage the shipped mt and st-speaker continued the default schedule with (docs/agents.md): the speaker
-#: alone, rewarded for true claims (self_critical.truth_loss); `train --continue-from shipped --stage ...
-#: --stage truth:1200:1:0:1.0:constant:truth:0.0001`
-TRUTH_STAGE = Stage("truth", 1200, (1, 0), 1.0, "constant", "truth", 1e-4)
+#: the stage the shipped mt continued the default schedule with (docs/agents.md): the speaker alone, rewarded
+#: for true claims (self_critical.truth_loss); `train --recipe mt --continue-from shipped --stage ...
+#: --stage truth:900:1:0:1.0:constant:truth:5e-05`
+TRUTH_STAGE = Stage("truth", 900, (1, 0), 1.0, "constant", "truth", 5e-5)
 
 
 def recipe_stages(recipe: str, stages: Sequence[Stage] = DEFAULT_STAGES, seed: int = 0) -> list[Stage]:

@@ -1,0 +1,83 @@
+"""One pilot of the truth stage: continue the shipped LANA_mt (or st-speaker) by a truth stage with the
+reward weights given, then measure what docs/reports.md tabulates.
+
+    .venv/bin/python benchmarks/truth_stage_pilot.py --out /tmp/p --steps 600 [--lr 5e-05] [--threads 2] \\
+        [--recipe mt|st-speaker] [--set XE_WEIGHT=0.15 --set NEWEST_WEIGHT=2.0 ...]
+    .venv/bin/python benchmarks/truth_stage_pilot.py --evaluate DIR [--follower st-follower]
+
+Training: `lana-explain train --recipe R --continue-from shipped` with the default schedule and one more
+stage `truth:STEPS:1:0:1.0:constant:truth:LR`, the `agent.self_critical` constants set as given (the
+stage's weights live there). Evaluation (one JSON line): the report truth of 30 toy val_unseen episodes
+drawn across the 10 houses (`--sample 30 --seed 0`, the Explainer's own words, `report_truth`) and the
+whole-route BLEU-4 / CIDEr of all 1,200 val_unseen instructions (`evaluate_describe`, as the README table).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+
+def train_pilot(out: str, steps: int, lr: str, threads: int, recipe: str, settings: list[str]) -> int:
+    import lana_explain.agent.self_critical as sc
+    from lana_explain.agent.train import DEFAULT_STAGES
+    from lana_explain.cli import main
+
+    for item in settings:
+        key, _, value = item.partition("=")
+        if not hasattr(sc, key):
+            raise SystemExit(f"--set {item}: agent.self_critical has no {key}")
+        setattr(sc, key, float(value))
+    args = ["train", "--recipe", recipe, "--continue-from", "shipped", "--out", out, "--threads", str(threads),
+            "--no-progress"]
+    for s in DEFAULT_STAGES:
+        args += ["--stage", s.spec()]
+    args += ["--stage", f"truth:{steps}:1:0:1.0:constant:truth:{lr}"]
+    return main(args)
+
+
+def evaluate(speaker_dir: str, follower: str | None) -> dict:
+    from lana_explain.agent import load_agent
+    from lana_explain.agent.evaluate import evaluate_describe
+    from lana_explain.data.selection import sample_episodes
+    from lana_explain.explain import Explainer
+    from lana_explain.explain.report_truth import report_truth
+    from lana_explain.world import load_world
+
+    t0 = time.time()
+    world = load_world("toy")
+    speaker = load_agent(speaker_dir)
+    agent = load_agent(follower) if follower else speaker
+    rt = report_truth(Explainer(agent, world, speaker=speaker, attention=False).run_batch(
+        sample_episodes(world.episodes("val_unseen"), 30, 0)))
+    scores, _ = evaluate_describe(speaker, world, world.episodes("val_unseen"))
+    return {"speaker": speaker_dir, **{k: round(rt[k], 3) for k in ("true_rate", "claim_precision", "claims_per_report",
+                                                                   "stale_rate", "disfluent_rate")},
+            "bleu_4": round(scores["bleu_4"], 4), "cider": round(scores["cider"], 4), "seconds": round(time.time() - t0)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out")
+    p.add_argument("--steps", type=int, default=600)
+    p.add_argument("--lr", default="5e-05")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--recipe", default="mt", choices=("mt", "st-speaker"))
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    p.add_argument("--evaluate", metavar="AGENT_DIR", help="measure an agent instead of training one")
+    p.add_argument("--follower", default=None, help="with --evaluate: the follower whose rollouts it reports on")
+    a = p.parse_args(argv)
+    if a.evaluate:
+        print(json.dumps(evaluate(a.evaluate, a.follower)))
+        return 0
+    if not a.out:
+        p.error("--out DIR (or --evaluate AGENT_DIR)")
+    code = train_pilot(a.out, a.steps, a.lr, a.threads, a.recipe, a.set)
+    if code == 0:
+        print(json.dumps(evaluate(f"{a.out}/{a.recipe}/final", "st-follower" if a.recipe == "st-speaker" else None)))
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
