@@ -314,10 +314,10 @@ def test_reports_are_the_models_own_words_and_the_guard_sits_beside_them(world, 
             assert s.report.constrained is None and s.report.words == g.report.words      # the model's, always
             c = g.report.constrained
             assert c is not None and c["text"] and isinstance(c["claims"], list)
-            diff = [j for j, w in enumerate(c["words"]) if j >= len(s.report.words) or w != s.report.words[j]]
             assert (not c["changed_words"]) == (c["words"] == s.report.words)
-            if diff:
-                assert diff[0] in c["changed_words"]                       # the first differing word is marked
+            kept = [w for j, w in enumerate(c["words"]) if j not in set(c["changed_words"])]
+            it = iter(s.report.words)                   # the unmarked words are the model's own, in order
+            assert all(w in it for w in kept)
             changed += bool(c["changed_words"])
             if not g.stopped:                                              # mid-route: no stop phrase
                 assert not stops & set(c["words"])
@@ -373,33 +373,46 @@ def test_the_guard_bans_unreached_objects_but_keeps_the_longest_reached_name(wor
 
 
 def test_guarded_greedy_backs_off_from_a_banned_phrase_it_began(world, mt, monkeypatch):
-    """The demo episode's first step (kitchen -> living room): masking only "room" after "the dining"
-    left "walk out of the dining table"; backing off to where "dining room" began gives the model's
-    next choice there, and teacher-forcing the final words shows no banned phrase left half-said."""
+    """Masking only the last word of a banned phrase leaves the decoder half-way into it (the shipped
+    agents said "walk out of the dining table" where "dining room" was banned); backing off to where the
+    phrase began gives the model's next choice there. Found on the first route prefix of the first 40
+    val_unseen episodes where masking alone walks into one; teacher-forcing the final words shows none left
+    half-said, and the words before it are the model's own greedy ones."""
     import lana_explain.agent.describe as describe
     from lana_explain.agent.describe import _dead_end, describe_states, path_observations, routes_states
     from lana_explain.explain.reports import guard_bans
     from lana_explain.metrics.claims import scene_truth
 
-    e = world.episodes("val_unseen")[0]
-    path = e.path[:2]
-    bans = guard_bans(mt.vocab, scene_truth(world, e.scan), path, ended=False)
-    states = routes_states(mt.model, [path_observations(world, e.scan, path, e.heading, stop=False)])
-    monkeypatch.setattr(describe, "MAX_BACKOFFS", 0)
-    masked_only = describe_states(mt.model, mt.vocab, states, bans=[bans])[0]
-    monkeypatch.undo()
-    backed_off = describe_states(mt.model, mt.vocab, states, bans=[bans])[0]
-    assert "dining table" in masked_only.text and "dining" not in backed_off.words
-    for d, dead in ((masked_only, True), (backed_off, False)):
+    def dead_ends(d, states, bans):
         ids = torch.tensor([[mt.model.config.bos_id] + d.token_ids])
         enc = mt.model.encode_route(*describe._pad_routes(states))
         with torch.no_grad():
             wanted = mt.model.decode_words(ids, enc.hidden, enc.mask).logits[0].argmax(-1).tolist()
-        ends = [_dead_end(d.token_ids[:k], wanted[k], bans) for k in range(len(d.token_ids))]
-        assert any(ends) == dead
-    # the words it says are still the model's own greedy choices where nothing is banned
-    assert backed_off.words[:6] == masked_only.words[:6]
-    assert not any(tuple(backed_off.token_ids[k:k + len(b)]) == b for b in bans for k in range(len(backed_off.words)))
+        return [x for k in range(len(d.token_ids)) if (x := _dead_end(d.token_ids[:k], wanted[k], bans))]
+
+    found = None
+    for e in world.episodes("val_unseen")[:40]:
+        for k in range(2, len(e.path)):
+            path = e.path[:k]
+            bans = guard_bans(mt.vocab, scene_truth(world, e.scan), path, ended=False)
+            states = routes_states(mt.model, [path_observations(world, e.scan, path, e.heading, stop=False)])
+            monkeypatch.setattr(describe, "MAX_BACKOFFS", 0)
+            masked_only = describe_states(mt.model, mt.vocab, states, bans=[bans])[0]
+            monkeypatch.undo()
+            if dead_ends(masked_only, states, bans):
+                found = (states, bans, masked_only)
+                break
+        if found:
+            break
+    assert found, "no route prefix where masking alone walks into a banned phrase"
+    states, bans, masked_only = found
+    began, firsts = dead_ends(masked_only, states, bans)[0]      # where the banned phrase began, its first words
+    backed_off = describe_states(mt.model, mt.vocab, states, bans=[bans])[0]
+    assert dead_ends(backed_off, states, bans) == []
+    assert backed_off.token_ids[:began] == masked_only.token_ids[:began]       # the model's own words up to there
+    assert len(backed_off.token_ids) <= began or backed_off.token_ids[began] not in firsts
+    assert not any(tuple(backed_off.token_ids[k:k + len(b)]) == b for b in bans if b not in bans.allowed
+                   for k in range(len(backed_off.words)))
 
 
 def test_bad_arguments_are_named(world, mt):

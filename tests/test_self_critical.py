@@ -67,7 +67,7 @@ def test_a_cider_stage_reads_back_and_is_checked():
     assert Stage.parse(POLISH.spec()) == POLISH and Stage.parse(BASE[1].spec()) == BASE[1]
     assert BASE[1].spec() == "finetune:3:2:5:0.5:cosine"          # the defaults stay unwritten
     for spec, needle in [("p:3:1:1:1.0:constant:cider", "a 'cider' stage trains the speaker alone"),
-                         ("p:3:1:0:1.0:constant:bleu", "field 'objective' must be 'xe' or 'cider'"),
+                         ("p:3:1:0:1.0:constant:bleu", "field 'objective' must be one of xe, cider, truth"),
                          ("p:3:1:0:1.0:constant:cider:fast", r"lr must be a number \(got 'fast'\)"),
                          ("p:3:1:0:1.0:constant:cider:2", r"field 'lr' must be a number in \(0, 1\)")]:
         with pytest.raises(ConfigError, match=needle):

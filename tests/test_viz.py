@@ -175,7 +175,10 @@ def test_step_strip_has_one_box_per_segment_with_its_report(world, explained):
     boxes = sorted(_gids(fig, "segment-"), key=lambda x: int(x.get_gid().split("-")[1]))
     assert len(boxes) == len(spans)
     for box, (a, b) in zip(boxes, spans):
-        assert " ".join(box.get_text().split()) == detokenize(seg.steps[b].report.words)
+        text, counts = box.get_text().rsplit("\n", 1)        # the report, then its claims by verdict
+        assert " ".join(text.split()) == detokenize(seg.steps[b].report.words)
+        v = [c.verdict for c in seg.steps[b].report.claims]
+        assert counts == f"✓ {v.count('true')}  ✗ {v.count('false')}  ? {v.count('unverifiable')}"
     assert len(_gids(fig, "step-")) == len(seg.steps)
     # cumulative reports: segments by the Explainer's rule, the first box is the whole first report
     regions = [explained.episode.regions.get(v) for v in explained.path]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import html
+import re
 
 import ipywidgets as W
 import pytest
@@ -23,6 +24,12 @@ from lana_explain.world import load_world
 
 def is_png(value) -> bool:
     return bytes(value).startswith(b"\x89PNG")
+
+
+def shows_report(report, value: str) -> bool:
+    """Whether the report HTML quotes exactly the report's own words (claims are spans around them)."""
+    m = re.search(r"<q>(.*?)</q>", value, re.S)
+    return m is not None and html.unescape(re.sub(r"<[^>]+>", "", m.group(1))).split() == list(report.words)
 
 
 @pytest.fixture(scope="module")
@@ -65,13 +72,13 @@ def test_changing_t_updates_map_candidates_instruction_report_and_tags(ep, world
     x.slider.value = t
     for k, v in before.items():
         assert getattr(x, k).value != v, k
-    assert html.escape(ep.steps[t].report.text) in x.report_html.value
+    assert shows_report(ep.steps[t].report, x.report_html.value)
     assert ep.steps[t].viewpoint in x.step_html.value
     here = [tag for tag in ep.failure_tags if t in tag.steps]
     assert x.tags_html.value.count("<small>") == len(here)
     assert all(html.escape(tag.message) in x.tags_html.value for tag in here)
     x.back_button.click()                # t > 0, and t may be the last step: back first, then forward
-    assert x.t == t - 1 and html.escape(ep.steps[t - 1].report.text) in x.report_html.value
+    assert x.t == t - 1 and shows_report(ep.steps[t - 1].report, x.report_html.value)
     x.forward_button.click()
     assert x.t == t and x.map_image.value != before["map_image"] and not x.errors.value
 
@@ -133,7 +140,7 @@ def test_a_failing_callback_shows_its_message_and_the_explorer_keeps_working(ep,
     before = x.candidates_image.value
     x.slider.value = 2
     assert x.errors.value == "" and x.candidates_image.value != before
-    assert html.escape(ep.steps[2].report.text) in x.report_html.value
+    assert shows_report(ep.steps[2].report, x.report_html.value)
 
 
 def test_a_failing_attribution_leaves_the_step_shown(ep, world, explainer, monkeypatch):
@@ -148,7 +155,7 @@ def test_a_failing_attribution_leaves_the_step_shown(ep, world, explainer, monke
     before = x.map_image.value
     x.slider.value = 3                                                   # fails again, the rest of step 3 shows
     assert "attribution exploded" in x.errors.value and x.map_image.value != before
-    assert html.escape(ep.steps[3].report.text) in x.report_html.value and "occlusion:words" in x.detail_html.value
+    assert shows_report(ep.steps[3].report, x.report_html.value) and "occlusion:words" in x.detail_html.value
     monkeypatch.undo()
     x.slider.value = 4
     assert not x.errors.value and "occlusion:words" in ep.steps[4].attributions
@@ -160,7 +167,7 @@ def test_live_explorer_advances_one_step_per_click(world, explainer, episodes, e
     assert "come when the run has ended" in x.tags_html.value
     x.advance_button.click()
     assert len(x.ep.steps) == 2 and x.slider.max == x.play.max == 1 and x.t == 1
-    assert html.escape(x.ep.steps[1].report.text) in x.report_html.value
+    assert shows_report(x.ep.steps[1].report, x.report_html.value)
     x.finish_button.click()
     assert x.finished and x.advance_button.disabled and x.ep.path == explained.path
     assert x.t == len(x.ep.steps) - 1 and "tags:" in x.tags_html.value
@@ -194,7 +201,7 @@ def test_compare_widget_synchronises_steps_and_marks_the_divergence(diverging, w
     assert all(c.layout.border == "2px solid #D55E00" for c in w.columns)
     assert all(m.value != old for m, old in zip(w.maps, maps))
     for k, e in enumerate(eps):
-        assert html.escape(e.steps[div].report.text) in w.report_htmls[k].value
+        assert shows_report(e.steps[div].report, w.report_htmls[k].value)
     assert CompareWidget(eps, world).divergence == div                   # a list of episodes works the same
 
 

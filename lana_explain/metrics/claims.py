@@ -10,11 +10,13 @@ word span [start, end), a verdict and the evidence that decided it:
 - ``room``: a room named (by type or synonym: "hall", "restroom", "lounge", ...) outside any event
   below: true when a viewpoint of the route stands in a room of that type.
 - ``enter`` / ``exit`` / ``pass`` / ``start``, in route order: "enter X" (into, walk to, reach) holds at
-  the first viewpoint in X after one outside it; "walk out of X" (exit, leave) once the route has been in
-  X and then outside it or on its threshold (a doorway of X, after a viewpoint inside it); "walk down /
-  through / across / along X" at a viewpoint in X; "starting in X" at the first viewpoint. Events are
-  matched in the order they are told ("B after you A" tells A first), each at or after the previous
-  one: an event that happened only before it is false, "out of order".
+  a viewpoint in X reached from outside X or from a doorway of X; "walk out of X" (exit, leave) once the
+  route has been in X and then outside it or on its threshold (a doorway of X, after a viewpoint inside
+  it); "walk down / through / across / along X" at a viewpoint in X; "starting in X" at the first
+  viewpoint. Events are matched in the order they are told ("B after you A" tells A first), each at or
+  after where the previous one began (an exit begins with the stay in X it ends, so "leave the bedroom,
+  turning a little right" may tell a turn made on the way out after the exit); an event that happened
+  only before it is false, "out of order"; one turn of the route backs one turn claim.
 - ``flooring`` / ``walls`` / ``shape``: "the tiled hallway", "the kitchen with white walls", "the long
   hallway" — of the room instance its event matched (any visited room of that type otherwise).
 - ``object``: an object with its attributes (colour, material, size; "the room with the piano", "the
@@ -53,12 +55,11 @@ from ..world.toy2.language import FLOOR_ADJECTIVES, SYNONYMS
 from ..world.world import World
 
 __all__ = ["Claim", "CLAIM_KINDS", "VERDICTS", "LEXICON", "ROOM_NAMES", "OBJECT_NAMES", "MATTERPORT_REGIONS", "SceneTruth",
-           "scene_truth", "check_report", "check_words", "room_type", "room_mentions", "object_mentions"]
+           "scene_truth", "check_words", "room_type", "room_mentions", "object_mentions"]
 
 CLAIM_KINDS = ("room", "enter", "exit", "pass", "start", "flooring", "walls", "shape", "object", "side", "between",
                "turn", "stairs", "door", "door_order", "stop", "stop_near", "stop_facing", "stop_side", "doorway", "inside")
 VERDICTS = ("true", "false", "unverifiable")
-EVENT_KINDS = ("enter", "exit", "pass", "start", "turn", "stairs", "door")
 
 #: Matterport3D region codes (house_segmentations) -> room type
 MATTERPORT_REGIONS = {"a": "bathroom", "b": "bedroom", "c": "closet", "d": "dining room", "e": "entryway",
@@ -599,7 +600,7 @@ def _np_claims(np_: _NP, role: str | None, start: int, rank: int, stopping: bool
             out.append(_Pending("side", (start, side_end), rank, {"object": spec, "side": side}))
         return out
     if np_.head == "stairs":
-        if role in ("enter", "near") or role is None and False:
+        if role in ("enter", "near"):                   # "until you reach the stairs", "near the stairs"
             out.append(_Pending("stairs", (start, np_.end), rank, {"direction": None, "reach": True}))
         return out
     if np_.head == "door":
@@ -612,8 +613,6 @@ def _np_claims(np_: _NP, role: str | None, start: int, rank: int, stopping: bool
     rtype = np_.value                               # None for "the room with ..."
     kind = {"exit": "exit", "enter": "enter", "pass": "pass", "start": "start", "doorway": "doorway",
             "inside": "inside"}.get(role or "", "room")
-    if kind == "enter" and stopping and role == "enter":
-        kind = "enter"
     span = (start, np_.head_span[1])
     room = {"type": rtype}
     mods = []
@@ -1015,11 +1014,6 @@ def _judge_final_room(route: _Route, p: _Pending) -> tuple[str, dict]:
     return ("true" if ok else "false"), {"at": last, "rooms": sorted(t.types_at(last))}
 
 
-def check_report(report, world: World, scan: str, path: Sequence[str], heading: float, ended: bool) -> list[Claim]:
-    """`check_words` of a Report (its own words, `report.words`)."""
-    return check_words(report.words, scene_truth(world, scan), path, heading, ended)
-
-
 def room_mentions(words: Sequence[str]) -> list[tuple[int, str]]:
     """(word index, room type) of every room named in `words` (the shared lexicon, longest match)."""
     return [(it.start, it.value) for it in _items(words) if it.cat == "room"]
@@ -1028,11 +1022,3 @@ def room_mentions(words: Sequence[str]) -> list[tuple[int, str]]:
 def object_mentions(words: Sequence[str]) -> list[tuple[int, str]]:
     """(word index, object type) of every object named in `words`."""
     return [(it.start, it.value) for it in _items(words) if it.cat == "object"]
-
-
-def claims_summary(claims: Iterable[Claim]) -> dict:
-    """Counts of a report's claims by verdict."""
-    out = {v: 0 for v in VERDICTS}
-    for c in claims:
-        out[c.verdict] += 1
-    return out

@@ -14,10 +14,9 @@ import ipywidgets as W
 
 from ..explain.compare import AgentComparison
 from ..explain.episode import ExplainedEpisode
-from ..explain.html import warnings_html
+from ..explain.html import claims_html, warnings_html
 from ..viz.compare import comparison_episodes, draw_comparison
 from ..viz.step import draw_candidates
-from ..viz.strip import detokenize
 from ..viz.style import agent_color
 from ..viz.topdown import draw_episode_map
 from ._common import ErrorArea, PngCache, esc, image, png, tags_html
@@ -110,4 +109,6 @@ class CompareWidget(W.VBox):
             r = s.report
             self.report_htmls[k].value = ("<i>no report</i>" if r is None else
                                           f"report of steps {r.steps[0]}–{r.steps[1]}: "
-                                          f"<q>{esc(detokenize(r.words))}</q>")
+                                          f"<q>{claims_html(r.words, r.claims)}</q> "
+                                          f"({sum(c.verdict == 'false' for c in r.claims)} of {len(r.claims)} "
+                                          "claims false)")
