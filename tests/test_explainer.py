@@ -353,7 +353,7 @@ def test_the_guard_bans_unreached_objects_but_keeps_the_longest_reached_name(wor
     from lana_explain.metrics.claims import scene_truth
 
     e = world.episodes("val_unseen")[0]
-    truth, scene, g = scene_truth(world, e.scan), world.scene(e.scan), world.graph(e.scan)
+    truth, scene = scene_truth(world, e.scan), world.scene(e.scan)
     reached_rooms = {r for v in e.path[:2] for r in truth.rooms[v]}
     reached = {o.type for o in scene.objects if o.room in reached_rooms}
     far = next(t for t in sorted({o.type for o in scene.objects} - reached) if all(w in mt.vocab.stoi for w in t.split()))

@@ -48,7 +48,6 @@ from .agent import RECIPES, SHIPPED_AGENTS, LanaAgent
 from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
 from .observation import Observation
-from . import self_critical
 from .self_critical import TrainingPaths, TruthRoutes, self_critical_loss, speaker_only, truth_loss
 
 __all__ = ["Stage", "parse_stages", "DEFAULT_STAGES", "TRUTH_STAGE", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages",

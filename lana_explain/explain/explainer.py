@@ -23,6 +23,7 @@ from ..agent.follow import FollowRollout
 from ..data.episodes import Episode
 from ..data.vocab import tokenize
 from ..errors import ConfigError, DataError
+from ..metrics.claims import scene_truth
 from ..metrics.navigation import navigation_metrics
 from ..world.world import World
 from .attention import instruction_self_view, step_attention_views
@@ -30,7 +31,6 @@ from .attribution import SUBJECTS, attribute, get_method, route_problem, views_p
 from .context import candidate_token, step_context
 from .episode import (AgentInfo, Attribution, Candidate, EpisodeInfo, ExplainedEpisode, Report, StepRecord)
 from .failures import failure_tags
-from ..metrics.claims import scene_truth
 from .reports import constrained_words, guard_bans, judge, segment_starts, to_report
 
 __all__ = ["Explainer", "ExplanationRun", "ExplainSettings", "agent_info", "episode_info", "provenance"]
@@ -296,7 +296,6 @@ class Explainer:
         e = ep.episode
         return Episode(instr_id=e.instr_id, path_id=e.instr_id.rsplit("_", 1)[0], scan=e.scan, path=list(e.path),
                        heading=e.heading, instruction=e.instruction)
-
 
 
 @contextmanager
