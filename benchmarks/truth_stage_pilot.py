@@ -5,7 +5,7 @@ reward weights given, then measure what docs/reports.md tabulates.
         [--recipe mt|st-speaker] [--set XE_WEIGHT=0.15 --set NEWEST_WEIGHT=2.0 ...]
     .venv/bin/python benchmarks/truth_stage_pilot.py --evaluate DIR [--follower st-follower]
 
-Training: `lana-explain train --recipe R --continue-from shipped` with the default schedule and one more
+Training: `lana-explain train --recipe R --continue-from shipped|DIR` with the source's schedule and one more
 stage `truth:STEPS:1:0:1.0:constant:truth:LR`, the `agent.self_critical` constants set as given (the
 stage's weights live there). Evaluation (one JSON line): the report truth of 30 toy val_unseen episodes
 drawn across the 10 houses (`--sample 30 --seed 0`, the Explainer's own words, `report_truth`) and the
@@ -19,7 +19,8 @@ import sys
 import time
 
 
-def train_pilot(out: str, steps: int, lr: str, threads: int, recipe: str, settings: list[str]) -> int:
+def train_pilot(out: str, steps: int, lr: str, threads: int, recipe: str, settings: list[str],
+                continue_from: str = "shipped") -> int:
     import lana_explain.agent.self_critical as sc
     from lana_explain.agent.train import DEFAULT_STAGES
     from lana_explain.cli import main
@@ -29,11 +30,20 @@ def train_pilot(out: str, steps: int, lr: str, threads: int, recipe: str, settin
         if not hasattr(sc, key):
             raise SystemExit(f"--set {item}: agent.self_critical has no {key}")
         setattr(sc, key, float(value))
-    args = ["train", "--recipe", recipe, "--continue-from", "shipped", "--out", out, "--threads", str(threads),
+    args = ["train", "--recipe", recipe, "--continue-from", continue_from, "--out", out, "--threads", str(threads),
             "--no-progress"]
-    for s in DEFAULT_STAGES:
-        args += ["--stage", s.spec()]
-    args += ["--stage", f"truth:{steps}:1:0:1.0:constant:truth:{lr}"]
+    stages = [s.spec() for s in DEFAULT_STAGES]
+    if recipe == "mt":          # mt's stages are the recipe's own: continue after all of the source's
+        from lana_explain.agent import load_agent
+        from lana_explain.agent.train import TrainConfig, continued_agent_dir
+
+        source = load_agent(continued_agent_dir(continue_from, "mt"))
+        stages = [s.spec() for s in TrainConfig.from_dict(source.metadata["train_config"]).stages]
+    for s in stages:
+        args += ["--stage", s]
+    names = {s.split(":")[0] for s in stages}
+    name = next(n for n in ("truth", *(f"truth{i}" for i in range(2, 99))) if n not in names)
+    args += ["--stage", f"{name}:{steps}:1:0:1.0:constant:truth:{lr}"]
     return main(args)
 
 
@@ -65,6 +75,9 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--recipe", default="mt", choices=("mt", "st-speaker"))
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    p.add_argument("--continue-from", default="shipped",
+                   help="the finished agents to continue (shipped, or DIR with DIR/RECIPE/final); the new truth stage follows "
+                        "all of the source's stages (the shipped LANA_mt already holds one)")
     p.add_argument("--evaluate", metavar="AGENT_DIR", help="measure an agent instead of training one")
     p.add_argument("--follower", default=None, help="with --evaluate: the follower whose rollouts it reports on")
     a = p.parse_args(argv)
@@ -73,7 +86,7 @@ def main(argv=None) -> int:
         return 0
     if not a.out:
         p.error("--out DIR (or --evaluate AGENT_DIR)")
-    code = train_pilot(a.out, a.steps, a.lr, a.threads, a.recipe, a.set)
+    code = train_pilot(a.out, a.steps, a.lr, a.threads, a.recipe, a.set, a.continue_from)
     if code == 0:
         print(json.dumps(evaluate(f"{a.out}/{a.recipe}/final", "st-follower" if a.recipe == "st-speaker" else None)))
     return code

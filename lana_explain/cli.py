@@ -240,7 +240,7 @@ def cmd_evaluate(args) -> int:
         from .metrics.results import score_results
 
         out = score_results(args.trajectories, world.episodes(args.split), world.graph,
-                            r4r=args.split.startswith("r4r_"))
+                            r4r=args.split.startswith("r4r_"), allow_missing=args.allow_missing)
     else:
         if not args.agent:
             raise ConfigError("give --agent NAME_OR_PATH or --trajectories FILE")
@@ -386,18 +386,29 @@ def cmd_explain(args) -> int:
 
 
 def cmd_tags(args) -> int:
-    """Trajectory-level failure tags of any agent's R2R results file."""
+    """Trajectory-level failure tags of any agent's R2R results file (`explain` writes DIR/trajectories.json)."""
     from .explain.failures import tag_results
+    from .metrics.claims import scene_truth
     from .world import load_world
 
     world = load_world(args.world, features=args.features)
-    out = tag_results(args.trajectories, world.episodes(args.split), world.graph, max_actions=args.max_actions)
+
+    def rooms(scan):
+        truth = scene_truth(world, scan)
+        return truth.rooms if truth.has_rooms else None
+
+    out = tag_results(args.trajectories, world.episodes(args.split), world.graph, max_actions=args.max_actions,
+                      rooms_for_scan=rooms)
     if args.json:
         print(json.dumps(out))
-    else:
-        print(f"{len(out['episodes'])} episodes tagged")
-        for k, v in out["histogram"].items():
-            print(f"  {k:18s} {v}")
+        return 0
+    print(f"{len(out['episodes'])} episodes tagged (tags that need a model's steps: n/a)")
+    for iid, tags in out["episodes"].items():
+        print(f"{iid}: " + ("; ".join(f"{t['kind']}@{t['step']}" + (f" ({t['message']})" if t["kind"] != "success" else "")
+                                      for t in tags) or "no tag"))
+    print("histogram (episodes with the tag):")
+    for k, v in out["histogram"].items():
+        print(f"  {k:18s} {'n/a' if v is None else v}")
     return 0
 
 
@@ -537,6 +548,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="val_unseen")
     p.add_argument("--task", default="both", choices=("follow", "describe", "both"))
     p.add_argument("--trajectories", default=None, help="an R2R results file to score instead of an agent")
+    p.add_argument("--allow-missing", action="store_true",
+                   help="with --trajectories: score only the episodes the file has (e.g. an explain run's sample); "
+                        "without it every episode of the split must have a trajectory, as the official evaluator asks")
     p.add_argument("--limit", type=_int_in(1), default=None, help="first N episodes only")
     p.add_argument("--beam", type=_int_in(1, 50), default=1, help="beam size for describing")
     _device_arg(p)
@@ -601,7 +615,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("tags", help="failure tags of an R2R results file (any agent, no model needed)")
     _world_arg(p)
-    p.add_argument("--trajectories", required=True, help="R2R results file")
+    p.add_argument("--trajectories", required=True,
+                   help="R2R results file ([{instr_id, trajectory}], e.g. the DIR/trajectories.json of explain)")
     p.add_argument("--split", default="val_unseen")
     p.add_argument("--max-actions", type=_int_in(1, 100), default=15, help="the action budget (timeout)")
     p.add_argument("--json", action="store_true")

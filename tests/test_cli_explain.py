@@ -64,6 +64,33 @@ def test_explain_writes_records_and_summary_with_comparison(tmp_path, capsys):
                   and json.loads(x)["metrics"]["success"]} for n in ("LANA_mt", "LANA_st-follower")}
     assert set(only["LANA_mt not LANA_st-follower"]) == solved["LANA_mt"] - solved["LANA_st-follower"]
     assert json.loads((tmp_path / "run" / "summary.json").read_text()) == summary
+    # each agent's trajectories in the R2R results format, which `tags` and `evaluate` read
+    assert summary["trajectories"] == {"LANA_mt": "trajectories.json",
+                                       "LANA_st-follower": "trajectories.LANA_st-follower.json"}
+    mt_recs = {r["instr_id"]: r for r in recs if r["agent"]["name"] == "LANA_mt"}
+    results = json.loads((tmp_path / "run" / "trajectories.json").read_text())
+    assert [r["instr_id"] for r in results] == [e.instr_id for e in eps]
+    assert all(r["trajectory"] == mt_recs[r["instr_id"]]["trajectory"] for r in results)
+    code, out, _ = run(capsys, "tags", "--trajectories", str(tmp_path / "run" / "trajectories.json"), "--split",
+                       "val_unseen", "--json")
+    assert code == 0
+    tagged = json.loads(out)
+    for iid, rec in mt_recs.items():     # the same trajectory tags as the records' (no model tags in a results file)
+        model_free = [t["kind"] for t in rec["failure_tags"] if t["kind"] not in ("forced_stop", "hesitation",
+                                                                                 "room_confusion", "landmark_neglect")]
+        assert [t["kind"] for t in tagged["episodes"][iid]] == model_free
+    assert tagged["histogram"]["hesitation"] is None and tagged["histogram"]["success"] is not None
+    code, out, _ = run(capsys, "tags", "--trajectories", str(tmp_path / "run" / "trajectories.json"), "--split",
+                       "val_unseen")
+    assert code == 0 and all(iid in out for iid in mt_recs) and "hesitation         n/a" in out
+    code, out, _ = run(capsys, "evaluate", "--trajectories", str(tmp_path / "run" / "trajectories.json"), "--split",
+                       "val_unseen", "--json")
+    assert code == 2                      # a sample of the split: refused unless asked for
+    code, out, _ = run(capsys, "evaluate", "--trajectories", str(tmp_path / "run" / "trajectories.json"), "--split",
+                       "val_unseen", "--allow-missing", "--json")
+    assert code == 0
+    scored = json.loads(out)
+    assert scored["success_rate"] == pytest.approx(summary["agents"]["LANA_mt"]["metrics"]["success_rate"])
 
 
 def test_batch_explain_resumes_to_the_uninterrupted_result(tmp_path, world, monkeypatch):

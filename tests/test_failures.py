@@ -11,13 +11,17 @@ import pytest
 
 from lana_explain.explain.episode import (AgentInfo, AttentionView, Attribution, Candidate, EpisodeInfo, ExplainedEpisode,
                                           Report, StepRecord)
-from lana_explain.explain.failures import failure_tags, histogram, tag_steps, tag_trajectory
+from lana_explain.explain.failures import (NEAR_MISS_DISTANCE, SUCCESS_DISTANCE, WRONG_TURN_TOLERANCE, failure_tags,
+                                          histogram, hops_to_success, move_costs, tag_steps, tag_trajectory)
+from lana_explain.agent.calibration import step_uncertainty
 from lana_explain.world.graph import NavGraph
 
 POS = {f"a{i}": (2.0 * i, 0.0, 0.0) for i in range(7)}
-POS.update({"b1": (2.0, 2.0, 0.0), "b3": (6.0, 2.0, 0.0), "c3": (6.0, 4.0, 0.0)})
-EDGES = [(f"a{i}", f"a{i + 1}") for i in range(6)] + [("a1", "b1"), ("a3", "b3"), ("b3", "c3")]
+POS.update({"b1": (2.0, 2.0, 0.0), "b3": (6.0, 2.0, 0.0), "c3": (6.0, 4.0, 0.0), "s1": (3.0, 0.5, 0.0)})
+EDGES = [(f"a{i}", f"a{i + 1}") for i in range(6)] + [("a1", "b1"), ("a3", "b3"), ("b3", "c3"), ("a1", "s1"),
+                                                      ("s1", "a2")]
 REF = ["a0", "a1", "a2", "a3", "a4"]
+SIDESTEP = 2 * np.hypot(1.0, 0.5) - 2.0          # a1 -> s1 -> a2 against a1 -> a2: 0.236 m
 
 
 @pytest.fixture(scope="module")
@@ -31,26 +35,90 @@ def kinds(traj, graph, **kw):
 
 @pytest.mark.parametrize("traj, expected", [
     (REF, ["success"]),
-    (["a0", "a1", "a2", "a3", "a4", "a5", "a6"], ["overshoot"]),          # passed the goal, stopped 4 m beyond
+    (["a0", "a1", "a2", "a3", "a4", "a5", "a6"], ["near_miss", "overshoot"]),  # passed the goal, stopped 4 m beyond
     (["a0", "a1"], ["early_stop"]),                                        # stopped on the route, 6 m short
-    (["a0", "a1", "b1"], ["wrong_turn"]),                                  # left the route at step 1, 7.2 m away
+    (["a0", "a1", "b1"], ["off_reference", "wrong_turn"]),                 # into the side room at step 1: 8 m away
+    (["a0", "a1", "s1", "a2"], ["early_stop", "near_miss", "off_reference"]),   # a 0.24 m sidestep, 4 m short
     (["a0", "a1", "a2", "a3", "b3", "c3", "b3", "a3", "a4"], ["loop", "success"]),
 ])
 def test_trajectory_tags(graph, traj, expected):
     assert kinds(traj, graph, stopped=True) == expected
 
 
-def test_wrong_turn_names_the_step_and_the_reference_move(graph):
-    (tag,) = tag_trajectory(["a0", "a1", "b1"], REF, graph, stopped=True)
-    assert tag.kind == "wrong_turn" and tag.step == 1
-    assert tag.evidence["chosen"] == "b1" and tag.evidence["reference_next"] == "a2"
-    assert tag.evidence["off_route"] == pytest.approx(2.0)
+def test_move_costs_by_hand(graph):
+    # a0 -> a1 -> s1 -> a2 -> a3 -> b3: on the way, the sidestep, on the way, then 2 m off for d 2 -> 4 m
+    np.testing.assert_allclose(move_costs(["a0", "a1", "s1", "a2", "a3", "b3"], "a4", graph),
+                               [0.0, SIDESTEP, 0.0, 0.0, 4.0], atol=1e-9)
+
+
+def test_wrong_turn_is_the_costly_move_with_its_alternatives(graph):
+    tags = tag_trajectory(["a0", "a1", "b1"], REF, graph, stopped=True)
+    (tag,) = [t for t in tags if t.kind == "wrong_turn"]
+    assert tag.step == 1 and tag.evidence["chosen"] == "b1" and tag.evidence["reference_next"] == "a2"
+    assert tag.evidence["cost_m"] == pytest.approx(4.0)                  # 2 m there + 8 - 6 m to the goal
+    assert tag.evidence["goal_distance_before"] == pytest.approx(6.0)
+    assert tag.evidence["goal_distance_after"] == pytest.approx(8.0)
+    assert tag.evidence["keeps_progress"] == ["a2", "s1"]               # a0 costs 4 m too, s1 0.24 m
+    assert tag.evidence["winnable_after"] is True
+    (off,) = [t for t in tags if t.kind == "off_reference"]
+    assert off.step == 1 and off.evidence["off_route"] == pytest.approx(2.0)
+
+
+def test_the_decisive_wrong_turn_is_the_last_from_a_winnable_step(graph):
+    """Budget 5; success needs a3, a4 or a5 (within 3 m of a4): 2 moves from a1, 3 from b1. Into b1 at
+    step 1 (recoverable), back, into b1 again at step 3: from b1 at step 4 one move is left, so the
+    episode is lost there. Step 3 decided it, where a2 would have kept it winnable."""
+    traj = ["a0", "a1", "b1", "a1", "b1", "a1"]
+    tag = next(t for t in tag_trajectory(traj, REF, graph, stopped=False, max_actions=5) if t.kind == "wrong_turn")
+    assert tag.step == 3 and tag.evidence["last_winnable_step"] == 3 and tag.evidence["winnable_after"] is False
+    assert tag.evidence["keeps_winnable"] == ["a2"] and tag.evidence["keeps_progress"] == ["a2", "s1"]
+    assert [m["step"] for m in tag.evidence["costly_moves"]] == [1, 3]
+    # with budget for both detours the last costly move is still the decisive one, and the episode stays winnable
+    tag = next(t for t in tag_trajectory(traj, REF, graph, stopped=True, max_actions=15) if t.kind == "wrong_turn")
+    assert tag.step == 3 and tag.evidence["winnable_after"] is True and tag.evidence["last_winnable_step"] == 5
+    assert hops_to_success(graph, "a4") == {"a3": 0, "a4": 0, "a5": 0, "a2": 1, "b3": 1, "a6": 1, "a1": 2, "s1": 2,
+                                             "c3": 2, "a0": 3, "b1": 3}
+
+
+@pytest.mark.parametrize("cost, tagged", [(0.0, False), (WRONG_TURN_TOLERANCE - 0.05, False),
+                                          (WRONG_TURN_TOLERANCE + 0.05, True), (3.0, True)])
+def test_a_detour_is_a_wrong_turn_only_beyond_the_tolerance(cost, tagged):
+    """s -> d -> m with |sd| = |dm| and |sm| = 6: c = 2 |sd| - 6; the goal 4 m beyond m, never reached."""
+    h = np.sqrt(((6.0 + cost) / 2) ** 2 - 9.0)
+    g = NavGraph("detour", {"s": (0, 0, 0), "d": (3, h, 0), "m": (6, 0, 0), "g": (10, 0, 0)},
+                 [("s", "d"), ("d", "m"), ("s", "m"), ("m", "g")])
+    assert move_costs(["s", "d"], "g", g)[0] == pytest.approx(cost, abs=1e-9)
+    tags = {t.kind: t for t in tag_trajectory(["s", "d", "m"], ["s", "m", "g"], g, stopped=True)}
+    assert ("wrong_turn" in tags) is tagged and ("early_stop" in tags) is (not tagged)
+    assert "off_reference" in tags                                      # d is off the reference either way
+    if tagged:
+        assert tags["wrong_turn"].step == 0 and tags["wrong_turn"].evidence["keeps_progress"] == ["m"]
+
+
+@pytest.mark.parametrize("end, expected", [("x3", ["near_miss"]), ("x5", []), ("x4", ["near_miss"])])
+def test_near_miss_radius_edges(end, expected):
+    """On a line g - x3 - x4 - x5 - x7 (metres from g): 3.0 m is no success but a near miss; 5.0 m is not."""
+    pos = {"g": (0, 0, 0), "x3": (3, 0, 0), "x4": (4, 0, 0), "x5": (5, 0, 0), "x7": (7, 0, 0)}
+    line = NavGraph("line", pos, [("g", "x3"), ("x3", "x4"), ("x4", "x5"), ("x5", "x7")])
+    path = {"x3": ["x7", "x5", "x4", "x3"], "x4": ["x7", "x5", "x4"], "x5": ["x7", "x5"]}[end]
+    got = [t.kind for t in tag_trajectory(path, ["x7", "x5", "x4", "x3", "g"], line, stopped=True)]
+    assert [k for k in got if k in ("near_miss", "success")] == expected
+    assert NEAR_MISS_DISTANCE == 5.0 and SUCCESS_DISTANCE == 3.0
+
+
+def test_near_miss_in_the_goal_room(graph):
+    far = ["a0", "a1", "b1"]                                            # 8 m from the goal
+    assert "near_miss" not in kinds(far, graph, stopped=True)
+    (tag,) = [t for t in tag_trajectory(far, REF, graph, stopped=True, regions={"b1": "r1", "a4": "r1"})
+              if t.kind == "near_miss"]
+    assert tag.evidence["same_region"] is True and tag.evidence["nav_error"] == pytest.approx(8.0)
+    assert "near_miss" not in kinds(far, graph, stopped=True, regions={"b1": "r1", "a4": "r2"})
 
 
 def test_timeout_from_the_rollout_or_the_budget(graph):
     short = ["a0", "a1", "a2"]                                          # on the route, 4 m short, no STOP
-    assert kinds(short, graph, stopped=False) == ["timeout"] == kinds(short, graph, max_actions=2)
-    assert kinds(short, graph, stopped=True) == ["early_stop"]
+    assert kinds(short, graph, stopped=False) == ["near_miss", "timeout"] == kinds(short, graph, max_actions=2)
+    assert kinds(short, graph, stopped=True) == ["early_stop", "near_miss"]
     wander = ["a0", "a1", "b1", "a1", "b1"]
     assert "timeout" in kinds(wander, graph, stopped=False)
     assert "timeout" in kinds(wander, graph, max_actions=4)            # results file: 4 moves = the budget
@@ -58,7 +126,8 @@ def test_timeout_from_the_rollout_or_the_budget(graph):
 
 
 def test_overshoot_evidence_and_early_stop_distances(graph):
-    (t,) = tag_trajectory(["a0", "a1", "a2", "a3", "a4", "a5", "a6"], REF, graph, stopped=True)
+    t = next(t for t in tag_trajectory(["a0", "a1", "a2", "a3", "a4", "a5", "a6"], REF, graph, stopped=True)
+             if t.kind == "overshoot")
     assert t.evidence["reached_at"] == 3 and t.evidence["nav_error"] == pytest.approx(4.0)   # a3 is 2 m from a4
     (t,) = tag_trajectory(["a0", "a1"], REF, graph, stopped=True)
     assert t.evidence["nav_error"] == pytest.approx(6.0) and t.evidence["nearest_reference_index"] == 1
@@ -89,22 +158,106 @@ def test_hesitation_on_a_flat_step_only():
     assert tag.evidence["uncertain"][0]["margin"] == pytest.approx(0.05)
 
 
-def test_room_confusion_reads_where_the_word_attends():
-    regions = {"a0": "bedroom", "a1": "hallway", "a2": "hallway", "a3": "storeroom", "a4": "storeroom"}
-    words = ["walk", "into", "the", "bedroom"]
-    att = np.zeros((4, 3), np.float32)
-    att[:, 0] = 1.0                      # right: 'bedroom' attends to step 0 (a0 -> a1: bedroom, hallway)
-    ok = Report("walk into the bedroom", words, np.zeros(4, np.float32), att, [0, 2])
-    att2 = att.copy()
-    att2[3] = [0, 0, 1.0]                # wrong: attends to step 2 (a2 -> a3: hallway, storeroom)
-    bad = Report("walk into the bedroom", words, np.zeros(4, np.float32), att2, [0, 2])
-    p = [1.0, 0.0]
-    ep_ok = _episode([_step(2, "a2", p, ok)], ["go"], True, regions, REF)
-    ep_bad = _episode([_step(2, "a2", p, bad)], ["go"], True, regions, REF)
-    assert [t.kind for t in tag_steps(ep_ok)] == []
-    (tag,) = tag_steps(ep_bad)
-    assert tag.kind == "room_confusion" and tag.evidence["mentions"][0]["named"] == "bedroom"
-    assert tag.evidence["mentions"][0]["true_regions"] == ["hallway", "storeroom"]
+def test_hesitation_by_the_agents_own_thresholds_each_rule_at_its_edge():
+    # step 1: H/log 3 of (.45, .40, .15) = 0.9060 and margin 0.05; step 0: H/log 3 = 0.3591, margin 0.85
+    h1 = -(0.45 * np.log(0.45) + 0.40 * np.log(0.40) + 0.15 * np.log(0.15)) / np.log(3)
+    assert step_uncertainty([0.45, 0.40, 0.15]) == (pytest.approx(h1), pytest.approx(0.05))
+    assert step_uncertainty([1.0, 0.0, 0.0]) is None                    # one option with p > 0
+    steps = [_step(0, "a0", [0.9, 0.05, 0.05]), _step(1, "a1", [0.45, 0.40, 0.15])]
+
+    def hesitant(limits):
+        ep = _episode(steps, ["go"], True, {}, REF)
+        ep.agent.hesitation = limits
+        return [t.steps for t in tag_steps(ep) if t.kind == "hesitation"]
+
+    assert hesitant({"normalised_entropy": 0.99, "margin": 0.01}) == []            # unusual for this agent: none
+    assert hesitant({"normalised_entropy": h1 - 1e-6, "margin": 0.01}) == [[1]]     # the entropy rule alone
+    assert hesitant({"normalised_entropy": 0.99, "margin": 0.05 + 1e-9}) == [[1]]   # the margin rule alone
+    assert hesitant({"normalised_entropy": 0.35, "margin": 0.01}) == [[0, 1]]
+    assert hesitant(None) == [[1]]                                                  # fixed 0.8 / 0.1
+
+
+def test_hesitation_thresholds_are_the_val_seen_tails_of_the_agents_own_steps():
+    """20 two-option steps with margins 0, .05, ..., .95: the 5% quantile (linear) is 0.95 x 0.05."""
+    from types import SimpleNamespace
+
+    from lana_explain.agent.calibration import hesitation_thresholds
+
+    margins = np.arange(20) * 0.05
+    probs = [np.array([(1 + m) / 2, (1 - m) / 2]) for m in margins]
+    forced = SimpleNamespace(probs=np.array([0.5, 0.5]), forced=True)          # budget stops are not decisions
+    results = [SimpleNamespace(steps=[SimpleNamespace(probs=p, forced=False) for p in probs[:10]] + [forced]),
+               SimpleNamespace(steps=[SimpleNamespace(probs=p, forced=False) for p in probs[10:]])]
+    agent = SimpleNamespace(follow=lambda world, eps, progress=False: results)
+    world = SimpleNamespace(name="w")
+    got = hesitation_thresholds(agent, world, episodes=["e1", "e2"])
+    assert got["margin"] == pytest.approx(0.95 * 0.05, abs=1e-4) and got["steps"] == 20 and got["episodes"] == 2
+    h = [-(p * np.log(p)).sum() / np.log(2) for p in probs]
+    assert got["normalised_entropy"] == pytest.approx(np.quantile(h, 0.95), abs=1e-4)
+    assert got["normalised_entropy"] == pytest.approx(h[1] + 0.05 * (h[0] - h[1]), abs=1e-4)  # 19 x .95 = 18.05
+
+
+def test_shipped_agents_carry_their_hesitation_thresholds(mt):
+    from lana_explain.agent import load_agent
+
+    for agent in (mt, load_agent("st-follower")):
+        h = agent.metadata["hesitation"]
+        assert h["split"] == "val_seen" and h["quantile"] == 0.05 and h["steps"] > 1000
+        assert 0.3 < h["normalised_entropy"] < 1.0 and 0.0 <= h["margin"] < 0.3
+        assert agent.identity()["hesitation"] == h
+
+
+def test_forced_stop_flags_the_reports_that_claim_a_chosen_stop(graph):
+    from lana_explain.metrics.claims import Claim
+
+    words = ["walk", "down", "the", "hall", "and", "stop"]
+    said = Report(" ".join(words), words, np.zeros(6, np.float32), np.zeros((6, 2), np.float32), [0, 1],
+                  claims=[Claim("pass", [1, 4], "true"), Claim("stop", [5, 6], "true")])
+    quiet = Report("walk down the hall", words[:4], np.zeros(4, np.float32), np.zeros((4, 2), np.float32), [0, 1],
+                   claims=[Claim("pass", [1, 4], "true")])
+    p = [0.6, 0.4]
+    for report, severity, n_claims in ((said, "major", 1), (quiet, "minor", 0)):
+        ep = _episode([_step(0, "a0", p), _step(1, "a1", p, report)], ["go"], False, {}, ["a0", "a1", "a2"])
+        ep.stopped = False
+        (tag,) = [t for t in tag_steps(ep) if t.kind == "forced_stop"]
+        assert tag.steps == [2] and tag.severity == severity and len(tag.evidence["stop_claims"]) == n_claims
+        ep.stopped = True
+        assert not [t for t in tag_steps(ep) if t.kind == "forced_stop"]
+    ep = _episode([_step(0, "a0", p, said), _step(1, "a1", p)], ["go"], False, {}, ["a0", "a1", "a2"])
+    ep.stopped = False                                   # a stop said mid-route is not the ended route's claim
+    (tag,) = [t for t in tag_steps(ep) if t.kind == "forced_stop"]
+    assert tag.evidence["stop_claims"] == []
+
+
+def test_room_confusion_is_a_room_claim_the_checker_finds_false(world):
+    """On a toy house: "walk into the T" for the goal room's type T (not where the route starts) is true;
+    for a type the route never visits it is false, and only that report is a room confusion."""
+    from lana_explain.metrics.claims import check_words, scene_truth
+
+    for e in world.episodes("val_unseen"):
+        truth = scene_truth(world, e.scan)
+        on_route = set().union(*(truth.types_at(v) for v in e.path))
+        goal = sorted(truth.types_at(e.path[-1]) - truth.types_at(e.path[0]) - {"hallway", "corridor"})
+        absent = sorted({"kitchen", "bathroom", "bedroom", "office", "laundry room"} - on_route)
+        if goal and absent:
+            break
+    reports = {}
+    for room in (goal[0], absent[0]):
+        words = ["walk", "into", "the", *room.split()]
+        claims = check_words(words, truth, e.path, e.heading, ended=True)
+        reports[room] = Report(" ".join(words), words, np.zeros(len(words), np.float32),
+                               np.zeros((len(words), 1), np.float32), [0, len(e.path) - 1], claims=claims)
+    assert [c.verdict for c in reports[goal[0]].claims if c.kind == "enter"] == ["true"]
+    assert [c.verdict for c in reports[absent[0]].claims if c.kind == "enter"] == ["false"]
+
+    def tags(report):
+        ep = _episode([_step(0, e.path[0], [1.0, 0.0], report)], ["go"], True, {}, e.path)
+        return [t for t in tag_steps(ep) if t.kind == "room_confusion"]
+
+    assert tags(reports[goal[0]]) == []
+    (tag,) = tags(reports[absent[0]])
+    assert tag.steps == [0] and tag.evidence["mentions"][0]["room"] == absent[0]
+    assert tag.evidence["mentions"][0]["words"] == [1, 3 + len(absent[0].split())]       # "into the X"
 
 
 def _instruction_view(weights):
@@ -160,8 +313,8 @@ def test_wrong_turn_on_an_explained_episode_names_the_words_behind_it(graph):
     tag = next(t for t in failure_tags(ep, graph) if t.kind == "wrong_turn")
     assert [w["word"] for w in tag.evidence["words"]] == ["down", "left", "hall"]       # signed: 'the' pushed away
     assert tag.evidence["words"][0]["score"] == pytest.approx(2.0) and tag.evidence["words_source"] == "integrated_gradients"
-    assert tag_trajectory(ep.path, REF, graph, stopped=True)[0].evidence.keys() == {"viewpoint", "chosen", "reference_next",
-                                                                                 "off_route"}   # a results file: no model
+    plain = next(t for t in tag_trajectory(ep.path, REF, graph, stopped=True) if t.kind == "wrong_turn")
+    assert "words" not in plain.evidence and "words_source" not in plain.evidence       # a results file: no model
 
 
 def test_histogram_counts_each_kind_once_per_episode(graph):

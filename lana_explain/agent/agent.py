@@ -49,7 +49,7 @@ class LanaAgent:
     def identity(self) -> dict:
         return {"name": self.name, "recipe": self.recipe, "checkpoint_digest": self.digest,
                 "world": self.metadata.get("world"), "seed": self.metadata.get("seed"),
-                "training_steps": self.metadata.get("training_steps")}
+                "training_steps": self.metadata.get("training_steps"), "hesitation": self.metadata.get("hesitation")}
 
     def __repr__(self) -> str:
         return f"LanaAgent({self.name!r}, recipe={self.recipe!r}, vocab={len(self.vocab)})"

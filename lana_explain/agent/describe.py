@@ -9,7 +9,7 @@ heads and layers).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -64,17 +64,22 @@ def path_observations(world: World, scan: str, path: Sequence[str], heading: flo
     return obs, actions
 
 
-def routes_states(model, routes: Sequence[tuple[Sequence[Observation], Sequence[int]]]) -> list[torch.Tensor]:
+def routes_states(model, routes: Sequence[tuple[Sequence[Observation], Sequence[int]]],
+                  feature_scale: Sequence[torch.Tensor] | None = None) -> list[torch.Tensor]:
     """r_1..r_T for several routes at once: every step of every route in one batch.
 
     Each route is (observations, actions) from `path_observations`; action -1 is STOP (zero
-    feature and angle). Returns one (T_i, d) tensor per route.
+    feature and angle). `feature_scale`, one (D,) tensor per route, multiplies every view feature
+    of that route (environmental dropout in training). Returns one (T_i, d) tensor per route.
     """
     device = next(model.parameters()).device
     obs = [o for r in routes for o in r[0]]
     acts = torch.tensor([a for r in routes for a in r[1]], dtype=torch.long, device=device)
     step = torch.cat([torch.arange(len(r[0])) for r in routes]).to(device)
     batch = collate(obs, device)
+    if feature_scale is not None:
+        scale = torch.cat([s.to(device).expand(len(r[0]), -1) for r, s in zip(routes, feature_scale)])
+        batch = replace(batch, features=batch.features * scale[:, None, :])
     tokens = model.embed_observation(batch.features, batch.angles, step, navigable=batch.candidate_mask)
     feat, angle = action_features(batch, acts)
     states = model.route_state(feat, angle, step, tokens, batch.obs_mask).state

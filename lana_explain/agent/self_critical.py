@@ -50,7 +50,7 @@ from .describe import _pad_routes, _word_log_probs, describe_states, path_observ
 
 __all__ = ["SPEAKER_MODULES", "SAMPLES", "TEMPERATURE", "WARMUP", "TrainingPaths", "speaker_only",
            "self_critical_loss", "TruthRoutes", "truth_loss", "truth_reward", "TRUTH_WEIGHT", "INFO_WEIGHT",
-           "NEWEST_WEIGHT", "STALE_WEIGHT", "CIDER_WEIGHT", "XE_WEIGHT", "newest_step_claim", "enters_a_room",
+           "NEWEST_WEIGHT", "STALE_WEIGHT", "CIDER_WEIGHT", "XE_WEIGHT", "ENV_DROP", "newest_step_claim", "enters_a_room",
            "generated_description"]
 
 #: the modules a self-critical step updates: D^l (language_decoder) and F^l (word_head)
@@ -75,6 +75,10 @@ STALE_UNLIKELIHOOD = 0.0
 #: steps, docs/reports.md): 0 lost a third of BLEU-4; whole-route references alone at 0.25 kept it but
 #: brought back the false "walk out of X"; 0.5 on both held BLEU-4 and moved the truth least; 0.15 between
 XE_WEIGHT = 0.15
+#: environmental dropout of the truth stage (Tan et al. 2019): each step, every house of the batch gets one
+#: mask of its view-feature channels, each dropped with this probability (the rest scaled by 1/(1-p)), on all
+#: its routes, so a training house reads like one the speaker has not seen; 0 = off
+ENV_DROP = 0.0
 
 
 class TrainingPaths:
@@ -324,18 +328,33 @@ def newest_step_claim(claims, path: Sequence[str], ended: bool) -> bool:
     return False
 
 
-def generated_description(world: World, route: TruthRoute, rng) -> str | None:
+#: generated targets name rooms other than corridors only by their content ("the room with the piano")
+#: or as "the room", without their floors and walls: what the route states let the speaker tell apart
+GENERIC_ROOMS = 0.0
+
+
+def generated_description(world: World, route: TruthRoute, rng, generic_rooms: float | None = None) -> str | None:
     """The toy generator's description of a route (None outside toy worlds): analysed on the house
-    (`world.toy2.language`), with a stop clause only where the route has ended."""
+    (`world.toy2.language`), with a stop clause only where the route has ended; with probability
+    `generic_rooms` (default GENERIC_ROOMS) its rooms other than corridors go unnamed by type, floor and
+    walls (and the goal's doorway or room with them)."""
     from ..errors import ConfigError, DataError
     from ..world.toy2 import toy2_house
+    from ..world.toy2.houses import CORRIDORS
     from ..world.toy2.language import analyse_route, describe_route
 
     try:
         house = toy2_house(world, route.scan)
-        return describe_route(analyse_route(house, list(route.path), route.heading), rng, stop=route.ended)[0]
+        facts = analyse_route(house, list(route.path), route.heading)
     except (ConfigError, DataError):
         return None
+    p = GENERIC_ROOMS if generic_rooms is None else generic_rooms
+    if p and rng.random() < p:
+        for leg in facts.legs:
+            if leg.kind == "room" and leg.room_type not in CORRIDORS:
+                leg.room_type, leg.flooring, leg.walls = None, None, None
+        facts.goal_door_to = facts.goal_entered = None
+    return describe_route(facts, rng, stop=route.ended)[0]
 
 
 def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], generator: torch.Generator,
@@ -350,8 +369,13 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
     from .train import teacher_forced_loss
 
     with torch.no_grad():
+        scale = None
+        if ENV_DROP:
+            masks = {scan: (torch.rand(model.config.view_dim, generator=generator) >= ENV_DROP).float()
+                     / (1 - ENV_DROP) for scan in sorted({r.scan for r in batch})}
+            scale = [masks[r.scan] for r in batch]
         states = routes_states(model, [path_observations(routes.world, r.scan, list(r.path), r.heading, stop=r.ended)
-                                       for r in batch])
+                                       for r in batch], scale)
         entering = [i for i, r in enumerate(batch) if not r.ended and enters_a_room(routes.truth(r.scan), r.path)]
         previous: list = [None] * len(batch)
         if entering:            # the model's own greedy words for the route one move shorter

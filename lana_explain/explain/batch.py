@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -25,11 +26,14 @@ from .episode import ExplainedEpisode
 from .failures import histogram
 from .report_truth import report_truth
 
-__all__ = ["explain_split", "explainer_spec", "read_episodes", "summarize", "EPISODES_FILE", "SUMMARY_FILE"]
+__all__ = ["explain_split", "explainer_spec", "read_episodes", "summarize", "write_trajectories", "trajectories_file",
+           "EPISODES_FILE", "SUMMARY_FILE", "TRAJECTORIES_FILE"]
 
 EPISODES_FILE = "episodes.jsonl"
 SUMMARY_FILE = "summary.json"
 RUN_FILE = "run.json"
+#: the first agent's trajectories in the R2R results format (`tags`, `evaluate --trajectories` read it)
+TRAJECTORIES_FILE = "trajectories.json"
 
 
 def read_episodes(out_dir: str | os.PathLike, repair: bool = False) -> list[dict]:
@@ -178,8 +182,33 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
             client.cancel(futures)
     generation = describe_scores(explainers, episodes, progress=progress) if len(explainers) > 1 else None
     summary = summarize(out, list(explainers), generation=generation)
+    summary["trajectories"] = write_trajectories(out, [ex.agent.name for ex in explainers.values()],
+                                                 [e.instr_id for e in episodes])
     atomic_write_json(out / SUMMARY_FILE, summary, indent=1)
     return summary
+
+
+def trajectories_file(index: int, name: str) -> str:
+    """The results file of the index-th agent of a run: trajectories.json, then trajectories.NAME.json."""
+    if index == 0:
+        return TRAJECTORIES_FILE
+    return "trajectories." + (re.sub(r"[^A-Za-z0-9_-]+", "_", name) or "agent") + ".json"
+
+
+def write_trajectories(out_dir: str | os.PathLike, agents: Sequence[str], order: Sequence[str]) -> dict:
+    """Each agent's trajectories from the records, in the R2R results format ([{instr_id, trajectory}], in
+    `order`); returns agent name -> file name."""
+    out = Path(out_dir)
+    by_agent: dict[str, dict] = {n: {} for n in agents}
+    for r in read_episodes(out):
+        if r["agent"]["name"] in by_agent:
+            by_agent[r["agent"]["name"]][r["instr_id"]] = r["trajectory"]
+    files = {}
+    for i, name in enumerate(agents):
+        files[name] = trajectories_file(i, name)
+        got = by_agent[name]
+        atomic_write_json(out / files[name], [{"instr_id": iid, "trajectory": got[iid]} for iid in order if iid in got])
+    return files
 
 
 def describe_scores(explainers: Mapping[str, object], episodes: Sequence[Episode], progress: bool = False) -> dict:

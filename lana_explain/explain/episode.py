@@ -82,7 +82,8 @@ def _build(cls, d: Any, source: str):
 # --------------------------------------------------------------------------- the tree
 @dataclass
 class AgentInfo:
-    """Who acted or spoke: name, recipe, checkpoint digest (sha256) and training provenance."""
+    """Who acted or spoke: name, recipe, checkpoint digest (sha256), training provenance and the agent's
+    hesitation thresholds (`agent.calibration`; None where it has none)."""
 
     name: str
     recipe: str
@@ -90,6 +91,7 @@ class AgentInfo:
     world: str | None = None
     seed: int | None = None
     training_steps: int | None = None
+    hesitation: dict | None = None
 
 
 @dataclass

@@ -99,7 +99,7 @@ class ExplainSettings:
 def agent_info(agent: LanaAgent) -> AgentInfo:
     i = agent.identity()
     return AgentInfo(name=i["name"], recipe=i["recipe"], checkpoint_digest=i["checkpoint_digest"], world=i["world"],
-                     seed=i["seed"], training_steps=i["training_steps"])
+                     seed=i["seed"], training_steps=i["training_steps"], hesitation=i["hesitation"])
 
 
 def episode_info(world: World, episode: Episode, max_words: int, extra_viewpoints: Sequence[str] = ()) -> EpisodeInfo:
@@ -519,5 +519,7 @@ class ExplanationRun:
                                         "speaker": None if ex.speaker is None else agent_info(ex.speaker).name},
                               provenance=prov)
         if ro.done[i]:
-            ep.failure_tags = failure_tags(ep, graph, max_actions=ex.settings.max_actions)
+            truth = scene_truth(ex.world, e.scan)
+            ep.failure_tags = failure_tags(ep, graph, max_actions=ex.settings.max_actions,
+                                           rooms=truth.rooms if truth.has_rooms else None)
         return ep
