@@ -29,7 +29,7 @@ def train_pilot(out: str, steps: int, lr: str, threads: int, recipe: str, settin
         key, _, value = item.partition("=")
         if not hasattr(sc, key):
             raise SystemExit(f"--set {item}: agent.self_critical has no {key}")
-        setattr(sc, key, float(value))
+        setattr(sc, key, type(getattr(sc, key))(value))
     args = ["train", "--recipe", recipe, "--continue-from", continue_from, "--out", out, "--threads", str(threads),
             "--no-progress"]
     stages = [s.spec() for s in DEFAULT_STAGES]

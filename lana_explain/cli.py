@@ -310,6 +310,7 @@ def _explainer(agent_spec: str, world, args, speaker_spec: str | None = None):
                                segment_every=getattr(args, "segment_every", 3),
                                attention=getattr(args, "attention", True),
                                attributions=tuple(getattr(args, "attribution", None) or ()),
+                               attribution_target=getattr(args, "target", None) or "logit",
                                max_actions=getattr(args, "max_actions", 15),
                                report_guard=getattr(args, "guard", False))
     return Explainer(agent, world, speaker=speaker, settings=settings)
@@ -322,6 +323,12 @@ def _episodes(world, split: str, args):
     ids = parse_episode_ids(args.episodes) if getattr(args, "episodes", None) else None
     return select_episodes(world.episodes(split), limit=getattr(args, "limit", None), sample=getattr(args, "sample", None),
                            seed=getattr(args, "sample_seed", 0), ids=ids, source=f"world {world.name} split {split}")
+
+
+def _target_arg(p, default: str, help: str) -> None:
+    from .explain.attribution import OBJECTIVES
+
+    p.add_argument("--target", default=default, choices=OBJECTIVES, help=help)
 
 
 def _selection_args(p, limit_default: int | None = None) -> None:
@@ -426,12 +433,13 @@ def cmd_faithfulness(args) -> int:
         args.limit = 20
     episodes = _episodes(world, args.split, args)
     table = faithfulness_table(ex, episodes, methods, k_max=args.k, seed=args.sample_seed, progress=not args.json,
-                               subject=args.subject)
+                               subject=args.subject, objective=args.target)
     with_reports = (not args.json) if args.reports is None else args.reports
     reports = report_quality(ex.agent, world, episodes, speaker=ex.speaker, progress=not args.json) if with_reports else None
     if args.json:
         print(json.dumps({**table, "reports": reports} if reports else table))
         return 0
+    print(f"target: {args.target} of the chosen action (attributions and deletion alike)")
     print(f"{'method (' + args.subject + ')':22s} {'AOPC':>7s} {'aligned mass':>13s} {'pointing game':>14s}  steps")
     f = lambda x: "n/a" if x is None else f"{x:.3f}"  # noqa: E731
     for m, v in table.items():
@@ -596,6 +604,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--segment-every", type=_int_in(1, 100), default=3)
     p.add_argument("--attribution", action="append", default=None, metavar="METHOD",
                    help="attribution computed at every step (repeatable), e.g. integrated_gradients")
+    _target_arg(p, "logit", "what each --attribution explains: the chosen action's logit, its probability, or its "
+                            "logit minus the runner-up's or the reference action's (a failed episode's wrong turn "
+                            "also gets contrast:reference)")
     p.add_argument("--no-attention", dest="attention", action="store_false", help="do not record attention views")
     p.add_argument("--max-actions", type=_int_in(1, 100), default=15)
     p.add_argument("--batch-size", type=_int_in(1, 1024), default=16)
@@ -632,6 +643,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--subject", choices=("words", "views"), default="words",
                    help="what is ranked and deleted: instruction words (PAD) or the 36 panorama views (zero features)")
     p.add_argument("--k", type=_int_in(1, 500), default=10, help="words (views) removed in the deletion curve")
+    _target_arg(p, "prob", "what the attributions explain and the deletion curve reads (the same for both)")
     p.add_argument("--reports", action=argparse.BooleanOptionalAction, default=None,
                    help="the report quality of the same episodes beside the table (default: on, off with --json; "
                         "--json --reports adds it under the key 'reports')")

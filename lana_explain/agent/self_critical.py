@@ -79,6 +79,10 @@ XE_WEIGHT = 0.15
 #: mask of its view-feature channels, each dropped with this probability (the rest scaled by 1/(1-p)), on all
 #: its routes, so a training house reads like one the speaker has not seen; 0 = off
 ENV_DROP = 0.0
+#: the truth stage's REINFORCE baseline: "others" (the mean reward of the route's other samples) or
+#: "greedy" (the reward of the model's own greedy words for the route, which reports show: a sample is
+#: credited for beating them, so a stale or false greedy report is what the update moves away from)
+TRUTH_BASELINE = "others"
 
 
 class TrainingPaths:
@@ -144,10 +148,12 @@ def _sample(model, hidden: torch.Tensor, mask: torch.Tensor, temperature: float,
 
 
 def _reinforce(model, vocab, states: Sequence[torch.Tensor], reward, generator: torch.Generator, samples: int,
-               temperature: float) -> tuple[torch.Tensor, np.ndarray, list[list[str]]]:
+               temperature: float, baseline_words: Sequence[Sequence[str]] | None = None
+               ) -> tuple[torch.Tensor, np.ndarray, list[list[str]]]:
     """REINFORCE over `samples` descriptions sampled per route (r_1..r_T in `states`), the baseline of a
-    sample the mean reward of its route's other samples; `reward(route index, words)`. Returns the loss
-    (D^l and F^l only inside `speaker_only`), the rewards (routes, samples) and the sampled words."""
+    sample the mean reward of its route's other samples, or with `baseline_words` the reward of those
+    words (Rennie et al.'s greedy baseline); `reward(route index, words)`. Returns the loss (D^l and F^l
+    only inside `speaker_only`), the rewards (routes, samples) and the sampled words."""
     if samples < 2:
         raise ValueError(f"self-critical training needs >= 2 samples per route (got {samples})")
     cfg = model.config
@@ -157,7 +163,10 @@ def _reinforce(model, vocab, states: Sequence[torch.Tensor], reward, generator: 
     seqs = _sample(model, enc.hidden, enc.mask, temperature, generator)
     words = [[vocab.itos[t] for t in s if t != cfg.eos_id] for s in seqs]
     rewards = np.array([reward(i // samples, w) for i, w in enumerate(words)], np.float64).reshape(len(states), samples)
-    baseline = (rewards.sum(1, keepdims=True) - rewards) / (samples - 1)
+    if baseline_words is None:
+        baseline = (rewards.sum(1, keepdims=True) - rewards) / (samples - 1)
+    else:
+        baseline = np.array([[reward(i, list(w))] for i, w in enumerate(baseline_words)], np.float64)
     advantage = torch.tensor((rewards - baseline).reshape(-1), dtype=torch.float32, device=route.device)
     length = max(len(s) for s in seqs)
     inp = torch.full((len(seqs), length), cfg.pad_id, dtype=torch.long)
@@ -385,8 +394,14 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
             model.train(was)
             for i, d in zip(entering, before):
                 previous[i] = d.words
+        greedy = None
+        if TRUTH_BASELINE == "greedy":
+            was = model.training
+            model.eval()
+            greedy = [d.words for d in describe_states(model, vocab, states)]
+            model.train(was)
     loss, rewards, words = _reinforce(model, vocab, states, lambda i, w: routes.reward(batch[i], w, previous[i]),
-                                      generator, samples, temperature)
+                                      generator, samples, temperature, greedy)
     stale = [w == previous[i // samples] for i, w in enumerate(words) if previous[i // samples] is not None]
     stats = {"truth_reward": float(rewards.mean()), "truth_words": float(np.mean([len(w) for w in words])),
              "truth_stale": float(np.mean(stale)) if stale else 0.0}

@@ -18,7 +18,7 @@ so memory stays bounded at any ``n_steps``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -31,9 +31,13 @@ from ..resources import rows_that_fit, saved_bytes_and_output
 from .episode import Attribution
 
 __all__ = ["AttributionMethod", "AttributionProblem", "register_method", "list_methods", "get_method",
-           "attribute", "SUBJECTS", "words_problem", "views_problem", "route_problem"]
+           "attribute", "SUBJECTS", "OBJECTIVES", "objective_values", "words_problem", "views_problem", "route_problem"]
 
 SUBJECTS = ("words", "views", "route")
+#: what an attribution over words or views explains, for the chosen output c (`objective_values`):
+#: its logit; its probability p(c); the contrast with the runner-up, logit(c) - logit(second best);
+#: the contrast with the reference action, logit(c) - logit(the candidate on a shortest path to the goal)
+OBJECTIVES = ("logit", "prob", "contrast:runner_up", "contrast:reference")
 
 
 @dataclass(frozen=True)
@@ -140,21 +144,54 @@ def _group(scores: torch.Tensor, mask: torch.Tensor, n: int, mean: bool = False)
 DELTA_FLOOR = 0.01
 
 
+def objective_values(logits: torch.Tensor, target: int, objective: str = "logit",
+                     contrast: int | None = None) -> torch.Tensor:
+    """(B,) the objective (`OBJECTIVES`) of output `target` from logits (B, n): logit, softmax
+    probability, or logit(target) - logit(contrast) for either contrast."""
+    if objective == "logit":
+        return logits[:, target]
+    if objective == "prob":
+        return torch.softmax(logits.float(), -1)[:, target]
+    if objective not in OBJECTIVES:
+        raise ConfigError(f"attribution target must be one of {', '.join(OBJECTIVES)}, not {objective!r}")
+    if contrast is None or contrast == target:
+        raise ConfigError(f"target {objective} needs an output other than {target} to contrast with")
+    return logits[:, target] - logits[:, contrast]
+
+
+def _objective_problem(p: AttributionProblem, target: int, objective: str, contrast: int | None) -> AttributionProblem:
+    """The same problem whose forward returns (B, 1): the objective of output `target`."""
+    def wrap(f):
+        if f is None:
+            return None
+        return lambda *a, **kw: objective_values(f(*a, **kw), target, objective, contrast)[:, None]
+
+    return replace(p, forward=wrap(p.forward), embedded_forward=wrap(p.embedded_forward))
+
+
 def attribute(problem: AttributionProblem, target: int, method: str = "integrated_gradients", *,
               target_label: str = "", n_steps: int = 50, internal_batch_size: int | None = 64,
-              tolerance: float | None = None, max_n_steps: int = 1024, **kwargs: Any) -> Attribution:
-    """Scores of `method` for output `target` over the problem's interpretable features.
+              tolerance: float | None = None, max_n_steps: int = 1024, objective: str = "logit",
+              contrast: int | None = None, contrast_label: str | None = None, **kwargs: Any) -> Attribution:
+    """Scores of `method` for output `target` over the problem's interpretable features, explaining its
+    `objective` (`OBJECTIVES`; the contrasts against output `contrast`).
 
     Path methods (only they have points) with a `tolerance`: while the convergence delta exceeds tolerance * |F(x) - F(x')| +
     `DELTA_FLOOR`, the points are doubled (up to `max_n_steps`); the result records the points used.
     Route attributions need it: E^r starts with a LayerNorm, so along alpha * r (zero baseline) the
     output hardly moves until alpha is tiny, and 32 points miss that spike."""
-    a = _attribute_once(problem, target, method, target_label, n_steps, internal_batch_size, **kwargs)
+    if objective != "logit" and problem.subject == "route":
+        raise ConfigError(f"route attributions explain a report word's log q_l; target {objective!r} is for "
+                          "words and views")
+    p, out = (problem, target) if objective == "logit" else (_objective_problem(problem, target, objective, contrast), 0)
+    a = _attribute_once(p, out, method, target_label, n_steps, internal_batch_size, **kwargs)
     doubles = get_method(method).family == "path"          # "baseline" methods have a delta but no points
     while (doubles and tolerance is not None and a.delta is not None and n_steps < max_n_steps
            and abs(a.delta) > tolerance * abs(a.target_value - a.baseline_value) + DELTA_FLOOR):
         n_steps = min(2 * n_steps, max_n_steps)
-        a = _attribute_once(problem, target, method, target_label, n_steps, internal_batch_size, **kwargs)
+        a = _attribute_once(p, out, method, target_label, n_steps, internal_batch_size, **kwargs)
+    if objective != "logit":
+        a = replace(a, target=int(target), objective=objective, contrast=contrast, contrast_label=contrast_label)
     return a
 
 

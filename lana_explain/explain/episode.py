@@ -201,6 +201,9 @@ class Attribution:
     delta: float | None = None               # IG convergence delta
     n_steps: int | None = None
     word: int | None = None                  # report word index for subject "route"
+    objective: str = "logit"                 # what of the target is explained (attribution.OBJECTIVES)
+    contrast: int | None = None              # the contrasted output (contrast:* objectives)
+    contrast_label: str | None = None
 
 
 @dataclass

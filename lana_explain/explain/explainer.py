@@ -27,10 +27,10 @@ from ..metrics.claims import scene_truth
 from ..metrics.navigation import navigation_metrics
 from ..world.world import World
 from .attention import instruction_self_view, step_attention_views
-from .attribution import SUBJECTS, attribute, get_method, route_problem, views_problem, words_problem
+from .attribution import OBJECTIVES, SUBJECTS, attribute, get_method, route_problem, views_problem, words_problem
 from .context import candidate_token, step_context
 from .episode import (AgentInfo, Attribution, Candidate, EpisodeInfo, ExplainedEpisode, Report, StepRecord)
-from .failures import failure_tags
+from .failures import decisive_steps, failure_tags
 from .reports import constrained_words, guard_bans, judge, segment_starts, to_report
 
 __all__ = ["Explainer", "ExplanationRun", "ExplainSettings", "agent_info", "episode_info", "provenance"]
@@ -50,6 +50,8 @@ class ExplainSettings:
     attention: bool = True                    # record the attention views
     attributions: tuple[str, ...] = ()        # method ids computed at every step for the chosen action
     subjects: tuple[str, ...] = ("words",)    # ... over these (words, views)
+    attribution_target: str = "logit"         # ... explaining this (attribution.OBJECTIVES); a failed episode's
+                                              # wrong turn also gets contrast:reference
     n_steps: int = 32                         # IG interpolation points (first try)
     ig_tolerance: float | None = 0.05         # double the points while |delta| > tol * |F(x) - F(x')| + 0.01
     max_n_steps: int = 1024                   # ... up to this many
@@ -79,6 +81,9 @@ class ExplainSettings:
             raise ConfigError(f"segment_every must be a positive integer or None, not {self.segment_every!r}")
         for m in self.attributions:
             get_method(m)
+        if self.attribution_target not in OBJECTIVES:
+            raise ConfigError(f"attribution_target must be one of {', '.join(OBJECTIVES)}, not "
+                              f"{self.attribution_target!r}")
         for s in self.subjects:
             if s not in ("words", "views"):
                 raise ConfigError(f"per-step attribution subjects are 'words' and 'views', not {s!r}")
@@ -219,27 +224,31 @@ class Explainer:
 
     # --------------------------------------------------------- on demand
     def attribute(self, ep: ExplainedEpisode, t: int, method: str = "integrated_gradients", subject: str = "words",
-                  target: int | str | None = None, word: int | None = None, store: bool = True) -> Attribution:
+                  target: int | str | None = None, word: int | None = None, store: bool = True,
+                  objective: str | None = None) -> Attribution:
         """Attribution at step t of an explained episode (recomputed from its trajectory).
 
         subject "words"/"views": `target` is a candidate index, a candidate viewpoint, "STOP", or None
-        (the chosen action). subject "route": the report of step t, word index `word` (default 0)."""
+        (the chosen action); `objective` (`attribution.OBJECTIVES`) what of it is explained: by default
+        contrast:reference at a failed episode's wrong turn (why this move and not the one on a shortest
+        path), else the logit. subject "route": the report of step t, word index `word` (default 0)."""
         if subject not in SUBJECTS:
             raise ConfigError(f"subject must be one of {', '.join(SUBJECTS)}, not {subject!r}")
         if not 0 <= t < len(ep.steps):
             raise DataError(f"{ep.instr_id}: no step {t} (the episode has {len(ep.steps)})")
-        s = self.settings
         episode = self._episode(ep)
         if subject == "route":
             a = self._route_attribution(ep, episode, t, method, word or 0)
         else:
             step = ep.steps[t]
             chosen = self._target_index(step, target)
+            if objective is None:
+                objective = "contrast:reference" if target is None and t in decisive_steps(ep) else "logit"
             ctx = step_context(self.agent.model, self.agent.vocab, self.world, episode, ep.trajectory, t)
-            a = self._step_attribution(ctx, ep.episode.words, chosen, step, method, subject)
+            a = self._step_attribution(ctx, ep.episode.words, chosen, step, method, subject, objective, episode)
         if store:
             key = f"{method}:{subject}" + (f":{a.target_label}" if target is not None else "") + \
-                (f":w{a.word}" if subject == "route" else "")
+                (f":{a.objective}" if a.objective != "logit" else "") + (f":w{a.word}" if subject == "route" else "")
             ep.steps[t].attributions[key] = a
         return a
 
@@ -259,15 +268,49 @@ class Explainer:
         raise DataError(f"step {step.t}: target {target!r} is neither a candidate index 0..{n - 1}, STOP ({n}) "
                         "nor a candidate viewpoint")
 
-    def _step_attribution(self, ctx, words, chosen: int, step: StepRecord, method: str, subject: str) -> Attribution:
+    def reference_option(self, step: StepRecord, episode: Episode) -> int:
+        """The reference action at a step (candidate index, len(candidates) = STOP): STOP at the goal, else
+        the candidate on a shortest way to it (least detour |uv| + d(v, g) - d(u, g); ties to the likelier)."""
+        n = len(step.candidates)
+        graph, goal, here = self.world.graph(episode.scan), episode.path[-1], step.viewpoint
+        if here == goal or not n:
+            return n
+        d0 = graph.distance(here, goal)
+        cost = [graph.edge_length(here, c.viewpoint) + graph.distance(c.viewpoint, goal) - d0 for c in step.candidates]
+        return min(range(n), key=lambda i: (round(cost[i], 6), -step.candidates[i].prob))
+
+    def contrast_index(self, step: StepRecord, chosen: int, objective: str, episode: Episode) -> int | None:
+        """The option an objective contrasts `chosen` with: the most probable other option (runner_up), or
+        the reference action (`reference_option`); None for logit and prob."""
+        if not objective.startswith("contrast:"):
+            return None
+        n = len(step.candidates)
+        if objective == "contrast:runner_up":
+            probs = [c.prob for c in step.candidates] + [step.stop_prob]
+            return max((i for i in range(n + 1) if i != chosen), key=lambda i: probs[i])
+        ref = self.reference_option(step, episode)
+        if ref == chosen:
+            raise DataError(f"{episode.instr_id} step {step.t}: the chosen action is already the reference action "
+                            f"(a shortest way to the goal); contrast:reference needs them to differ")
+        return ref
+
+    def _step_attribution(self, ctx, words, chosen: int, step: StepRecord, method: str, subject: str,
+                          objective: str = "logit", episode: Episode | None = None) -> Attribution:
         s = self.settings
         model = self.agent.model
         problem = words_problem(model, ctx, words) if subject == "words" else views_problem(model, ctx)
-        label = "STOP" if chosen == len(step.candidates) else step.candidates[chosen].viewpoint
+        n = len(step.candidates)
+
+        def label(i):
+            return "STOP" if i == n else step.candidates[i].viewpoint
+
+        other = self.contrast_index(step, chosen, objective, episode) if objective != "logit" else None
         with _eval(model):
-            return attribute(problem, candidate_token(ctx, chosen), method, target_label=label, n_steps=s.n_steps,
+            return attribute(problem, candidate_token(ctx, chosen), method, target_label=label(chosen), n_steps=s.n_steps,
                              internal_batch_size=s.internal_batch_size, tolerance=s.ig_tolerance,
-                             max_n_steps=max(s.max_n_steps, s.n_steps))
+                             max_n_steps=max(s.max_n_steps, s.n_steps), objective=objective,
+                             contrast=None if other is None else candidate_token(ctx, other),
+                             contrast_label=None if other is None else label(other))
 
     def _route_attribution(self, ep: ExplainedEpisode, episode: Episode, t: int, method: str, word: int) -> Attribution:
         step = ep.steps[t]
@@ -475,10 +518,30 @@ class ExplanationRun:
         rec = self.records[i][-1]
         ctx = step_context(ex.agent.model, ex.agent.vocab, ex.world, self.episodes[i], self.rollout.trajectories[i],
                            rec.t)
+        objective = s.attribution_target
+        if objective == "contrast:reference" and rec.chosen == ex.reference_option(rec, self.episodes[i]):
+            objective = "contrast:runner_up"      # the chosen action is the reference one: nothing to contrast
         for method in s.attributions:
             for subject in s.subjects:
-                rec.attributions[f"{method}:{subject}"] = ex._step_attribution(ctx, self.infos[i].words, rec.chosen,
-                                                                               rec, method, subject)
+                rec.attributions[f"{method}:{subject}"] = ex._step_attribution(
+                    ctx, self.infos[i].words, rec.chosen, rec, method, subject, objective, self.episodes[i])
+
+    def _contrast_at_wrong_turns(self, i: int, ep: ExplainedEpisode) -> bool:
+        """A failed episode's wrong turn also gets its attributions for contrast:reference (stored under
+        METHOD:SUBJECT:contrast:reference); True where one was added."""
+        ex, s = self.explainer, self.explainer.settings
+        added = False
+        for t in sorted(decisive_steps(ep)):
+            if t >= len(ep.steps) or ep.steps[t].stopped:
+                continue
+            rec = ep.steps[t]
+            ctx = step_context(ex.agent.model, ex.agent.vocab, ex.world, self.episodes[i], ep.trajectory, t)
+            for method in s.attributions:
+                for subject in s.subjects:
+                    rec.attributions[f"{method}:{subject}:contrast:reference"] = ex._step_attribution(
+                        ctx, ep.episode.words, rec.chosen, rec, method, subject, "contrast:reference", self.episodes[i])
+                    added = True
+        return added
 
     # -------------------------------------------------------------- results
     def results(self) -> list[ExplainedEpisode]:
@@ -520,6 +583,9 @@ class ExplanationRun:
                               provenance=prov)
         if ro.done[i]:
             truth = scene_truth(ex.world, e.scan)
-            ep.failure_tags = failure_tags(ep, graph, max_actions=ex.settings.max_actions,
-                                           rooms=truth.rooms if truth.has_rooms else None)
+            rooms = truth.rooms if truth.has_rooms else None
+            ep.failure_tags = failure_tags(ep, graph, max_actions=ex.settings.max_actions, rooms=rooms)
+            if ex.settings.attributions and ex.settings.attribution_target != "contrast:reference" and \
+                    self._contrast_at_wrong_turns(i, ep):
+                ep.failure_tags = failure_tags(ep, graph, max_actions=ex.settings.max_actions, rooms=rooms)
         return ep

@@ -53,7 +53,7 @@ from .episode import ExplainedEpisode, FailureTag
 from ..metrics.claims import object_mentions, room_mentions
 
 __all__ = ["SUCCESS_DISTANCE", "WRONG_TURN_TOLERANCE", "NEAR_MISS_DISTANCE", "TAG_KINDS", "MODEL_TAG_KINDS", "move_costs",
-           "hops_to_success", "tag_trajectory", "tag_steps", "failure_tags", "histogram", "tag_results",
+           "hops_to_success", "decisive_steps", "tag_trajectory", "tag_steps", "failure_tags", "histogram", "tag_results",
            "LANDMARK_WORDS"]
 
 SUCCESS_DISTANCE = 3.0
@@ -337,11 +337,19 @@ def failure_tags(ep: ExplainedEpisode, graph: NavGraph, max_actions: int = 15,
     return tags + tag_steps(ep)
 
 
+def decisive_steps(ep: ExplainedEpisode) -> set[int]:
+    """The steps of an episode's wrong turns (empty for a success)."""
+    return set() if ep.success else {t.step for t in ep.tags("wrong_turn") if t.step is not None}
+
+
 def _add_words_behind(tag: FailureTag, ep: ExplainedEpisode, k: int, n: int = 3) -> None:
-    """The n instruction words with the highest scores for the move at step k (evidence and message)."""
+    """The n instruction words with the highest scores for the move at step k (evidence and message): of
+    a contrast:reference word attribution where the step has one, else its first word attribution."""
     step = ep.steps[k]
     words = ep.episode.words
-    attr = next((a for a in step.attributions.values() if a.subject == "words"), None)
+    attrs = sorted((a for a in step.attributions.values() if a.subject == "words"),
+                   key=lambda a: a.objective != "contrast:reference")
+    attr = attrs[0] if attrs else None
     scores, source = (attr.scores, attr.method) if attr is not None else \
         (instruction_relevance(step.attention, _chosen_token(step)), "attention")
     if scores is None or not len(words):
@@ -350,6 +358,9 @@ def _add_words_behind(tag: FailureTag, ep: ExplainedEpisode, k: int, n: int = 3)
     top = [int(i) for i in np.argsort(-sc, kind="stable")[:n]]
     tag.evidence["words"] = [{"word_index": i, "word": words[i], "score": round(float(sc[i]), 4)} for i in top]
     tag.evidence["words_source"] = source
+    if attr is not None:
+        tag.evidence["words_objective"] = attr.objective
+        source += "" if attr.objective == "logit" else f", {attr.objective}"
     tag.message += f"; words behind it ({source}): " + ", ".join(repr(words[i]) for i in top)
 
 

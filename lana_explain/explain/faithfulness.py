@@ -3,7 +3,8 @@
 Deletion (Samek et al. 2017; DeYoung et al. 2020): the instruction words (replaced by PAD, the word
 attribution baseline) or the panorama views of O_t (features set to zero, the view baseline, on every
 token that shows the view) are removed in the order a method ranks them, k = 0..K, and the
-probability of the chosen action is read after each removal; AOPC = mean_{k=1..K} (p_0 - p_k). Higher
+probability of the chosen action (or the attribution target's value: `objective`) is read after each removal;
+AOPC = mean_{k=1..K} (f_0 - f_k). Higher
 is more faithful; a random ranking is the floor. Attention ranks words by D^r's cross-attention of the
 chosen token, views by D^r's self-attention of the chosen token over O_t's tokens (summed per view).
 
@@ -21,7 +22,7 @@ from tqdm.auto import tqdm
 
 from ..data.episodes import Episode
 from .attention import instruction_relevance
-from .attribution import expand_args, views_problem
+from .attribution import OBJECTIVES, expand_args, objective_values, views_problem
 from .context import candidate_token, step_context
 from .episode import ExplainedEpisode, StepRecord
 
@@ -32,8 +33,10 @@ FAITHFULNESS_METHODS = ("attention", "integrated_gradients", "saliency", "input_
 FAITHFULNESS_SUBJECTS = ("words", "views")
 
 
-def deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int) -> np.ndarray:
-    """p(target) after removing the top-k ranked words, k = 0..k_max: one batched forward."""
+def deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int, objective: str = "prob",
+                   contrast: int | None = None) -> np.ndarray:
+    """The objective of output `target` (`attribution.OBJECTIVES`: p(target) by default) after removing
+    the top-k ranked words, k = 0..k_max: one batched forward."""
     tokens = ctx.tokens
     pad = model.config.pad_id
     k_max = min(k_max, len(ranking))
@@ -47,13 +50,14 @@ def deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int) 
         step_tokens = model.encode_step(ctx.history, ctx.history_mask, obs, ctx.obs_mask)   # shared by the n rows
         out = model.follow_step(enc.hidden, ctx.instruction_mask.expand(n, -1), ctx.history, ctx.history_mask,
                                 obs, ctx.obs_mask, ctx.candidate_mask.expand(n, -1), encoded=step_tokens)
-        p = torch.softmax(out.logits.float(), -1)[:, target]
+        p = objective_values(out.logits.float(), target, objective, contrast)
     return p.cpu().numpy()
 
 
-def view_deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int) -> np.ndarray:
-    """p(target) after zeroing the features of the top-k ranked views (every O_t token showing one),
-    k = 0..k_max: one batched forward."""
+def view_deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: int, objective: str = "prob",
+                        contrast: int | None = None) -> np.ndarray:
+    """The objective of output `target` (p(target) by default) after zeroing the features of the top-k
+    ranked views (every O_t token showing one), k = 0..k_max: one batched forward."""
     views = np.asarray(ctx.observation.token_views)
     k_max = min(k_max, len(ranking))
     n = k_max + 1
@@ -62,7 +66,7 @@ def view_deletion_curve(model, ctx, ranking: Sequence[int], target: int, k_max: 
         rows[k:, torch.as_tensor(views == int(ranking[k - 1]))] = 0.0
     with torch.no_grad():
         prob = views_problem(model, ctx)
-        p = torch.softmax(prob.forward(rows, *expand_args(prob.args, n)).float(), -1)[:, target]
+        p = objective_values(prob.forward(rows, *expand_args(prob.args, n)).float(), target, objective, contrast)
     return p.cpu().numpy()
 
 
@@ -107,7 +111,7 @@ def plausibility(scores: np.ndarray, span: tuple[int, int]) -> tuple[float, floa
 
 
 def _scores(explainer, ep: ExplainedEpisode, ctx, t: int, method: str, subject: str,
-            rng: np.random.Generator) -> np.ndarray:
+            rng: np.random.Generator, objective: str = "prob") -> np.ndarray:
     step = ep.steps[t]
     n = len(ep.episode.words) if subject == "words" else 36
     if method == "random":
@@ -117,14 +121,18 @@ def _scores(explainer, ep: ExplainedEpisode, ctx, t: int, method: str, subject: 
         if subject == "views":
             return view_relevance(step, ctx.observation.token_views, token)
         return instruction_relevance(step.attention, token)[:n]
-    return explainer.attribute(ep, t, method, subject, store=False).scores[:n]
+    return explainer.attribute(ep, t, method, subject, store=False, objective=objective).scores[:n]
 
 
 def faithfulness_table(explainer, episodes: Sequence[Episode], methods: Sequence[str] = FAITHFULNESS_METHODS,
                        k_max: int = 10, steps_per_episode: int | None = None, seed: int = 0,
                        progress: bool = False, on_episode: Callable[[ExplainedEpisode], None] | None = None,
-                       subject: str = "words") -> dict:
-    """method -> {"aopc", "aligned_mass", "pointing_game", "steps", "aligned_steps", "deletion_curve"}.
+                       subject: str = "words", objective: str = "prob") -> dict:
+    """method -> {"aopc", "aligned_mass", "pointing_game", "steps", "aligned_steps", "deletion_curve", "target"}.
+
+    `objective` (`attribution.OBJECTIVES`) is both what every attribution explains and what the deletion
+    curve reads, so a method is scored on the target it ranked for: p(chosen) by default; with
+    contrast:reference only the steps whose chosen action is not the reference one count.
 
     `subject`: "words" (the instruction) or "views" (the 36 views of O_t; no plausibility there: the
     alignment is between words and steps, so aligned_mass and pointing_game are None).
@@ -135,6 +143,8 @@ def faithfulness_table(explainer, episodes: Sequence[Episode], methods: Sequence
     `steps_per_episode`); plausibility is averaged over the steps that have an aligned sub-instruction."""
     if subject not in FAITHFULNESS_SUBJECTS:
         raise ValueError(f"faithfulness subject must be one of {', '.join(FAITHFULNESS_SUBJECTS)}, not {subject!r}")
+    if objective not in OBJECTIVES:
+        raise ValueError(f"faithfulness target must be one of {', '.join(OBJECTIVES)}, not {objective!r}")
     delete = deletion_curve if subject == "words" else view_deletion_curve
     rng = np.random.default_rng(seed)
     acc = {m: {"aopc": [], "aligned_mass": [], "pointing_game": [], "curves": []} for m in methods}
@@ -145,13 +155,17 @@ def faithfulness_table(explainer, episodes: Sequence[Episode], methods: Sequence
             on_episode(ep)
         steps = ep.steps[:steps_per_episode] if steps_per_episode else ep.steps
         for step in steps:
+            if objective == "contrast:reference" and step.chosen == explainer.reference_option(step, e):
+                continue
             ctx = step_context(model, explainer.agent.vocab, explainer.world, e, ep.trajectory, step.t)
             target = candidate_token(ctx, step.chosen)
+            other = explainer.contrast_index(step, step.chosen, objective, e)
+            contrast = None if other is None else candidate_token(ctx, other)
             span = aligned_span(ep, step) if subject == "words" else None
             for m in methods:
-                scores = np.asarray(_scores(explainer, ep, ctx, step.t, m, subject, rng), np.float64)
+                scores = np.asarray(_scores(explainer, ep, ctx, step.t, m, subject, rng, objective), np.float64)
                 order = np.argsort(-(np.abs(scores) if m in ("saliency", "attention") else scores), kind="stable")
-                curve = delete(model, ctx, order, target, k_max)
+                curve = delete(model, ctx, order, target, k_max, objective, contrast)
                 acc[m]["aopc"].append(aopc(curve))
                 if len(curve) == k_max + 1:
                     acc[m]["curves"].append(curve)
@@ -165,5 +179,6 @@ def faithfulness_table(explainer, episodes: Sequence[Episode], methods: Sequence
                   "aligned_mass": float(np.mean(v["aligned_mass"])) if v["aligned_mass"] else None,
                   "pointing_game": float(np.mean(v["pointing_game"])) if v["pointing_game"] else None,
                   "steps": len(v["aopc"]), "aligned_steps": len(v["aligned_mass"]),
-                  "deletion_curve": np.mean(v["curves"], axis=0).round(6).tolist() if v["curves"] else None}
+                  "deletion_curve": np.mean(v["curves"], axis=0).round(6).tolist() if v["curves"] else None,
+                  "target": objective}
     return out
