@@ -113,3 +113,35 @@ def test_disconnected_path_raises():
     assert math.isinf(g.distance("a", "b"))
     with pytest.raises(WorldError, match="no navigable path"):
         g.shortest_path("a", "b")
+
+
+def test_view_labels_are_relative_to_the_agents_heading():
+    """View k looks at the absolute heading (k mod 12) x 30 deg: an agent heading 306 deg sees view 12 (0 deg
+    absolute) 54 deg to its right; one heading 283 deg sees view 19 (210 deg) 73 deg to its left."""
+    import math
+
+    from lana_explain.explain.attention import token_labels, view_labels
+
+    assert view_labels(math.radians(306))[12] == "view 12 (+54°, +0°)"
+    assert view_labels(math.radians(283))[19] == "view 19 (-73°, +0°)"
+    assert view_labels(math.radians(283))[31] == "view 31 (-73°, +30°)"
+    assert view_labels(0.0)[6] == "view 6 (-180°, -30°)" and view_labels(0.0)[0] == "view 0 (+0°, -30°)"
+    assert view_labels()[19] == "view 19 (abs 210°, +0°)"
+    assert token_labels(["v9"], math.radians(90))[-1] == "→ v9" and token_labels([], math.radians(90))[3] == \
+        "view 3 (+0°, -30°)"
+
+
+def test_view_labels_agree_with_the_panoramas_relative_headings(world):
+    import math
+
+    from lana_explain.agent.observation import observe
+    from lana_explain.explain.attention import view_labels
+
+    e = world.episodes("val_unseen")[0]
+    for heading in (e.heading, 1.0, 4.5):
+        obs = observe(world, e.scan, e.path[0], heading)
+        labels = view_labels(heading)
+        for k in range(36):
+            said = int(labels[k].split("(")[1].split("°")[0])
+            assert said == round(math.degrees(obs.panorama.rel_headings[k])) or \
+                abs(said) == 180 == abs(round(math.degrees(obs.panorama.rel_headings[k])))

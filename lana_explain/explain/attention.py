@@ -23,18 +23,26 @@ __all__ = ["step_attention_views", "instruction_self_view", "attention_rollout",
            "instruction_relevance"]
 
 
-def view_labels() -> list[str]:
-    """'view k (heading°, elevation°)' relative to the agent, for the 36 views (12 headings × 3 levels)."""
+def view_labels(heading: float | None = None) -> list[str]:
+    """Labels of the 36 views (12 headings × 3 levels): view k looks at the absolute heading (k mod 12) × 30°
+    (`world.panorama`). Given the agent's `heading` (radians), 'view k (h°, e°)' with h the heading relative
+    to the agent's, in [-180, 180), positive clockwise (to its right), and e the elevation; without it
+    'view k (abs h°, e°)' with the absolute heading in [0, 360)."""
     out = []
     for k in range(N_VIEWS):
         level, h = divmod(k, 12)
-        out.append(f"view {k} ({h * 30:+d}°, {(level - 1) * 30:+d}°)")
+        e = (level - 1) * 30
+        if heading is None:
+            out.append(f"view {k} (abs {h * 30}°, {e:+d}°)")
+        else:
+            rel = (h * 30 - math.degrees(heading) + 180.0) % 360.0 - 180.0
+            out.append(f"view {k} ({round(rel):+d}°, {e:+d}°)")
     return out
 
 
-def token_labels(candidates: Sequence[str]) -> list[str]:
-    """Labels of O_t's tokens: the 36 views then one per candidate viewpoint."""
-    return view_labels() + [f"→ {c}" for c in candidates]
+def token_labels(candidates: Sequence[str], heading: float | None = None) -> list[str]:
+    """Labels of O_t's tokens: the 36 views (relative to `heading` where given) then one per candidate."""
+    return view_labels(heading) + [f"→ {c}" for c in candidates]
 
 
 def _stack(att: Mapping[str, np.ndarray], prefix: str, kind: str) -> np.ndarray | None:
@@ -47,9 +55,10 @@ def _stack(att: Mapping[str, np.ndarray], prefix: str, kind: str) -> np.ndarray 
 
 
 def step_attention_views(att: Mapping[str, np.ndarray], t: int, candidates: Sequence[str],
-                         words: Sequence[str]) -> dict[str, AttentionView]:
-    """The named views of one step from the rollout's raw maps (name -> (heads, Lq, Lk))."""
-    tokens = token_labels(candidates)
+                         words: Sequence[str], heading: float | None = None) -> dict[str, AttentionView]:
+    """The named views of one step from the rollout's raw maps (name -> (heads, Lq, Lk)); the views'
+    labels relative to the agent's `heading` there."""
+    tokens = token_labels(candidates, heading)
     history = [f"r_{j + 1}" for j in range(t)]
     seq = history + tokens + ["STOP"]
     n_hist, n_tok = len(history), len(tokens)

@@ -334,7 +334,7 @@ def views_problem(model, ctx) -> AttributionProblem:
         baseline_label="zero view features",
         args=(ctx.angles, ctx.step, ctx.candidate_mask, ctx.obs_mask, instr, ctx.instruction_mask,
               ctx.history.detach(), ctx.history_mask),
-        feature_mask=mask, labels=view_labels(), model=model)
+        feature_mask=mask, labels=view_labels(ctx.observation.panorama.heading), model=model)
 
 
 def route_problem(model, states: torch.Tensor, token_ids: list[int], word: int, labels: list[str]) -> AttributionProblem:

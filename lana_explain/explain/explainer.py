@@ -440,8 +440,8 @@ class ExplanationRun:
         region = world.region(scan, so.viewpoint)
         if region is not None:
             info.regions.setdefault(so.viewpoint, region)
-        views = step_attention_views(so.attentions, so.t, [c.viewpoint for c in cands], info.words) \
-            if so.attentions else {}
+        views = step_attention_views(so.attentions, so.t, [c.viewpoint for c in cands], info.words,
+                                     float(so.heading)) if so.attentions else {}
         enc = self.rollout.instruction_attentions
         if so.t == 0 and enc:          # E^l's self-attention over the words: once per episode, at step 0
             views.update(instruction_self_view(enc, i, info.words))
