@@ -388,8 +388,27 @@ def cmd_explain(args) -> int:
                       f"{f(rt['claim_precision'])}, stale {f(rt['stale_rate'])}, disfluent {f(rt['disfluent_rate'])}")
             for w in a.get("warnings", []):
                 print(f"  WARNING: {w}")
+        for pair, st in (summary.get("comparison") or {}).get("paired", {}).items():
+            print(paired_text(pair, st))
         print(f"wrote {Path(args.out) / 'episodes.jsonl'} and {Path(args.out) / 'summary.json'}")
     return 0
+
+
+def paired_text(pair: str, st: dict) -> str:
+    """The paired comparison of `split_comparison` in lines: A - B per metric with its 95% interval, McNemar."""
+    a, b = pair.split(" vs ")
+    lines = [f"{pair}, paired over {st['episodes']} episodes ({st['paths']} paths, {st['scans']} scans), "
+             f"{a} - {b} [95% bootstrap interval by path]:"]
+    for k, m in st["metrics"].items():
+        scale, unit = (1, " m") if k == "nav_error" else (100, " points")
+        lines.append(f"  {k:13s} {m['a'] * scale:7.2f} vs {m['b'] * scale:7.2f}: {m['diff'] * scale:+.2f}{unit} "
+                     f"[{m['ci'][0] * scale:+.2f}, {m['ci'][1] * scale:+.2f}]")
+    mc, only = st["mcnemar"], st["only"]
+    lines.append(f"  McNemar (SR): {mc['a_only']} solved by {a} only, {mc['b_only']} by {b} only, exact p = "
+                 f"{mc['p_value']:.3g}; borderline (a stop within 0.5 m of 3 m): {only['a_borderline']} and "
+                 f"{only['b_borderline']}")
+    lines += [f"  CAVEAT: {c}" for c in st["caveats"]]
+    return "\n".join(lines)
 
 
 def cmd_tags(args) -> int:

@@ -3,7 +3,11 @@
 `compare(explainers, episode)` runs every agent on one episode (trajectories, the first step where they
 diverge, reports, metrics and tags); `split_comparison(results)` turns explained episodes of several
 agents over a split into a paired table, the episodes one solves and another does not, and the
-failure-tag histograms side by side.
+failure-tag histograms side by side; `paired_statistics` (in it, under "paired") gives each metric's
+paired difference with a bootstrap interval by path, McNemar's exact test of SR, the episodes only one
+agent solves and how many of them lie within `BORDERLINE_M` of the 3 m threshold, and caveats where a
+comparison is small (fewer than `MIN_EPISODES` episodes, `MIN_SCANS` scans, or `MIN_PATHS` paths behind
+a language metric).
 """
 from __future__ import annotations
 
@@ -14,11 +18,20 @@ import numpy as np
 
 from ..data.episodes import Episode
 from ..errors import ConfigError
-from ..metrics.navigation import aggregate_navigation
+from ..metrics.navigation import SUCCESS_DISTANCE, aggregate_navigation
+from ..metrics.paired import mcnemar_exact, paired_bootstrap
 from .episode import ExplainedEpisode
 from .failures import histogram
 
-__all__ = ["AgentComparison", "compare", "divergence_step", "split_comparison"]
+__all__ = ["AgentComparison", "compare", "divergence_step", "split_comparison", "paired_statistics", "PAIRED_METRICS",
+           "MIN_EPISODES", "MIN_SCANS", "MIN_PATHS", "BORDERLINE_M"]
+
+#: table key -> per-episode metric, for the paired differences
+PAIRED_METRICS = {"success_rate": "success", "spl": "spl", "ndtw": "ndtw", "nav_error": "nav_error"}
+#: below these a comparison says it is small, beside its numbers
+MIN_EPISODES, MIN_SCANS, MIN_PATHS = 100, 3, 50
+#: an episode one agent solves is borderline when either agent stopped within this of the 3 m threshold
+BORDERLINE_M = 0.5
 
 
 def divergence_step(paths: Sequence[Sequence[str]]) -> int | None:
@@ -79,6 +92,12 @@ def split_comparison(results: Mapping[str, Sequence[ExplainedEpisode]],
         if generation and n in generation:
             row.update({k: generation[n].get(k) for k in ("bleu_4", "cider")})
         table[n] = row
+    for n, row in table.items():
+        paths = (generation or {}).get(n, {}).get("paths")
+        if paths is not None:
+            row["language_paths"] = paths
+            if paths < MIN_PATHS:
+                row["language_note"] = f"BLEU-4 / CIDEr over {paths} paths (< {MIN_PATHS}): too few to compare"
     solved = {n: {i for i in common if by_id[n][i].success} for n in names}
     only = {}
     for a in names:
@@ -89,7 +108,39 @@ def split_comparison(results: Mapping[str, Sequence[ExplainedEpisode]],
     return {"episodes": len(common), "table": table, "solved_by_one_only": only,
             "agreement": float(len(agree) / len(common)) if common else None,
             "failure_modes": {n: histogram([by_id[n][i].failure_tags for i in common]) for n in names},
-            "mean_divergence_step": _mean([divergence_step([by_id[n][i].path for n in names]) for i in common])}
+            "mean_divergence_step": _mean([divergence_step([by_id[n][i].path for n in names]) for i in common]),
+            "paired": {f"{names[0]} vs {b}": paired_statistics([by_id[names[0]][i] for i in common],
+                                                               [by_id[b][i] for i in common])
+                       for b in names[1:]} if common else {}}
+
+
+def paired_statistics(a: Sequence[ExplainedEpisode], b: Sequence[ExplainedEpisode], seed: int = 0) -> dict:
+    """A against B on the same episodes (in the same order; module docstring): per metric the paired
+    difference a - b with its 95% bootstrap interval by path, McNemar's exact test of success, the
+    episodes only one solves (and the borderline ones among them), and caveats."""
+    if [e.instr_id for e in a] != [e.instr_id for e in b]:
+        raise ConfigError("paired statistics need the same episodes in the same order for both agents")
+    paths = [f"{e.episode.scan}/{e.instr_id.rsplit('_', 1)[0]}" for e in a]
+    scans = {e.episode.scan for e in a}
+    metrics = {k: paired_bootstrap([e.metrics[f] for e in a], [e.metrics[f] for e in b], paths, seed=seed)
+               for k, f in PAIRED_METRICS.items()}
+    a_only = [i for i, (x, y) in enumerate(zip(a, b)) if x.success and not y.success]
+    b_only = [i for i, (x, y) in enumerate(zip(a, b)) if y.success and not x.success]
+
+    def borderline(i):
+        return any(abs(e.metrics["nav_error"] - SUCCESS_DISTANCE) <= BORDERLINE_M for e in (a[i], b[i]))
+
+    caveats = []
+    if len(a) < MIN_EPISODES:
+        caveats.append(f"only {len(a)} episodes (< {MIN_EPISODES}): the intervals are wide")
+    if len(scans) < MIN_SCANS:
+        caveats.append(f"only {len(scans)} scan{'s' if len(scans) != 1 else ''} (< {MIN_SCANS}): one house's "
+                       "layout can decide it")
+    return {"episodes": len(a), "paths": len(set(paths)), "scans": len(scans), "metrics": metrics,
+            "mcnemar": mcnemar_exact(len(a_only), len(b_only)),
+            "only": {"a": len(a_only), "b": len(b_only), "a_borderline": sum(map(borderline, a_only)),
+                     "b_borderline": sum(map(borderline, b_only))},
+            "caveats": caveats}
 
 
 def _mean(xs):
