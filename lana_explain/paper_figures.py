@@ -32,6 +32,7 @@ FIGURES = {
     "report_attention": "D^l attention of the report's words over the route steps",
     "attribution": "integrated gradients over the instruction words for the chosen action",
     "mt_vs_st": "LANA_mt and LANA_st on one episode: both trajectories, divergence step, reports",
+    "mt_vs_st_paired": "LANA_mt minus LANA_st over the batch: paired differences with bootstrap intervals by path, McNemar",
     "failure_histogram": "failure tags over a batch of val_unseen episodes, LANA_mt and LANA_st side by side",
     "faithfulness": "deletion AOPC, aligned mass and pointing game of attention and attribution methods",
     "deletion_curves": "p(chosen action) as the top-ranked instruction words are removed, per method",
@@ -107,6 +108,8 @@ def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy"
     cmp = AgentComparison(main_id, {e.agent.name: e for e in (ep, st_ep)}, divergence_step([ep.path, st_ep.path]))
     save("mt_vs_st", viz.draw_comparison(cmp, graph, scene))
     split_cmp = split_comparison({mt.name: mt_eps, st_f.name: st_eps})
+    pair, paired = next(iter(split_cmp["paired"].items()))
+    save("mt_vs_st_paired", viz.draw_paired(pair, paired))
     save("failure_histogram", viz.draw_failure_histogram(split_cmp["failure_modes"],
                                                          episodes=split_cmp["episodes"]))
     echo(f"faithfulness over {faith} episodes (first 4 steps each)")

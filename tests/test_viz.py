@@ -339,3 +339,19 @@ def test_room_names_fit_their_rooms_and_do_not_overlap(world):
     assert any("\n" in t.get_text() for t in names)
     for i, b in enumerate(boxes):
         assert not any(b.overlaps(c) for c in boxes[i + 1:]), names[i].get_text()
+
+
+def test_paired_chart_draws_each_interval_where_it_is():
+    st = {"episodes": 200, "paths": 70, "scans": 10, "caveats": ["only 2 scans"],
+          "mcnemar": {"a_only": 30, "b_only": 14, "p_value": 0.023},
+          "metrics": {"success_rate": {"diff": 0.08, "ci": [0.02, 0.15]},
+                      "nav_error": {"diff": -0.6, "ci": [-1.1, -0.05]}}}
+    fig = viz.draw_paired("LANA_mt vs LANA_st", st)
+    (sr,) = _gids(fig, "paired-success_rate")
+    (ne,) = _gids(fig, "paired-nav_error")
+    assert [float(x) for x in sr.get_data()[0]] == [pytest.approx(8.0)]
+    assert [float(x) for x in ne.get_data()[0]] == [pytest.approx(-0.6)]
+    ax = fig.axes[0]
+    assert "p = 0.023" in ax.get_title() and "only 2 scans" in ax.get_title()
+    texts = [t.get_text() for t in ax.texts]
+    assert "+8.0 [+2.0, +15.0]" in texts and "-0.6 [-1.1, -0.1]" in texts

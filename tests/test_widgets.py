@@ -203,6 +203,22 @@ def test_compare_widget_synchronises_steps_and_marks_the_divergence(diverging, w
     for k, e in enumerate(eps):
         assert shows_report(e.steps[div].report, w.report_htmls[k].value)
     assert CompareWidget(eps, world).divergence == div                   # a list of episodes works the same
+    assert CompareWidget(eps, world).split_html.value == ""
+
+
+def test_compare_widget_reads_the_episode_against_the_split(diverging, world):
+    """The split's paired statistics above the episode: intervals, McNemar, caveats, all escaped."""
+    from lana_explain.explain.compare import paired_statistics
+
+    eps = list(diverging.episodes.values())
+    st = paired_statistics([eps[0]], [eps[1]])
+    st["caveats"].append("<img src=x onerror=alert(1)>")
+    w = CompareWidget(diverging, world, split={"paired": {"LANA_mt vs LANA_st": st}})
+    text = w.split_html.value
+    sr = st["metrics"]["success_rate"]
+    assert f"{sr['diff'] * 100:+.1f} [{sr['ci'][0] * 100:+.1f}, {sr['ci'][1] * 100:+.1f}]" in text
+    assert f"exact p = {st['mcnemar']['p_value']:.3g}" in text and "only 1 episodes" in text
+    assert "<img" not in text and "&lt;img" in text and w.children[0] is w.split_html
 
 
 def test_failure_browser_filters_sorts_and_opens(tmp_path, world, explainer, st_explainer, episodes):

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import html
 
-__all__ = ["episode_html", "comparison_html", "claims_html", "warnings_html", "VERDICT_CSS"]
+__all__ = ["episode_html", "comparison_html", "claims_html", "warnings_html", "paired_html", "VERDICT_CSS"]
 
 #: a claim's verdict as a text colour (as viz.style.VERDICT_COLORS)
 VERDICT_CSS = {"true": "#009E73", "false": "#D55E00", "unverifiable": "#6e6e6e"}
@@ -75,3 +75,23 @@ def comparison_html(cmp) -> str:
     parts = [f"<p>divergence at step {cmp.divergence}</p>" if cmp.divergence is not None else "<p>identical trajectories</p>"]
     parts += [episode_html(e) for e in cmp.episodes.values()]
     return "<div>" + "".join(parts) + "</div>"
+
+
+def paired_html(pair: str, st: dict) -> str:
+    """One paired comparison of `split_comparison(...)["paired"]` as a table: per metric A, B, A - B with
+    its 95% bootstrap interval by path; McNemar's exact test; the caveats. Everything escaped."""
+    e = lambda x: html.escape(str(x))  # noqa: E731
+    a, _, b = pair.partition(" vs ")
+    rows = []
+    for k, m in st["metrics"].items():
+        scale, unit = (1, " m") if k == "nav_error" else (100, "")
+        rows.append(f"<tr><td>{e(k)}</td><td>{m['a'] * scale:.1f}</td><td>{m['b'] * scale:.1f}</td>"
+                    f"<td>{m['diff'] * scale:+.1f}{unit} [{m['ci'][0] * scale:+.1f}, {m['ci'][1] * scale:+.1f}]</td></tr>")
+    mc, only = st["mcnemar"], st["only"]
+    caveats = "".join(f'<div style="color:#D55E00">&#9888; {e(c)}</div>' for c in st.get("caveats", []))
+    return (f"<div><b>{e(pair)}</b> over {int(st['episodes'])} episodes ({int(st['paths'])} paths, "
+            f"{int(st['scans'])} scans){caveats}<table><tr><th>metric</th><th>{e(a)}</th><th>{e(b)}</th>"
+            f"<th>{e(a)} &minus; {e(b)} [95% CI by path]</th></tr>{''.join(rows)}</table>"
+            f"McNemar (SR): {int(mc['a_only'])} solved by {e(a)} only ({int(only['a_borderline'])} borderline), "
+            f"{int(mc['b_only'])} by {e(b)} only ({int(only['b_borderline'])} borderline), exact p = "
+            f"{float(mc['p_value']):.3g}</div>")

@@ -8,6 +8,8 @@
 - `draw_failure_histogram(source)`: episodes per failure tag over a split, for one agent or several side
   by side. `source` is a `summary.json` dict (`explain.batch.summarize`: its "agents" or its top-level
   "failure_modes"), a histogram {kind: count}, or {agent: histogram}.
+- `draw_paired(pair, stats)`: one paired comparison of `explain.compare.split_comparison` ("paired"):
+  each metric's difference with its bootstrap interval, McNemar's test and the caveats in the title.
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from ..errors import DataError
 from ..explain.failures import TAG_KINDS
 from .style import COLUMN_WIDTH, PALETTE, TEXT_WIDTH, agent_color, new_figure, styled
 
-__all__ = ["draw_faithfulness", "draw_deletion_curves", "draw_failure_histogram", "histograms_of",
+__all__ = ["draw_faithfulness", "draw_deletion_curves", "draw_failure_histogram", "draw_paired", "histograms_of",
            "FAITHFULNESS_METRICS"]
 
 FAITHFULNESS_METRICS = {"aopc": "AOPC (deletion)", "aligned_mass": "aligned mass", "pointing_game": "pointing game"}
@@ -89,6 +91,38 @@ def draw_deletion_curves(curves: Mapping[str, np.ndarray | Sequence], ax=None) -
     return ax.figure
 
 
+@styled
+def draw_paired(pair: str, st: Mapping, ax=None) -> Figure:
+    """A paired comparison (`split_comparison(...)["paired"][pair]`): per metric the difference A - B
+    (points; nav error in metres) with its 95% bootstrap interval by path (gid ``paired-METRIC``); the
+    title carries McNemar's p and the caveats."""
+    metrics = list(st["metrics"])
+    if ax is None:
+        fig = new_figure(COLUMN_WIDTH, 0.45 * len(metrics) + 1.0)
+        ax = fig.add_subplot()
+    for i, k in enumerate(metrics):
+        m = st["metrics"][k]
+        scale = 1 if k == "nav_error" else 100
+        lo, hi = m["ci"][0] * scale, m["ci"][1] * scale
+        line = ax.errorbar([m["diff"] * scale], [i], xerr=[[m["diff"] * scale - lo], [hi - m["diff"] * scale]],
+                           fmt="o", color=agent_color(0), capsize=3)
+        line[0].set_gid(f"paired-{k}")
+        ax.annotate(f"{m['diff'] * scale:+.1f} [{lo:+.1f}, {hi:+.1f}]", (hi, i), xytext=(4, 0),
+                    textcoords="offset points", va="center", fontsize=6)
+    ax.axvline(0, color="#888", lw=0.8)
+    ax.set_yticks(range(len(metrics)))
+    ax.set_yticklabels([k.replace("_", " ") + (" (m)" if k == "nav_error" else " (points)") for k in metrics])
+    ax.invert_yaxis()
+    a, _, b = pair.partition(" vs ")
+    ax.set_xlabel(f"{a} − {b}, 95% bootstrap interval by path")
+    mc = st["mcnemar"]
+    title = (f"{st['episodes']} episodes, {st['paths']} paths, {st['scans']} scans; McNemar (SR): "
+             f"{mc['a_only']} vs {mc['b_only']}, p = {mc['p_value']:.2g}")
+    ax.set_title(title + "".join(f"\n{c}" for c in st.get("caveats", [])), fontsize=6.5)
+    ax.margins(x=0.35)
+    return ax.figure
+
+
 def histograms_of(source: Mapping) -> dict[str, dict[str, int]]:
     """{agent: {kind: episodes}} from a summary.json dict, {agent: histogram} or one histogram."""
     if not isinstance(source, Mapping) or not source:
@@ -124,7 +158,7 @@ def draw_failure_histogram(source: Mapping, ax=None, episodes: Mapping[str, int]
     width = 0.8 / len(hists)
     for i, (name, h) in enumerate(hists.items()):
         total = (episodes or {}).get(name)
-        vals = [h.get(k, 0) / total if total else h.get(k, 0) for k in kinds]
+        vals = [(h.get(k) or 0) / total if total else (h.get(k) or 0) for k in kinds]   # None: not computed
         bars = ax.bar(np.arange(len(kinds)) - 0.4 + width * (i + 0.5), vals, width=width * 0.95,
                       color=agent_color(i), label=name + (f" ({total} episodes)" if total else ""))
         for k, b in zip(kinds, bars):

@@ -2,7 +2,8 @@
 where they diverge highlighted, their reports side by side.
 
 Child widgets: `overview_image` (every trajectory on one map, the divergence ringed), `slider`, `play`
-(jslinked), `divergence_button` (go to the divergence step), `divergence_html` (the banner), and per
+(jslinked), `divergence_button` (go to the divergence step), `divergence_html` (the banner), `split_html`
+(the split's paired statistics, where given), and per
 agent, in source order: `columns` (VBox, outlined at the divergence step), `titles`, `maps`,
 `candidate_images`, `step_htmls`, `report_htmls`; `errors`.
 """
@@ -14,7 +15,7 @@ import ipywidgets as W
 
 from ..explain.compare import AgentComparison
 from ..explain.episode import ExplainedEpisode
-from ..explain.html import claims_html, warnings_html
+from ..explain.html import claims_html, paired_html, warnings_html
 from ..viz.compare import comparison_episodes, draw_comparison
 from ..viz.step import draw_candidates
 from ..viz.style import agent_color
@@ -29,10 +30,13 @@ _MARK = "2px solid #D55E00"
 
 class CompareWidget(W.VBox):
     """`source`: an AgentComparison or ExplainedEpisodes of one instruction (agent names label the
-    columns). `goal_known=False` (a typed instruction without a goal) leaves metrics and tags out."""
+    columns). `goal_known=False` (a typed instruction without a goal) leaves metrics and tags out.
+    `split`: the split comparison these agents belong to (a summary.json's "comparison", or its
+    "paired"), shown above the episode in `split_html`: each metric's paired difference with its
+    interval, McNemar's test and the caveats, so one episode is read against the split."""
 
     def __init__(self, source: AgentComparison | Sequence[ExplainedEpisode], world, *,
-                 goal_known: bool = True) -> None:
+                 goal_known: bool = True, split: dict | None = None) -> None:
         self.episodes, self.divergence = comparison_episodes(source)
         self.world, self.goal_known = world, goal_known
         first = self.episodes[0]
@@ -48,6 +52,8 @@ class CompareWidget(W.VBox):
         self.divergence_button = W.Button(description=f"go to the divergence (step {div})" if div is not None
                                           else "identical trajectories", disabled=div is None)
         self.divergence_html = W.HTML()
+        paired = (split or {}).get("paired", split or {})
+        self.split_html = W.HTML("".join(paired_html(k, v) for k, v in paired.items()))
         self.overview_image = image("720px")
         self.overview_image.value = png(self._overview())
         same_words = len({e.episode.instruction for e in self.episodes}) == 1
@@ -58,7 +64,7 @@ class CompareWidget(W.VBox):
         self.columns = [W.VBox(list(p), layout=W.Layout(padding="4px", margin="2px", width=width)) for p in parts]
         self.slider.observe(g(lambda _: self.refresh()), names="value")
         self.divergence_button.on_click(g(lambda _: setattr(self.slider, "value", self.divergence)))
-        super().__init__([self.overview_image, W.HBox([self.play, self.slider, self.divergence_button]),
+        super().__init__([self.split_html, self.overview_image, W.HBox([self.play, self.slider, self.divergence_button]),
                           self.divergence_html, W.HBox(self.columns), self.errors])
         self.refresh()
 
