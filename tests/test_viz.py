@@ -46,9 +46,14 @@ def scene(world, explained):
 
 @pytest.fixture(scope="module")
 def wrong_turn(explained, graph):
-    """The explained episode with a constructed trajectory: on the route to p_1, then off it at step 1."""
+    """The explained episode with a constructed trajectory: on the route to p_1, then at step 1 the move that
+    costs the most progress (over a metre: a wrong turn)."""
+    from lana_explain.explain.failures import move_costs
+
     ref = explained.episode.path
-    off = next(v for v in graph.neighbors(ref[1]) if v not in ref)
+    off = max((v for v in graph.neighbors(ref[1]) if v not in ref),
+              key=lambda v: move_costs([ref[1], v], ref[-1], graph)[0])
+    assert move_costs([ref[1], off], ref[-1], graph)[0] > 1.0
     traj = [ref[0], ref[1], off]
     tags = tag_trajectory(traj, ref, graph, stopped=True)
     return replace(explained, trajectory=[[v, 0.0, 0.0] for v in traj], failure_tags=tags, stopped=True,
