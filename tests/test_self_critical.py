@@ -241,3 +241,65 @@ def test_generated_descriptions_of_routes_so_far_have_no_stop_and_are_true(world
     whole = TruthRoute(e.scan, tuple(e.path), e.heading, True)
     assert any(c.kind == "stop" for c in check_words(tokenize(generated_description(world, whole, rng)),
                                                       scene_truth(world, e.scan), e.path, e.heading, True))
+
+
+def test_environmental_dropout_scales_every_view_feature_of_a_route(world):
+    """feature_scale multiplies each view feature of its route: ones change nothing, zeros equal a route whose
+    observations have all-zero features; the other route of the batch is untouched."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from lana_explain.agent.describe import path_observations, routes_states
+
+    agent = LanaAgent.load(continued_agent_dir("shipped", "mt"))
+    e1, e2 = world.episodes("train")[:2]
+    r1 = path_observations(world, e1.scan, e1.path[:3], e1.heading)
+    r2 = path_observations(world, e2.scan, e2.path[:2], e2.heading)
+    d = agent.model.config.view_dim
+    with torch.no_grad():
+        plain = routes_states(agent.model, [r1, r2])
+        same = routes_states(agent.model, [r1, r2], [torch.ones(d), torch.ones(d)])
+        dropped = routes_states(agent.model, [r1, r2], [torch.zeros(d), torch.ones(d)])
+        zero_obs = ([replace(o, features=np.zeros_like(o.features)) for o in r1[0]], r1[1])
+        by_hand = routes_states(agent.model, [zero_obs])[0]
+    assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(plain, same))
+    assert torch.allclose(dropped[0], by_hand, atol=1e-5) and not torch.allclose(dropped[0], plain[0], atol=1e-3)
+    assert torch.allclose(dropped[1], plain[1], atol=1e-5)
+
+
+def test_the_greedy_baseline_is_the_reward_of_the_greedy_words(world):
+    """With baseline_words the advantage of a sample is its reward minus the reward of those words (Rennie
+    et al.): a reward that is 1 for any sample and 0 for the baseline words gives advantage 1 everywhere,
+    so the loss is -mean log q of the samples; with the mean-of-others baseline the same reward gives 0."""
+    from lana_explain.agent.describe import path_observations, routes_states
+    from lana_explain.agent.self_critical import _reinforce
+
+    agent = LanaAgent.load(continued_agent_dir("shipped", "mt"))
+    e = world.episodes("train")[0]
+    with torch.no_grad():
+        states = routes_states(agent.model, [path_observations(world, e.scan, e.path, e.heading)])
+    reward = lambda i, w: 0.0 if w == ["BASELINE"] else 1.0  # noqa: E731
+    loss, rewards, _ = _reinforce(agent.model, agent.vocab, states, reward, torch.Generator().manual_seed(0), 3, 0.5,
+                                  [["BASELINE"]])
+    assert rewards.tolist() == [[1.0, 1.0, 1.0]] and float(loss) > 0.0
+    others, _, _ = _reinforce(agent.model, agent.vocab, states, reward, torch.Generator().manual_seed(0), 3, 0.5)
+    assert float(others) == 0.0
+
+
+def test_word_log_probs_exclude_pad_and_bos_over_the_vocabulary_at_every_position():
+    """(B, L, V) logits: PAD and BOS get -inf at every position, every position stays a distribution (a
+    mask on the wrong axis once blanked positions 0 and 2 and left REINFORCE without their gradient)."""
+    from types import SimpleNamespace
+
+    from lana_explain.agent.describe import _word_log_probs
+
+    cfg = SimpleNamespace(pad_id=0, bos_id=2)
+    logits = torch.randn(2, 4, 6, requires_grad=True)
+    lp = _word_log_probs(logits, cfg)
+    assert torch.isinf(lp[..., [0, 2]]).all() and torch.isfinite(lp[..., [1, 3, 4, 5]]).all()
+    assert torch.allclose(lp.exp().sum(-1), torch.ones(2, 4))
+    lp[..., 3].sum().backward()
+    assert (logits.grad[:, :, [1, 3, 4, 5]].abs() > 0).all()             # every position gets its gradient
+    two = _word_log_probs(torch.randn(3, 6), cfg)
+    assert torch.isinf(two[:, [0, 2]]).all() and torch.isfinite(two[:, 1]).all()

@@ -103,9 +103,9 @@ def _pad_routes(states: Sequence[torch.Tensor]) -> tuple[torch.Tensor, torch.Ten
 
 
 def _word_log_probs(logits: torch.Tensor, cfg) -> torch.Tensor:
-    """log q_l over the vocabulary with PAD and BOS excluded (they are never generated)."""
+    """log q_l over the vocabulary (the last axis) with PAD and BOS excluded (they are never generated)."""
     logits = logits.float().clone()
-    logits[:, [cfg.pad_id, cfg.bos_id]] = float("-inf")
+    logits[..., [cfg.pad_id, cfg.bos_id]] = float("-inf")
     return torch.log_softmax(logits, -1)
 
 

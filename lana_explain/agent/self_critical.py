@@ -177,9 +177,9 @@ def _reinforce(model, vocab, states: Sequence[torch.Tensor], reward, generator: 
         tgt[i, :len(s)] = torch.tensor(s, dtype=torch.long)
     inp, tgt = inp.to(route.device), tgt.to(route.device)
     out = model.decode_words(inp, enc.hidden, enc.mask)
-    logp = _word_log_probs(out.logits / temperature, cfg).gather(2, tgt[..., None])[..., 0]
     valid = tgt != cfg.pad_id
-    loss = -(advantage[:, None] * logp * valid).sum() / valid.sum()
+    logp = _word_log_probs(out.logits / temperature, cfg).gather(2, tgt[..., None])[..., 0].masked_fill(~valid, 0.0)
+    loss = -(advantage[:, None] * logp).sum() / valid.sum()
     return loss, rewards, words
 
 
