@@ -70,3 +70,26 @@ def test_paired_statistics_on_constructed_episodes_both_ways():
     assert comp["paired"]["A vs B"]["only"] == st["only"]
     assert "2 paths" in comp["table"]["A"]["language_note"] and "language_note" not in comp["table"]["B"]
     assert comp["table"]["B"]["language_paths"] == 60
+
+
+def _tables(mt_sr, st_sr, mt_bleu, st_bleu, paired=None):
+    row = lambda sr, bleu: {"val_unseen": {"success_rate": sr}, "generation": {"val_unseen": {"bleu_4": bleu,  # noqa
+                                                                                              "cider": 0.5}}}
+    return {"rows": {"LANA_mt": row(mt_sr, mt_bleu), "LANA_st": row(st_sr, st_bleu)}, "paired": paired}
+
+
+def test_the_mt_vs_st_sentence_in_both_directions_with_its_intervals():
+    from lana_explain.agent.tables import mt_vs_st_sentence
+
+    assert mt_vs_st_sentence(_tables(0.52, 0.44, 0.30, 0.36)) == \
+        "On val_unseen LANA_mt vs LANA_st: SR 8.0 points higher, BLEU-4 6.0 points lower, CIDEr equal " \
+        "(LANA_mt minus LANA_st)."
+    paired = {"episodes": 1200, "paths": 400, "mcnemar": {"a_only": 150, "b_only": 60, "p_value": 0.0004},
+              "metrics": {"success_rate": {"diff": -0.075, "ci": [-0.1, -0.05]},
+                          "spl": {"diff": 0.01, "ci": [-0.02, 0.04]}}}
+    s = mt_vs_st_sentence(_tables(0.40, 0.475, 0.36, 0.30, paired))
+    assert s.startswith("On val_unseen LANA_mt vs LANA_st: SR 7.5 points lower, BLEU-4 6.0 points higher")
+    assert "SR -7.5 [-10.0, -5.0], SPL +1.0 [-2.0, +4.0] points" in s and "(400 paths)" in s
+    assert "150 episodes solved by LANA_mt only, 60 by LANA_st only, p < 0.001." in s
+    paired["mcnemar"]["p_value"] = 0.0312
+    assert s.replace("p < 0.001", "p = 0.031") == mt_vs_st_sentence(_tables(0.40, 0.475, 0.36, 0.30, paired))

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from ..world.world import World
 from .agent import LanaAgent
-from .evaluate import evaluate_agent
+from .evaluate import LANG_KEYS, NAV_KEYS, evaluate_agent, evaluate_follow
 
 __all__ = ["results_tables", "format_tables", "task_parameters", "paper_preset_parameters"]
 
@@ -53,9 +53,14 @@ def results_tables(mt: LanaAgent, st_follower: LanaAgent, st_speaker: LanaAgent,
     pairs = [("LANA_st", st_follower, st_speaker), ("LANA_mt", mt, mt)]
     pairs += [(name, f, s) for name, (f, s) in (ablations or {}).items()]
     rows: dict = {name: {} for name, _, _ in pairs}
+    per_episode: dict = {}
     for name, follower, speaker in pairs:
-        for split in ("val_seen", "val_unseen"):
-            rows[name][split] = evaluate_agent(follower, world, split, task="follow", progress=progress)
+        rows[name]["val_seen"] = evaluate_agent(follower, world, "val_seen", task="follow", progress=progress)
+        unseen = world.episodes("val_unseen")
+        nav, results = evaluate_follow(follower, world, unseen, progress=progress)
+        rows[name]["val_unseen"] = {**{k: None for k in LANG_KEYS}, **{k: nav[k] for k in NAV_KEYS},
+                                    "episodes": len(unseen)}
+        per_episode[name] = results
         rows[name]["r4r"] = evaluate_agent(follower, world, r4r_split, task="follow", progress=progress)
         rows[name]["generation"] = {s: evaluate_agent(speaker, world, s, task="describe", progress=progress)
                                     for s in ("val_seen", "val_unseen")}
@@ -63,7 +68,27 @@ def results_tables(mt: LanaAgent, st_follower: LanaAgent, st_speaker: LanaAgent,
               "st-follower": _count(st_follower), "st-speaker": _count(st_speaker)}
     episodes = {s: len(world.episodes(s)) for s in ("val_seen", "val_unseen", r4r_split)}
     return {"rows": rows, "parameters": params, "paper_parameters": paper_preset_parameters(),
-            "episodes": episodes, "world": world.name}
+            "episodes": episodes, "world": world.name,
+            "paired": paired_navigation(per_episode["LANA_mt"], per_episode["LANA_st"], world)}
+
+
+def paired_navigation(a_results, b_results, world: World) -> dict:
+    """A against B on the same val_unseen episodes (FollowResults in the same order): each navigation
+    metric's paired difference with its 95% bootstrap interval by path, and McNemar's exact test of SR."""
+    from ..metrics.navigation import navigation_metrics
+    from ..metrics.paired import mcnemar_exact, paired_bootstrap
+
+    def scores(results):
+        return [navigation_metrics(r.path, r.episode.path, world.graph(r.episode.scan)).to_dict() for r in results]
+
+    a, b = scores(a_results), scores(b_results)
+    paths = [f"{r.episode.scan}/{r.episode.path_id}" for r in a_results]
+    out = {k: paired_bootstrap([x[f] for x in a], [y[f] for y in b], paths)
+           for k, f in (("success_rate", "success"), ("spl", "spl"), ("ndtw", "ndtw"), ("nav_error", "nav_error"))}
+    a_only = sum(x["success"] and not y["success"] for x, y in zip(a, b))
+    b_only = sum(y["success"] and not x["success"] for x, y in zip(a, b))
+    return {"metrics": out, "mcnemar": mcnemar_exact(int(a_only), int(b_only)), "episodes": len(a),
+            "paths": len(set(paths))}
 
 
 def _pct(x) -> str:
@@ -72,6 +97,10 @@ def _pct(x) -> str:
 
 def _m(x) -> str:
     return "n/a" if x is None else f"{x:.2f}"
+
+
+def _p(p: float) -> str:
+    return "p < 0.001" if p < 0.001 else f"p = {p:.3f}"
 
 
 def mt_vs_st_sentence(t: dict) -> str:
@@ -85,7 +114,17 @@ def mt_vs_st_sentence(t: dict) -> str:
     nav = side(lambda x: x["val_unseen"]["success_rate"], "SR")
     gen = side(lambda x: x["generation"]["val_unseen"]["bleu_4"], "BLEU-4")
     cid = side(lambda x: x["generation"]["val_unseen"]["cider"], "CIDEr")
-    return f"On val_unseen LANA_mt vs LANA_st: {nav}, {gen}, {cid} (LANA_mt minus LANA_st)."
+    out = f"On val_unseen LANA_mt vs LANA_st: {nav}, {gen}, {cid} (LANA_mt minus LANA_st)."
+    p = t.get("paired")
+    if p:
+        sr, spl = p["metrics"]["success_rate"], p["metrics"]["spl"]
+        mc = p["mcnemar"]
+        out += (f" Paired over the {p['episodes']} episodes, 95% bootstrap intervals by path ({p['paths']} paths): "
+                f"SR {100 * sr['diff']:+.1f} [{100 * sr['ci'][0]:+.1f}, {100 * sr['ci'][1]:+.1f}], SPL "
+                f"{100 * spl['diff']:+.1f} [{100 * spl['ci'][0]:+.1f}, {100 * spl['ci'][1]:+.1f}] points; McNemar's "
+                f"exact test: {mc['a_only']} episodes solved by LANA_mt only, {mc['b_only']} by LANA_st only, "
+                f"{_p(mc['p_value'])}.")
+    return out
 
 
 def format_tables(t: dict) -> str:
