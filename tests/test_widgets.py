@@ -95,8 +95,15 @@ def test_method_selector_computes_an_attribution_on_demand_and_stores_it(ep, wor
     assert x.instruction_image.value != attention_shade and is_png(x.detail_image.value)
     assert "saliency:words" not in ep.steps[2].attributions            # only the step shown
     x.compute_all_button.click()
-    assert all("saliency:words" in s.attributions for s in ep.steps)
+    assert all(x._key("words", s.t) in s.attributions for s in ep.steps)
     assert x.progress.max == len(ep.steps) - 1 and not x.errors.value
+    shown = x.detail_image.value
+    x.target_select.value = "contrast:runner_up"                      # why this and not the runner-up
+    c = ep.steps[1].attributions["saliency:words:contrast:runner_up"]
+    probs = [k.prob for k in ep.steps[1].candidates] + [ep.steps[1].stop_prob]
+    runner_up = sorted((i for i in range(len(probs)) if i != ep.steps[1].chosen), key=lambda i: -probs[i])[0]
+    assert c.objective == "contrast:runner_up" and c.contrast == 36 + runner_up
+    assert x.detail_image.value != shown and not x.errors.value
 
 
 def test_without_an_explainer_only_stored_attributions_are_offered(ep, world):

@@ -6,7 +6,8 @@ of the route so far, the selected attention or attribution and the failure tags,
 
 Child widgets (for notebooks, tests and browsers): `slider` (IntSlider over t), `play` (Play,
 jslinked to the slider), `back_button`/`forward_button`, `advance_button`/`finish_button` (live runs),
-`method_select` ("attention" or an attribution method), `subject_select` (words | views),
+`method_select` ("attention" or an attribution method), `subject_select` (words | views), `target_select`
+(what of the chosen action an attribution explains: `explain.attribution.OBJECTIVES`, or the default),
 `view_select`/`layer_select`/`head_select` (attention), `rows_checkbox` (every query row of an
 attention map, else the action tokens' only), `compute_all_button`, `progress` (IntProgress
 of on-demand work), `header_html`, `step_html`, `map_image`, `candidates_image`, `instruction_image`,
@@ -21,8 +22,9 @@ import ipywidgets as W
 import numpy as np
 
 from ..errors import ConfigError, DataError
-from ..explain.attribution import list_methods
+from ..explain.attribution import OBJECTIVES, list_methods
 from ..explain.episode import ExplainedEpisode
+from ..explain.failures import decisive_steps
 from ..explain.html import claims_html, warnings_html
 from ..viz.matrices import draw_attention, draw_attribution
 from ..viz.step import draw_candidates, draw_instruction, draw_report, shaded_words
@@ -97,6 +99,9 @@ class StepExplorer(W.VBox):
             self._live_state()
         self.method_select = W.Dropdown(options=self._method_options(), value=ATTENTION, description="explain")
         self.subject_select = W.Dropdown(options=SUBJECTS, value="words", description="over")
+        self.target_select = W.Dropdown(options=[("default", None)] + [(o, o) for o in OBJECTIVES], value=None,
+                                        description="target", tooltip="what of the chosen action is explained: "
+                                        "default is contrast:reference at a failed episode's wrong turn, else logit")
         self.view_select = W.Dropdown(options=self._view_options(), description="view")
         self.layer_select = W.Dropdown(description="layer", layout=W.Layout(width="150px"))
         self.head_select = W.Dropdown(description="head", layout=W.Layout(width="150px"))
@@ -120,15 +125,15 @@ class StepExplorer(W.VBox):
         self.forward_button.on_click(g(lambda _: self.show(self.t + 1)))
         self.advance_button.on_click(g(lambda _: self.advance()))
         self.finish_button.on_click(g(lambda _: self.advance(until_end=True)))
-        for w in (self.method_select, self.subject_select, self.view_select, self.layer_select, self.head_select,
-                  self.rows_checkbox):
+        for w in (self.method_select, self.subject_select, self.target_select, self.view_select, self.layer_select,
+                  self.head_select, self.rows_checkbox):
             w.observe(g(self._selection_changed), names="value")
         self.constrained_checkbox.observe(g(lambda _: self._show_report()), names="value")
         self.compute_all_button.on_click(g(lambda _: self.compute_all()))
 
         controls = W.HBox([self.play, self.back_button, self.slider, self.forward_button, self.advance_button,
                            self.finish_button])
-        selectors = W.HBox([self.method_select, self.subject_select, self.view_select, self.layer_select,
+        selectors = W.HBox([self.method_select, self.subject_select, self.target_select, self.view_select, self.layer_select,
                             self.head_select, self.rows_checkbox, self.compute_all_button, self.progress],
                            layout=W.Layout(flex_flow="row wrap"))
         side = W.VBox([self.candidates_image, self.step_html], layout=W.Layout(width="280px"))
@@ -221,29 +226,39 @@ class StepExplorer(W.VBox):
             self._quiet = False
 
     # ------------------------------------------------------------------ on-demand attributions
-    def _keys(self) -> list[str]:
+    def _objective(self, t: int) -> str:
+        """The attribution target at step t: the selected one, or the Explainer's default there."""
+        if self.target_select.value is not None:
+            return self.target_select.value
+        return "contrast:reference" if t in decisive_steps(self.ep) else "logit"
+
+    def _key(self, subject: str, t: int | None = None) -> str:
+        """Where the selected method's attribution over `subject` at step t is stored (`Explainer.attribute`)."""
+        objective = self._objective(self.t if t is None else t)
+        return f"{self.method_select.value}:{subject}" + ("" if objective == "logit" else f":{objective}")
+
+    def _keys(self, t: int | None = None) -> list[str]:
         """The attribution keys the current selection needs (instruction words, then the subject)."""
-        m = self.method_select.value
-        if m == ATTENTION:
+        if self.method_select.value == ATTENTION:
             return []
-        return list(dict.fromkeys([f"{m}:words", f"{m}:{self.subject_select.value}"]))
+        return list(dict.fromkeys([self._key("words", t), self._key(self.subject_select.value, t)]))
 
     def compute(self, steps, keys=None) -> int:
         """Compute the selected attribution (or `keys`, "method:subject") where `steps` lack it,
         through the explainer, with progress; returns how many were computed."""
         if self.explainer is None:
             raise ConfigError("no explainer: this explorer shows only the attributions the episode stores")
-        keys = self._keys() if keys is None else list(keys)
-        todo = [(t, k) for t in steps for k in keys if k not in self.ep.steps[t].attributions]
+        todo = [(t, k) for t in steps for k in (self._keys(t) if keys is None else list(keys))
+                if k not in self.ep.steps[t].attributions]
         if not todo:
             return 0
         p = self.progress
         p.max, p.value, p.layout.visibility = len(todo), 0, "visible"
         try:
             for i, (t, k) in enumerate(todo):
-                method, subject = k.split(":")
+                method, subject, *objective = k.split(":", 2)
                 p.description = f"{method} t={t}"
-                self.explainer.attribute(self.ep, t, method, subject)      # stored under k
+                self.explainer.attribute(self.ep, t, method, subject, objective=objective[0] if objective else "logit")
                 p.value = i + 1
         finally:
             p.layout.visibility = "hidden"
@@ -257,8 +272,8 @@ class StepExplorer(W.VBox):
     def _word_key(self) -> str | None:
         """The key that shades the instruction at t: the method over words, else attention."""
         step, m = self.step, self.method_select.value
-        if m != ATTENTION and f"{m}:words" in step.attributions:
-            return f"{m}:words"
+        if m != ATTENTION and self._key("words") in step.attributions:
+            return self._key("words")
         if "instruction" not in step.attention:
             return None
         layer, head = self.layer_select.value, self.head_select.value
@@ -347,7 +362,7 @@ class StepExplorer(W.VBox):
             self.detail_image.value = self._cache(key, lambda: draw_attention(view, layer, head,
                                                                             rows=None if rows is None else list(rows)))
         else:
-            k = f"{m}:{self.subject_select.value}"
+            k = self._key(self.subject_select.value)
             a = step.attributions.get(k)
             if a is None:
                 return self._no_detail(f"{k} is not stored at step {t}" +
