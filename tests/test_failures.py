@@ -321,3 +321,40 @@ def test_histogram_counts_each_kind_once_per_episode(graph):
     tags = [tag_trajectory(t, REF, graph, stopped=True) for t in (REF, ["a0", "a1"], ["a0", "a1"])]
     h = histogram(tags)
     assert h["success"] == 1 and h["early_stop"] == 2 and h["wrong_turn"] == 0
+
+
+def _costs_on(graph, path, goal):
+    """(k, w, cost) of every move from path[k] to a neighbour w off the path."""
+    return [(k, w, move_costs([path[k], w], goal, graph)[0]) for k in range(len(path) - 1)
+            for w in graph.neighbors(path[k]) if w not in path]
+
+
+@pytest.mark.parametrize("source", ["toy", "r2r"])
+def test_wrong_turns_on_real_graphs_are_the_costly_moves_only(source, world, request):
+    """On toy houses and real R2R (Matterport3D) graphs: a sidestep that costs at most the tolerance,
+    then the shortest way on, is no wrong turn (a success); one costly move, then a stop there, is the
+    wrong turn at its step, whatever the reference path does after it."""
+    w = world if source == "toy" else request.getfixturevalue("r2r")
+    sidesteps = costly = 0
+    for e in w.episodes("val_unseen")[:200]:
+        graph, goal = w.graph(e.scan), e.path[-1]
+        for k, v, cost in _costs_on(graph, e.path, goal):
+            if graph.distance(e.path[k], goal) < SUCCESS_DISTANCE:
+                continue
+            if cost <= WRONG_TURN_TOLERANCE and sidesteps < 5:
+                traj = e.path[:k + 1] + [v] + graph.shortest_path(v, goal)[1:]
+                got = {t.kind for t in tag_trajectory(traj, e.path, graph, stopped=True)}
+                assert "wrong_turn" not in got and "success" in got, (e.instr_id, k, v, cost)
+                sidesteps += 1
+            elif cost > WRONG_TURN_TOLERANCE + 0.5 and costly < 5:
+                traj = e.path[:k + 1] + [v]
+                tags = {t.kind: t for t in tag_trajectory(traj, e.path, graph, stopped=True)}
+                if graph.distance(v, goal) < SUCCESS_DISTANCE:
+                    continue
+                assert tags["wrong_turn"].step == k and tags["wrong_turn"].evidence["cost_m"] == \
+                    pytest.approx(cost, abs=1e-3), (e.instr_id, k, v)
+                assert e.path[k + 1] in tags["wrong_turn"].evidence["keeps_progress"]
+                costly += 1
+        if sidesteps >= 5 and costly >= 5:
+            break
+    assert costly == 5 and sidesteps >= 1
