@@ -217,3 +217,21 @@ def test_an_interrupted_finetuning_resumes_from_its_own_checkpoint(world, tmp_pa
     assert resumed.metadata["pretrained"]["digest"] == pre.digest and resumed.metadata["training_steps"] == 7
     for k, v in _weights(straight).items():
         torch.testing.assert_close(v, _weights(resumed)[k], atol=1e-5, rtol=0), k
+
+
+def test_a_trained_follower_carries_its_own_hesitation_thresholds(world, tmp_path):
+    """train ends by calibrating hesitation on the agent's val_seen eval episodes (agent.calibration)."""
+    from lana_explain.agent.calibration import hesitation_thresholds
+
+    agent = train(_cfg(eval_episodes=6), tmp_path / "mt", world=world, progress=False, eval_splits=("val_seen",))
+    h = agent.metadata["hesitation"]
+    assert h["episodes"] == 6 and h["split"] == "val_seen" and h["steps"] >= 6
+    again = hesitation_thresholds(agent, world, episodes=[e for e in world.episodes("val_seen")
+                                                         if e.instr_id in _eval_ids(world, 6)])
+    assert again == h
+
+
+def _eval_ids(world, n):
+    from lana_explain.agent.train import _eval_subset
+
+    return {e.instr_id for e in _eval_subset(world, "val_seen", _cfg(eval_episodes=n))}

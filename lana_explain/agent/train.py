@@ -630,6 +630,11 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     if start >= cfg.total_steps:     # resumed a finished run: measure it now
         final_eval = {s: quick_eval(agent, world, s, eps, tasks) for s, eps in evals.items()}
     agent.metadata.update(_metadata(cfg, cfg.total_steps, world, final_eval), training_episodes=len(train_eps))
+    agent.metadata.pop("hesitation", None)          # a continued agent's thresholds describe its old follower
+    if "follow" in tasks and "val_seen" in evals:   # what is unusual for this agent (agent.calibration)
+        from .calibration import hesitation_thresholds
+
+        agent.metadata["hesitation"] = hesitation_thresholds(agent, world, episodes=evals["val_seen"])
     agent.save(final, overwrite=True)
     if cfg.recipe == PRETRAIN:       # fine-tunings continue its optimizer state
         _save_optimizer(final / "optimizer.pt", opt)
