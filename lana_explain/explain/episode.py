@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
+import types
+import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -66,17 +69,79 @@ def decode_value(x: Any, arrays: Mapping[str, np.ndarray] | None = None, source:
 
 
 def _build(cls, d: Any, source: str):
-    """cls(**d) with a named error for a missing or unknown field."""
+    """cls(**d) with a named error for a missing or unknown field, or a value of the wrong type."""
     if not isinstance(d, dict):
         raise DataError(f"{source}: expected an object for {cls.__name__}, got {type(d).__name__}")
     names = {f.name for f in fields(cls)}
     unknown = set(d) - names
     if unknown:
         raise DataError(f"{source}: unknown field(s) {sorted(unknown)} in {cls.__name__}")
+    hints = _hints(cls)
+    for name, value in d.items():
+        if not _is(value, hints[name]):
+            raise DataError(f"{source}: {cls.__name__} field {name!r} must be {_describe(hints[name])}, "
+                            f"got {_shown(value)}")
     try:
         return cls(**d)
     except TypeError as exc:
         raise DataError(f"{source}: {cls.__name__}: {exc}") from None
+
+
+_HINTS: dict = {}
+
+
+def _hints(cls) -> dict:
+    if cls not in _HINTS:
+        _HINTS[cls] = typing.get_type_hints(cls)
+    return _HINTS[cls]
+
+
+def _is(value: Any, hint: Any) -> bool:
+    """Whether a decoded JSON value fits a field's annotation (bool is no number; floats are finite)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is Any:
+        return True
+    if origin in (typing.Union, types.UnionType):
+        return any(_is(value, a) for a in args)
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if hint is str:
+        return isinstance(value, str)
+    if hint is np.ndarray:
+        return isinstance(value, np.ndarray)
+    if origin is list or hint is list:
+        return isinstance(value, list) and (not args or all(_is(v, args[0]) for v in value))
+    if origin is dict or hint is dict:
+        return isinstance(value, dict) and (not args or all(_is(k, args[0]) and _is(v, args[1])
+                                                            for k, v in value.items()))
+    if isinstance(hint, type):
+        return isinstance(value, hint)
+    return True
+
+
+def _describe(hint: Any) -> str:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_describe(a) for a in args)
+    if hint is type(None):
+        return "null"
+    if origin in (list, dict):
+        return f"a {origin.__name__} of " + ", ".join(_describe(a) for a in args)
+    if hint in (list, dict):
+        return {list: "a list", dict: "a dict (JSON object)"}[hint]
+    return {bool: "true/false", int: "an integer", float: "a finite number", str: "a string",
+            np.ndarray: "an array"}.get(hint, getattr(hint, "__name__", str(hint)))
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return f"{type(value).__name__} {text[:40] + '...' if len(text) > 40 else text}"
 
 
 # --------------------------------------------------------------------------- the tree
@@ -340,7 +405,9 @@ class ExplainedEpisode:
                 d["final_report"] = _report(d["final_report"], source)
         except KeyError as exc:
             raise DataError(f"{source}: missing field {exc}") from None
-        return _build(cls, d, source)
+        ep = _build(cls, d, source)
+        _check_ranges(ep, source)
+        return ep
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), allow_nan=False, separators=(",", ":"))
@@ -382,6 +449,48 @@ class ExplainedEpisode:
             with np.load(npz, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
         return cls.from_dict(d, arrays, source=str(path))
+
+
+def _check_ranges(ep: "ExplainedEpisode", source: str) -> None:
+    """Indices and lengths of a decoded episode against each other: steps numbered in order, every chosen
+    action among its candidates (or STOP), report spans within the trajectory, one log-probability and one
+    attention row per report word, claim spans within the words, one score per attribution label, finite
+    metrics, trajectory entries [viewpoint, heading, elevation]."""
+    def bad(what: str) -> DataError:
+        return DataError(f"{source}: {what}")
+
+    n = len(ep.trajectory)
+    for i, p in enumerate(ep.trajectory):
+        if not (isinstance(p, list) and len(p) == 3 and isinstance(p[0], str) and _is(p[1], float) and _is(p[2], float)):
+            raise bad(f"trajectory entry {i} must be [viewpoint, heading, elevation], got {_shown(p)}")
+    if len(ep.steps) > max(n, 1):
+        raise bad(f"{len(ep.steps)} steps for a trajectory of {n} viewpoints")
+    for k, v in ep.metrics.items():
+        if not _is(v, float):
+            raise bad(f"metric {k!r} must be a finite number, got {_shown(v)}")
+    reports = [(f"step {s.t}", s.report) for s in ep.steps if s.report is not None]
+    reports += [("final report", ep.final_report)] if ep.final_report is not None else []
+    for i, s in enumerate(ep.steps):
+        if s.t != i:
+            raise bad(f"step {i} says t = {s.t}")
+        if not 0 <= s.chosen <= len(s.candidates):
+            raise bad(f"step {i}: chosen {s.chosen} is neither a candidate (0..{len(s.candidates) - 1}) nor STOP "
+                      f"({len(s.candidates)})")
+        for key, a in s.attributions.items():
+            if a.scores.ndim != 1 or len(a.scores) != len(a.labels):
+                raise bad(f"step {i}: attribution {key!r} has {a.scores.size} scores for {len(a.labels)} labels")
+    for where, r in reports:
+        a, b = (r.steps + [None, None])[:2] if isinstance(r.steps, list) else (None, None)
+        if len(r.steps) != 2 or not all(_is(x, int) for x in r.steps) or not 0 <= a <= b < max(n, 1):
+            raise bad(f"{where}: report steps {r.steps!r} are not [first, last] within the trajectory of {n}")
+        if len(r.log_probs) != len(r.words) or (r.route_attention.ndim != 2 and r.route_attention.size) \
+                or (r.route_attention.size and r.route_attention.shape[0] != len(r.words)):
+            raise bad(f"{where}: {len(r.words)} report words with {len(r.log_probs)} log-probabilities and route "
+                      f"attention of shape {tuple(r.route_attention.shape)}")
+        for c in r.claims:
+            if not (isinstance(c.words, list) and len(c.words) == 2 and all(_is(x, int) for x in c.words)
+                    and 0 <= c.words[0] <= c.words[1] <= len(r.words)):
+                raise bad(f"{where}: claim {c.kind!r} spans words {c.words!r} of {len(r.words)}")
 
 
 def _step(d: Any, source: str) -> StepRecord:
