@@ -368,7 +368,7 @@ def cmd_explain(args) -> int:
     try:
         summary = explain_split(explainers, episodes, args.out, batch_size=args.batch_size, progress=not args.json,
                                 run_info={"world": world.name, "split": args.split}, client=client, specs=specs,
-                                split=args.split)
+                                split=args.split, references=world.episodes(args.split))
     finally:
         if client is not None:
             client.close()

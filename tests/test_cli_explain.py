@@ -281,3 +281,23 @@ def test_demo_explains_and_writes_its_files(tmp_path, capsys):
     assert "<script" in html and "http://" not in html.replace("http://www.w3.org", "")   # standalone, nothing fetched
     code, _, err = run(capsys, "demo", "--index", "99999", "--out", str(tmp_path / "demo"))
     assert code == 2 and "--index 99999" in err
+
+
+def test_a_comparisons_language_scores_use_every_instruction_of_each_path(world):
+    """One sampled instruction of a path: its BLEU-4 / CIDEr are against all three of the path's instructions
+    (the references of the split), as `evaluate` scores them, not against the one that was sampled."""
+    from lana_explain.agent import load_agent
+    from lana_explain.agent.evaluate import evaluate_describe
+    from lana_explain.explain.batch import describe_scores
+
+    mt = load_agent("mt")
+    split = world.episodes("val_unseen")
+    one = split[4]
+    same_path = [e for e in split if (e.scan, e.path_id) == (one.scan, one.path_id)]
+    assert len(same_path) == 3
+    got = describe_scores({"mt": Explainer(mt, world)}, [one], references=split)["mt"]
+    full, _ = evaluate_describe(mt, world, same_path)
+    alone, _ = evaluate_describe(mt, world, [one])
+    assert got["references"] == 3 and got["paths"] == 1
+    assert got["bleu_4"] == pytest.approx(full["bleu_4"]) and got["cider"] == pytest.approx(full["cider"])
+    assert got["bleu_4"] != pytest.approx(alone["bleu_4"])

@@ -124,8 +124,12 @@ def explainer_spec(ex, agent: str, world: str, speaker: str | None = None, featu
 
 def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode], out_dir: str | os.PathLike, *,
                   batch_size: int = 16, progress: bool = True, run_info: dict | None = None,
-                  client=None, specs: Mapping[str, dict] | None = None, split: str | None = None) -> dict:
+                  client=None, specs: Mapping[str, dict] | None = None, split: str | None = None,
+                  references: Sequence[Episode] | None = None) -> dict:
     """Explain `episodes` with each named Explainer into `out_dir`; returns the summary.
+
+    `references`: the split's episodes, so that a comparison's BLEU-4 / CIDEr of a path are scored against
+    all of its instructions, not only the sampled ones (`describe_scores`).
 
     With a Dask `client` (and `specs`: name -> `explainer_spec(...)`, `split`: the episodes' split), the
     chunks run on the cluster's workers; records are still appended in chunk order, so the files are
@@ -180,7 +184,8 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
         bar.close()
         if futures is not None:
             client.cancel(futures)
-    generation = describe_scores(explainers, episodes, progress=progress) if len(explainers) > 1 else None
+    generation = describe_scores(explainers, episodes, progress=progress, references=references) \
+        if len(explainers) > 1 else None
     summary = summarize(out, list(explainers), generation=generation)
     summary["trajectories"] = write_trajectories(out, [ex.agent.name for ex in explainers.values()],
                                                  [e.instr_id for e in episodes])
@@ -211,17 +216,23 @@ def write_trajectories(out_dir: str | os.PathLike, agents: Sequence[str], order:
     return files
 
 
-def describe_scores(explainers: Mapping[str, object], episodes: Sequence[Episode], progress: bool = False) -> dict:
+def describe_scores(explainers: Mapping[str, object], episodes: Sequence[Episode], progress: bool = False,
+                    references: Sequence[Episode] | None = None) -> dict:
     """name -> BLEU-4 / CIDEr of the Explainer's speaker describing these episodes' reference paths (one
-    description per path against all its instructions, as `evaluate_describe` and the README table)."""
+    description per path against all its instructions, as `evaluate_describe` and the README table): the
+    instructions of `references` (the split's episodes) on those paths, else only those of `episodes`."""
     from ..agent.evaluate import evaluate_describe
 
+    if references is not None:
+        paths = {(e.scan, e.path_id) for e in episodes}
+        episodes = [e for e in references if (e.scan, e.path_id) in paths]
     out = {}
     for name, ex in explainers.items():
         if ex.speaker is None:
             continue
         scores, texts = evaluate_describe(ex.speaker, ex.world, episodes, progress=progress)
-        out[name] = {"speaker": ex.speaker.name, "paths": len(texts), "bleu_4": scores["bleu_4"], "cider": scores["cider"]}
+        out[name] = {"speaker": ex.speaker.name, "paths": len(texts), "references": len(episodes),
+                     "bleu_4": scores["bleu_4"], "cider": scores["cider"]}
     return out
 
 
