@@ -232,7 +232,13 @@ def test_04_mt_vs_st(tmp_path, kernel_path, monkeypatch):
         assert table[name]["success_rate"] == pytest.approx(nav["success_rate"]), name
         assert table[name]["nav_error"] == pytest.approx(nav["nav_error"]), name
     assert any(m["model_name"] == "VBoxModel" and run.images_with_data(m) >= 3 for m in run.widget_models())
-    assert len(run.pngs()) >= 2
+    assert len(run.pngs()) >= 3                       # tags, the paired intervals, the mt-vs-st map
+    p = s["paired"]                                   # the paired statistics of the same slice
+    sr = p["metrics"]["success_rate"]
+    assert sr["diff"] == pytest.approx(table["LANA_mt"]["success_rate"] - table["LANA_st"]["success_rate"])
+    assert sr["ci"][0] <= sr["diff"] <= sr["ci"][1] and p["episodes"] == s["split_episodes"] == 24
+    assert any("only 24 episodes" in c for c in p["caveats"]) and "only 24 episodes" in s["widget_split"]
+    assert f"exact p = {p['mcnemar']['p_value']:.3g}" in s["widget_split"]
 
 
 def test_05_paper_figures(tmp_path, kernel_path, monkeypatch):
