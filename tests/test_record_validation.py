@@ -43,6 +43,8 @@ def _set(d, path, value):
     (["steps", 1, "report", "claims", 0, "words"], [0, 999], "spans words [0, 999]"),
     (["trajectory", 0], ["v000", "north", 0.0], "trajectory entry 0 must be [viewpoint, heading, elevation]"),
     (["failure_tags", 0, "steps"], "all", "field 'steps' must be a list of an integer"),
+    (["failure_tags", 0, "severity"], "urgent", "severity 'urgent', not one of info, minor, major"),
+    (["steps", 1, "report", "claims", 0, "verdict"], "maybe", "verdict 'maybe', not one of true, false"),
 ])
 def test_a_tampered_record_is_refused_naming_what_is_wrong(record, path, value, message):
     d = copy.deepcopy(record)

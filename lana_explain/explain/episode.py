@@ -28,6 +28,9 @@ __all__ = ["SCHEMA_VERSION", "SCHEMA", "AgentInfo", "EpisodeInfo", "Candidate", 
            "Attribution", "FailureTag", "StepRecord", "ExplainedEpisode", "encode_value", "decode_value"]
 
 SCHEMA = "lana_explain.explained_episode"
+#: the values a claim's verdict and a failure tag's severity take
+VERDICTS = ("true", "false", "unverifiable")
+SEVERITIES = ("info", "minor", "major")
 SCHEMA_VERSION = 2          # 2: Report.claims and Report.constrained (the guard beside the model's words)
 
 
@@ -465,6 +468,9 @@ def _check_ranges(ep: "ExplainedEpisode", source: str) -> None:
             raise bad(f"trajectory entry {i} must be [viewpoint, heading, elevation], got {_shown(p)}")
     if len(ep.steps) > max(n, 1):
         raise bad(f"{len(ep.steps)} steps for a trajectory of {n} viewpoints")
+    for tag in ep.failure_tags:
+        if tag.severity not in SEVERITIES:
+            raise bad(f"failure tag {tag.kind!r} has severity {tag.severity!r}, not one of {', '.join(SEVERITIES)}")
     for k, v in ep.metrics.items():
         if not _is(v, float):
             raise bad(f"metric {k!r} must be a finite number, got {_shown(v)}")
@@ -488,6 +494,8 @@ def _check_ranges(ep: "ExplainedEpisode", source: str) -> None:
             raise bad(f"{where}: {len(r.words)} report words with {len(r.log_probs)} log-probabilities and route "
                       f"attention of shape {tuple(r.route_attention.shape)}")
         for c in r.claims:
+            if c.verdict not in VERDICTS:
+                raise bad(f"{where}: claim {c.kind!r} has verdict {c.verdict!r}, not one of {', '.join(VERDICTS)}")
             if not (isinstance(c.words, list) and len(c.words) == 2 and all(_is(x, int) for x in c.words)
                     and 0 <= c.words[0] <= c.words[1] <= len(r.words)):
                 raise bad(f"{where}: claim {c.kind!r} spans words {c.words!r} of {len(r.words)}")
