@@ -1,12 +1,13 @@
 """The committed paper-figure set (`lana-explain figures --out figures/`): the shipped agents on the toy
 world, explained, then drawn by `viz` — this module runs the Explainer, viz only draws.
 
-Episodes are picked by rule from toy val_unseen, so a rerun picks the same ones:
+Episodes are picked by rule from a batch of `batch` toy val_unseen episodes drawn across the split's
+houses (`sample_episodes`, seed 0), so a rerun picks the same ones:
 - the *main* episode: the first where LANA_mt succeeds, LANA_st fails and they part at step >= 2
   (else the first LANA_mt success): step strip, map, step panel, attention, attribution, mt vs st;
 - the *failure* episode: the first where LANA_mt makes a wrong turn: a map with the failure markers;
-- a batch of `batch` episodes for the failure-tag histogram (both agents), and `faith` episodes
-  (the first 4 steps of each) for the faithfulness chart.
+- the batch for the failure-tag histogram and the paired mt-vs-st intervals (both agents), and the
+  first `faith` episodes of the split (the first 4 steps of each) for the faithfulness chart.
 
 Every figure is written as PDF, SVG and PNG; `manifest.json` lists the files and what they show.
 """
@@ -57,6 +58,7 @@ def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy"
     from .agent import load_agent
     from .explain import Explainer, ExplainSettings
     from .explain.compare import AgentComparison, divergence_step, split_comparison
+    from .data.selection import sample_episodes
     from .explain.faithfulness import faithfulness_table
     from . import viz
     from .world import load_world
@@ -72,7 +74,7 @@ def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy"
     mt, st_f, st_s = load_agent("mt"), load_agent("st-follower"), load_agent("st-speaker")
     ex_mt = Explainer(mt, world)
     ex_st = Explainer(st_f, world, speaker=st_s)
-    pool = episodes[:batch]
+    pool = sample_episodes(episodes, min(batch, len(episodes)), seed=0)     # across the split's houses
     echo(f"explaining {len(pool)} {split} episodes with {mt.name} and {st_f.name} (+ {st_s.name})")
     mt_eps, st_eps = ex_mt.run_batch(pool), ex_st.run_batch(pool)
     main_id = _pick(mt_eps, st_eps)

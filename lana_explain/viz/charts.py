@@ -114,10 +114,11 @@ def draw_paired(pair: str, st: Mapping, ax=None) -> Figure:
     ax.set_yticklabels([k.replace("_", " ") + (" (m)" if k == "nav_error" else " (points)") for k in metrics])
     ax.invert_yaxis()
     a, _, b = pair.partition(" vs ")
-    ax.set_xlabel(f"{a} − {b}, 95% bootstrap interval by path")
+    ax.set_xlabel(f"{a} − {b}\n(95% bootstrap interval by path)")
     mc = st["mcnemar"]
-    title = (f"{st['episodes']} episodes, {st['paths']} paths, {st['scans']} scans; McNemar (SR): "
-             f"{mc['a_only']} vs {mc['b_only']}, p = {mc['p_value']:.2g}")
+    plural = lambda n, w: f"{n} {w}" + ("" if n == 1 else "s")  # noqa: E731
+    title = (f"{plural(st['episodes'], 'episode')}, {plural(st['paths'], 'path')}, {plural(st['scans'], 'scan')}\n"
+             f"McNemar (SR): {mc['a_only']} vs {mc['b_only']} solved by one only, p = {mc['p_value']:.2g}")
     ax.set_title(title + "".join(f"\n{c}" for c in st.get("caveats", [])), fontsize=6.5)
     ax.margins(x=0.35)
     return ax.figure
