@@ -127,9 +127,11 @@ def cmd_demo(args) -> int:
         ep = eps[args.index]
     regions = world.regions(ep.scan) or {}
     graph = world.graph(ep.scan)
-    out_dir = Path(args.out)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ConfigError(f"{out_dir}: --out must be a directory, and this is a file")
+    from .outdir import OutputDir, safe_name
+
+    od = OutputDir(args.out)
+    out_dir = od.path
+    stem = f"demo_{safe_name(ep.instr_id)}"         # ids from an annotation file are never path parts
     print(f"world {world.name} · split {args.split} · episode {ep.instr_id} · scan {ep.scan}")
     print(f"instruction: {ep.instruction}")
     print(f"reference path ({len(ep.path)} viewpoints, {graph.path_length(ep.path):.2f} m): "
@@ -169,19 +171,19 @@ def cmd_demo(args) -> int:
     print(f"\nstopped {result.metrics['nav_error']:.2f} m from the goal: "
           f"{'success' if result.success else 'failure'} (success is < 3 m)")
     print("failure tags: " + ("; ".join(f"{t.kind} — {t.message}" for t in result.failure_tags) or "none"))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    saved = result.save(out_dir / f"demo_{ep.instr_id}.json")
+    od.create().check_writable()
+    saved = result.save(od.file(f"{stem}.json"))
     from .files import atomic_file
 
     fig = draw_topdown(graph, world.scene(ep.scan), path=ep.path, trajectory=result.path,
                        title=f"{ep.scan} — {ep.instr_id}")
-    png = out_dir / f"demo_{ep.instr_id}_map.png"
+    png = od.file(f"{stem}_map.png")
     with atomic_file(png) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
     from .viz import draw_step_strip, save_figure, scene3d
 
-    strip = save_figure(draw_step_strip(result), out_dir / f"demo_{ep.instr_id}_strip.png", dpi=150)
-    page = scene3d(graph, world.scene(ep.scan), result).save(out_dir / f"demo_{ep.instr_id}_3d.html")
+    strip = save_figure(draw_step_strip(result), od.file(f"{stem}_strip.png"), dpi=150)
+    page = scene3d(graph, world.scene(ep.scan), result).save(od.file(f"{stem}_3d.html"))
     print(f"wrote {saved} (the ExplainedEpisode), {png}, {strip} (step strip) and {page} "
           f"(3D scene, opens in a browser with no server) in {out_dir}/")
     return 0

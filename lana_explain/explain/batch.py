@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -19,7 +18,8 @@ from tqdm.auto import tqdm
 
 from ..data.episodes import Episode
 from ..errors import ConfigError, DataError
-from ..files import atomic_write_json
+from ..files import atomic_write_json, read_json
+from ..outdir import OutputDir, safe_name
 from ..metrics.navigation import aggregate_navigation
 from .compare import split_comparison
 from .episode import ExplainedEpisode
@@ -63,13 +63,12 @@ def read_episodes(out_dir: str | os.PathLike, repair: bool = False) -> list[dict
         records.append(rec)
         good += len(line) + 1
     if repair and good < len(data):
-        with open(path, "r+b") as f:
-            f.truncate(good)
+        OutputDir(out_dir).truncate(EPISODES_FILE, good)
     return records
 
 
-def _append(path: Path, records: Sequence[dict]) -> None:
-    with open(path, "ab") as f:
+def _append(out: OutputDir, records: Sequence[dict]) -> None:
+    with out.open_append(EPISODES_FILE) as f:
         for rec in records:
             f.write((json.dumps(rec, allow_nan=False, separators=(",", ":")) + "\n").encode())
         f.flush()
@@ -137,18 +136,28 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
     if client is not None and (specs is None or split is None or set(specs) != set(explainers)):
         raise ConfigError("a Dask run needs specs for every explainer and the split name")
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"{out}: --out must be a directory, and this is a file")
+    od = OutputDir(out)
     for ex in explainers.values():         # before anything is written
         ex.check_batch_memory(min(batch_size, len(episodes)))
-    out.mkdir(parents=True, exist_ok=True)
+    od.create().check_writable()
+    with od.lock():
+        return _explain_locked(explainers, episodes, od, batch_size, progress, run_info, client, specs, split,
+                               references)
+
+
+def _explain_locked(explainers, episodes, od: OutputDir, batch_size, progress, run_info, client, specs, split,
+                    references) -> dict:
+    out = od.path
     info = {"agents": {n: ex.agent.identity() | {"speaker": ex.speaker.name if ex.speaker else None}
                        for n, ex in explainers.items()},
             "episodes": [e.instr_id for e in episodes], "batch_size": batch_size,
             "settings": {n: ex.settings.to_dict() for n, ex in explainers.items()}, **(run_info or {})}
-    run_path = out / RUN_FILE
+    run_path = od.file(RUN_FILE)
+    if not run_path.exists() and od.file(EPISODES_FILE).exists() and od.file(EPISODES_FILE).stat().st_size:
+        raise ConfigError(f"{out}: holds explained episodes but no {RUN_FILE}, so what run made them is unknown; "
+                          "use another --out directory (or delete the records)")
     if run_path.exists():
-        old = json.loads(run_path.read_text())
+        old = read_json(run_path, "run record", ConfigError)
         if old != json.loads(json.dumps(info)):
             raise ConfigError(f"{out}: holds a run with other settings, agents or episodes ({run_path}; a run "
                               "started by another lana_explain version may record other settings); use another "
@@ -156,7 +165,6 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
     else:
         atomic_write_json(run_path, info, indent=1)
     done = {(r["agent"]["name"], r["instr_id"]) for r in read_episodes(out, repair=True)}
-    path = out / EPISODES_FILE
     total = len(episodes) * len(explainers)
     bar = tqdm(total=total, initial=len(done), desc="explain", unit="episode", disable=not progress)
     jobs = []                        # (chunk, name): chunks with something left to explain, in order
@@ -177,7 +185,7 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
             else:                   # the whole chunk: the same batch, the same numbers, after a resume too
                 recs = [r.to_dict() for r in ex.run_batch(chunk, batch_size=len(chunk))]
             recs = [r for r in recs if (ex.agent.name, r["instr_id"]) not in done]
-            _append(path, recs)
+            _append(od, recs)
             done.update((ex.agent.name, r["instr_id"]) for r in recs)
             bar.update(len(recs))
     finally:
@@ -189,7 +197,7 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
     summary = summarize(out, list(explainers), generation=generation)
     summary["trajectories"] = write_trajectories(out, [ex.agent.name for ex in explainers.values()],
                                                  [e.instr_id for e in episodes])
-    atomic_write_json(out / SUMMARY_FILE, summary, indent=1)
+    atomic_write_json(od.file(SUMMARY_FILE), summary, indent=1)
     return summary
 
 
@@ -197,7 +205,7 @@ def trajectories_file(index: int, name: str) -> str:
     """The results file of the index-th agent of a run: trajectories.json, then trajectories.NAME.json."""
     if index == 0:
         return TRAJECTORIES_FILE
-    return "trajectories." + (re.sub(r"[^A-Za-z0-9_-]+", "_", name) or "agent") + ".json"
+    return f"trajectories.{safe_name(name)}.json"
 
 
 def write_trajectories(out_dir: str | os.PathLike, agents: Sequence[str], order: Sequence[str]) -> dict:
@@ -212,7 +220,8 @@ def write_trajectories(out_dir: str | os.PathLike, agents: Sequence[str], order:
     for i, name in enumerate(agents):
         files[name] = trajectories_file(i, name)
         got = by_agent[name]
-        atomic_write_json(out / files[name], [{"instr_id": iid, "trajectory": got[iid]} for iid in order if iid in got])
+        atomic_write_json(OutputDir(out).file(files[name]),
+                          [{"instr_id": iid, "trajectory": got[iid]} for iid in order if iid in got])
     return files
 
 

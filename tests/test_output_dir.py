@@ -1,0 +1,94 @@
+"""The output-directory layer: nothing is written through a symlink or outside --out, one writer at a time,
+records never adopted without the run that made them."""
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from lana_explain.errors import ConfigError
+from lana_explain.explain import Explainer
+from lana_explain.explain.batch import EPISODES_FILE, RUN_FILE, explain_split
+from lana_explain.outdir import OutputDir, safe_name
+
+
+@pytest.fixture(scope="module")
+def explainers(world, mt):
+    return {"LANA_mt": Explainer(mt, world, attention=False, report_mode="none")}
+
+
+@pytest.fixture(scope="module")
+def episodes(world):
+    return world.episodes("val_unseen")[:2]
+
+
+def test_safe_names():
+    assert safe_name("x/../../../victim/pwned") == "x_.._.._.._victim_pwned"
+    assert safe_name("../etc") == "_etc" and safe_name("..") == "_" and safe_name("") == "_"
+    assert safe_name("30060000_1") == "30060000_1" and safe_name("a\x00b") == "a_b"
+    assert "/" not in safe_name("a/b") and not safe_name(".hidden").startswith(".")
+    with pytest.raises(ConfigError, match="not a safe file name"):
+        OutputDir("/tmp").file("../x")
+
+
+def test_a_symlinked_record_file_is_refused_and_its_target_untouched(tmp_path, explainers, episodes):
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(b"one line without a final newline")
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / EPISODES_FILE).symlink_to(victim)
+    with pytest.raises(ConfigError, match="is a symlink"):
+        explain_split(explainers, episodes, out, progress=False)
+    assert victim.read_bytes() == b"one line without a final newline"
+    assert sorted(p.name for p in out.iterdir()) == [".lock", EPISODES_FILE, RUN_FILE] or \
+        sorted(p.name for p in out.iterdir()) == [".lock", EPISODES_FILE]
+    od = OutputDir(out)
+    with pytest.raises(ConfigError, match="is a symlink"):
+        od.open_append(EPISODES_FILE)
+    with pytest.raises(ConfigError, match="is a symlink"):
+        od.truncate(EPISODES_FILE, 0)
+    assert victim.read_bytes() == b"one line without a final newline"
+
+
+def test_a_second_writer_is_refused_with_the_holder_named(tmp_path, explainers, episodes):
+    od = OutputDir(tmp_path / "run").create()
+    with od.lock():
+        with pytest.raises(ConfigError, match=rf"another run is writing here \(pid {os.getpid()} on "):
+            explain_split(explainers, episodes, od.path, progress=False)
+    assert not (od.path / EPISODES_FILE).exists()
+    summary = explain_split(explainers, episodes, od.path, progress=False)      # the lock was released
+    assert summary["episodes"] == 2
+    lines = (od.path / EPISODES_FILE).read_text().splitlines()
+    assert len(lines) == 2 and (od.path / ".lock").read_text() == ""
+
+
+def test_records_without_their_run_record_are_refused(tmp_path, explainers, episodes):
+    out = tmp_path / "run"
+    explain_split(explainers, episodes[:1], out, progress=False)
+    (out / RUN_FILE).unlink()
+    with pytest.raises(ConfigError, match="holds explained episodes but no run.json"):
+        explain_split(explainers, episodes[:1], out, progress=False)
+    (out / RUN_FILE).write_text('{"agents": {"LANA_mt"')                    # truncated
+    with pytest.raises(ConfigError, match="run.json: malformed JSON"):
+        explain_split(explainers, episodes[:1], out, progress=False)
+
+
+def test_an_out_that_is_a_file_or_a_dangling_link_is_refused(tmp_path, explainers, episodes):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(ConfigError, match="must be a directory"):
+        explain_split(explainers, episodes, f, progress=False)
+    link = tmp_path / "dangling"
+    link.symlink_to(tmp_path / "nowhere")
+    with pytest.raises(ConfigError, match="is a symlink to nothing"):
+        explain_split(explainers, episodes, link, progress=False)
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_trajectory_files_have_safe_names(tmp_path):
+    from lana_explain.explain.batch import trajectories_file
+
+    assert trajectories_file(0, "x") == "trajectories.json"
+    assert trajectories_file(1, "../../evil") == "trajectories._.._evil.json"
+    assert json.dumps(trajectories_file(2, "LANA_st-follower")) == '"trajectories.LANA_st-follower.json"'
