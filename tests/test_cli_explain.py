@@ -125,7 +125,7 @@ def test_batch_explain_resumes_to_the_uninterrupted_result(tmp_path, world, monk
     assert (tmp_path / "cut" / EPISODES_FILE).read_bytes() == reference
     from lana_explain.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="holds a run with other settings"):
+    with pytest.raises(ConfigError, match="holds a run with other episodes, episodes_sha256"):
         explain_split(explainers, eps[:3], tmp_path / "cut", batch_size=2, progress=False)
 
 

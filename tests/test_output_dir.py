@@ -92,3 +92,35 @@ def test_trajectory_files_have_safe_names(tmp_path):
     assert trajectories_file(0, "x") == "trajectories.json"
     assert trajectories_file(1, "../../evil") == "trajectories._.._evil.json"
     assert json.dumps(trajectories_file(2, "LANA_st-follower")) == '"trajectories.LANA_st-follower.json"'
+
+
+def test_a_resume_checks_every_record_and_the_inputs(tmp_path, explainers, episodes, world):
+    """Records of another agent or episode, duplicates and stubs are refused naming the line; a resume
+    with other episodes' contents (the same ids) is refused naming what changed."""
+    from dataclasses import replace
+
+    from lana_explain.errors import DataError
+
+    out = tmp_path / "run"
+    explain_split(explainers, episodes, out, progress=False)
+    path = out / EPISODES_FILE
+    good = path.read_text()
+    first = json.loads(good.splitlines()[0])
+    cases = {"repeats LANA_mt on": good.splitlines()[0],
+             "is of agent 'LANA_other'": json.dumps({**first, "agent": {**first["agent"], "name": "LANA_other"}}),
+             "is of episode 'nope_0'": json.dumps({**first, "instr_id": "nope_0"}),
+             "missing field": json.dumps({"instr_id": first["instr_id"], "agent": first["agent"],
+                                          "schema": first["schema"], "schema_version": first["schema_version"]}),
+             "metric 'spl' must be a finite number": json.dumps({**first, "metrics": {**first["metrics"], "spl": "NaN"}})}
+    for message, line in cases.items():
+        lines = good.splitlines()
+        path.write_text("\n".join(lines[1:] + [line]) + "\n" if "repeats" not in message else good + line + "\n")
+        with pytest.raises(DataError, match=message):
+            explain_split(explainers, episodes, out, progress=False)
+    path.write_text(good)
+    edited = [replace(episodes[0], instruction=episodes[0].instruction + " then stop"), episodes[1]]
+    with pytest.raises(ConfigError, match="holds a run with other episodes_sha256"):
+        explain_split(explainers, edited, out, progress=False)
+    run = json.loads((out / RUN_FILE).read_text())
+    assert run["features"]["LANA_mt"] == world.features.provenance()
+    assert explain_split(explainers, episodes, out, progress=False)["episodes"] == 2     # as it was: resumes

@@ -67,6 +67,54 @@ def read_episodes(out_dir: str | os.PathLike, repair: bool = False) -> list[dict
     return records
 
 
+def episodes_fingerprint(episodes: Sequence[Episode]) -> str:
+    """sha256 of the episodes' contents (ids, paths, headings, instructions, in order): a resume after the
+    annotations changed is refused."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for e in episodes:
+        h.update(json.dumps([e.instr_id, e.scan, list(e.path), float(e.heading), e.instruction]).encode())
+    return h.hexdigest()
+
+
+def features_fingerprint(world) -> dict:
+    """Where a world's view features come from (`FeatureStore.provenance`), and for a file its resolved
+    path, size and modification time: a resume with another features file is refused."""
+    store = getattr(world, "features", None)
+    if store is None:
+        return {"kind": None}
+    prov = store.provenance()
+    if prov.get("kind") != "file":
+        return prov
+    p = Path(prov["source"])
+    try:
+        st = p.stat()
+    except OSError:
+        return {**prov, "path": str(p.resolve()), "missing": True}
+    return {**prov, "path": str(p.resolve()), "size": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
+def check_records(records: Sequence[dict], agents: set, instr_ids: set, source) -> None:
+    """Every record a complete ExplainedEpisode of this run: one of these agents, one of these instr_ids,
+    at most once per (agent, instr_id), of the right types and ranges (finite metrics included); else the
+    package's error naming the line and what to do."""
+    seen: set = set()
+    for n, r in enumerate(records, 1):
+        what = f"{source}: record {n}"
+        agent = r.get("agent", {}).get("name") if isinstance(r.get("agent"), dict) else r.get("agent")
+        if agent not in agents:
+            raise DataError(f"{what} is of agent {agent!r}, not of this run ({', '.join(sorted(agents))}); "
+                            "it does not belong in this directory: use another --out")
+        if r.get("instr_id") not in instr_ids:
+            raise DataError(f"{what} is of episode {r.get('instr_id')!r}, not one this run explains; use another --out")
+        key = (agent, r["instr_id"])
+        if key in seen:
+            raise DataError(f"{what} repeats {agent} on {r['instr_id']}; remove the duplicate line or use another --out")
+        seen.add(key)
+        ExplainedEpisode.from_dict(r, source=what)
+
+
 def _append(out: OutputDir, records: Sequence[dict]) -> None:
     with out.open_append(EPISODES_FILE) as f:
         for rec in records:
@@ -150,7 +198,8 @@ def _explain_locked(explainers, episodes, od: OutputDir, batch_size, progress, r
     out = od.path
     info = {"agents": {n: ex.agent.identity() | {"speaker": ex.speaker.name if ex.speaker else None}
                        for n, ex in explainers.items()},
-            "episodes": [e.instr_id for e in episodes], "batch_size": batch_size,
+            "episodes": [e.instr_id for e in episodes], "episodes_sha256": episodes_fingerprint(episodes),
+            "batch_size": batch_size, "features": {n: features_fingerprint(ex.world) for n, ex in explainers.items()},
             "settings": {n: ex.settings.to_dict() for n, ex in explainers.items()}, **(run_info or {})}
     run_path = od.file(RUN_FILE)
     if not run_path.exists() and od.file(EPISODES_FILE).exists() and od.file(EPISODES_FILE).stat().st_size:
@@ -158,13 +207,17 @@ def _explain_locked(explainers, episodes, od: OutputDir, batch_size, progress, r
                           "use another --out directory (or delete the records)")
     if run_path.exists():
         old = read_json(run_path, "run record", ConfigError)
-        if old != json.loads(json.dumps(info)):
-            raise ConfigError(f"{out}: holds a run with other settings, agents or episodes ({run_path}; a run "
-                              "started by another lana_explain version may record other settings); use another "
-                              "--out directory")
+        new = json.loads(json.dumps(info))
+        if old != new:
+            differ = sorted(k for k in set(old) | set(new) if not isinstance(old, dict) or old.get(k) != new.get(k))
+            raise ConfigError(f"{out}: holds a run with other {', '.join(differ)} ({run_path}; a run started by "
+                              "another lana_explain version may record other settings); use another --out directory")
     else:
         atomic_write_json(run_path, info, indent=1)
-    done = {(r["agent"]["name"], r["instr_id"]) for r in read_episodes(out, repair=True)}
+    recs = read_episodes(out, repair=True)
+    check_records(recs, {ex.agent.name for ex in explainers.values()}, {e.instr_id for e in episodes},
+                  out / EPISODES_FILE)
+    done = {(r["agent"]["name"], r["instr_id"]) for r in recs}
     total = len(episodes) * len(explainers)
     bar = tqdm(total=total, initial=len(done), desc="explain", unit="episode", disable=not progress)
     jobs = []                        # (chunk, name): chunks with something left to explain, in order
