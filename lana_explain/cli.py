@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -349,6 +350,15 @@ def cmd_explain(args) -> int:
     from .explain.batch import explainer_spec
 
     _device(args)
+    client = cluster = None
+    if args.scheduler:                  # before any loading: an unreachable cluster is said at once
+        client = _scheduler_client(args.scheduler)
+    if args.workers and not args.scheduler:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        if args.workers > cores:
+            print(f"--workers {args.workers} is more than the {cores} cores here: using {cores} "
+                  "(a cluster named by --scheduler takes any number)", file=sys.stderr)
+            args.workers = cores
     world = load_world(args.world, features=args.features)
     explainers, specs = {}, {}
     for spec in [args.agent] + ([c for c in args.compare.split(",") if c] if args.compare else []):
@@ -357,16 +367,12 @@ def cmd_explain(args) -> int:
         explainers[ex.agent.name] = ex
         specs[ex.agent.name] = explainer_spec(ex, agent, args.world, speaker, args.features)
     episodes = _episodes(world, args.split, args)
-    client = cluster = None
-    if args.workers or args.scheduler:
+    if args.workers and not args.scheduler:
         from dask.distributed import Client, LocalCluster
 
-        if args.scheduler:
-            client = Client(args.scheduler)
-        else:
-            cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
-            client = Client(cluster)
+        cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
     try:
         summary = explain_split(explainers, episodes, args.out, batch_size=args.batch_size, progress=not args.json,
                                 run_info={"world": world.name, "split": args.split}, client=client, specs=specs,
@@ -411,6 +417,21 @@ def paired_text(pair: str, st: dict) -> str:
                  f"{only['b_borderline']}")
     lines += [f"  CAVEAT: {c}" for c in st["caveats"]]
     return "\n".join(lines)
+
+
+#: seconds to reach a --scheduler before giving up
+SCHEDULER_TIMEOUT = 10
+
+
+def _scheduler_client(address: str):
+    """A Dask client of the cluster at `address`, or the package's error within SCHEDULER_TIMEOUT seconds."""
+    from dask.distributed import Client
+
+    try:
+        return Client(address, timeout=SCHEDULER_TIMEOUT)
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise ConfigError(f"--scheduler {address!r}: no Dask scheduler reached within {SCHEDULER_TIMEOUT} s "
+                          f"({type(exc).__name__}: {exc})") from None
 
 
 def cmd_tags(args) -> int:

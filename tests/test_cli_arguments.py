@@ -108,3 +108,41 @@ def test_a_bad_stage_is_named_before_any_work(capsys, tmp_path):
     assert main(["train", "--stage", "pretrain:600:4:1", "--stage", "finetune:many:1:4", "--out", str(out)]) == 2
     assert "stage 'finetune:many:1:4': steps must be an integer (got 'many')" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_an_unreachable_scheduler_is_said_before_any_loading(monkeypatch, capsys):
+    """--scheduler is reached first (within cli.SCHEDULER_TIMEOUT seconds), before the world or the agents load."""
+    import lana_explain.cli as cli
+    import lana_explain.world as world_module
+    from lana_explain.cli import main
+
+    monkeypatch.setattr(cli, "SCHEDULER_TIMEOUT", 2)
+    monkeypatch.setattr(world_module, "load_world", lambda *a, **k: (_ for _ in ()).throw(AssertionError("loaded")))
+    code = main(["explain", "--limit", "1", "--out", "/tmp/never-written", "--scheduler", "tcp://127.0.0.1:9"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--scheduler 'tcp://127.0.0.1:9': no Dask scheduler reached within 2 s" in err
+    assert "Traceback" not in err
+
+
+def test_workers_are_capped_at_the_cores_here(monkeypatch, capsys, tmp_path):
+    import os
+
+    import dask.distributed
+
+    from lana_explain.cli import main
+
+    asked = {}
+
+    class Stop(Exception):
+        pass
+
+    def cluster(**kw):
+        asked.update(kw)
+        raise Stop
+
+    monkeypatch.setattr(dask.distributed, "LocalCluster", cluster)
+    with __import__("pytest").raises(Stop):
+        main(["explain", "--limit", "1", "--report", "none", "--no-attention", "--out", str(tmp_path / "o"),
+              "--workers", "64"])
+    cores = len(os.sched_getaffinity(0))
+    assert asked["n_workers"] == cores and f"--workers 64 is more than the {cores} cores" in capsys.readouterr().err
