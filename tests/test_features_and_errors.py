@@ -123,3 +123,37 @@ def test_malformed_connectivity(tmp_path):
     f.write_text("{")
     with pytest.raises(LanaExplainError, match="s_connectivity.json: malformed JSON"):
         load_connectivity(f)
+
+
+@pytest.mark.parametrize("scan, vp, what", [("a/b", "v1", "scan 'a/b'"), ("s1", "v/1", "viewpoint 'v/1'"),
+                                            ("s1", "v\x001", "viewpoint 'v\\x001'"), ("..", "v1", "scan '..'"),
+                                            ("s1", "v 1", "viewpoint 'v 1'")])
+def test_hdf5_writer_refuses_ids_its_reader_cannot_read_back(tmp_path, scan, vp, what):
+    arr = np.zeros((36, 4), np.float32)
+    import re
+
+    with pytest.raises(FeatureError, match=re.escape(f"item 1: {what} cannot be an HDF5 key")):
+        write_hdf5_features(tmp_path / "f.hdf5", [("s0", "v0", arr), (scan, vp, arr)])
+    assert not (tmp_path / "f.hdf5").exists()                    # nothing half-written
+
+
+def test_hdf5_reader_refuses_a_virtual_dataset_without_its_source_and_external_links(tmp_path):
+    import h5py
+
+    arr = np.ones((36, 4), np.float32)
+    write_hdf5_features(tmp_path / "src.hdf5", [("s0", "v0", arr)])
+    layout = h5py.VirtualLayout(shape=(36, 4), dtype="f4")
+    layout[:] = h5py.VirtualSource(str(tmp_path / "src.hdf5"), "s0_v0", shape=(36, 4))
+    with h5py.File(tmp_path / "virtual.hdf5", "w") as f:
+        f.create_virtual_dataset("s0_v0", layout, fillvalue=0)
+        f["s0_v1"] = h5py.ExternalLink(str(tmp_path / "src.hdf5"), "s0_v0")
+    store = HDF5FeatureStore(tmp_path / "virtual.hdf5")
+    np.testing.assert_array_equal(store.get("s0", "v0"), arr)            # the source is there: read through
+    with pytest.raises(FeatureError, match="external link"):
+        store.get("s0", "v1")
+    np.testing.assert_array_equal(HDF5FeatureStore(tmp_path / "virtual.hdf5", allow_external_links=True)
+                                  .get("s0", "v1"), arr)
+    store.close()
+    (tmp_path / "src.hdf5").unlink()
+    with pytest.raises(FeatureError, match="is virtual and its source .* is missing"):
+        HDF5FeatureStore(tmp_path / "virtual.hdf5").get("s0", "v0")

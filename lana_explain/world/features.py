@@ -223,9 +223,11 @@ class HDF5FeatureStore(FeatureStore):
     budget of `lana_explain.resources`), least recently used first out; each is checked for shape and NaNs.
     """
 
-    def __init__(self, path: str | os.PathLike, cache: bool = True, max_cache_mb: float | None = None) -> None:
+    def __init__(self, path: str | os.PathLike, cache: bool = True, max_cache_mb: float | None = None,
+                 allow_external_links: bool = False) -> None:
         import h5py
 
+        self.allow_external_links = allow_external_links
         self.path = as_path(path, "feature file", FeatureError)
         self.source = str(self.path)
         self.kind = "file"
@@ -263,6 +265,10 @@ class HDF5FeatureStore(FeatureStore):
     def _dataset(self, key: str):
         import h5py
 
+        link = self._file.get(key, getlink=True)
+        if isinstance(link, h5py.ExternalLink) and not self.allow_external_links:
+            raise FeatureError(f"{self.path}: entry {key!r} is an external link to {link.filename}:{link.path}; "
+                               "open the store with allow_external_links=True to follow it")
         try:
             obj = self._file[key]
         except (KeyError, OSError, RuntimeError) as exc:
@@ -270,6 +276,12 @@ class HDF5FeatureStore(FeatureStore):
         if not isinstance(obj, h5py.Dataset):
             raise FeatureError(f"{self.path}: entry {key!r} is a {type(obj).__name__}, expected a dataset "
                                f"of shape ({N_VIEWS}, D)")
+        if obj.is_virtual:           # a missing source file reads as zeros (the fill value): refuse it
+            for src in obj.virtual_sources():
+                where = Path(src.file_name) if os.path.isabs(src.file_name) else self.path.parent / src.file_name
+                if src.file_name != "." and not where.is_file():
+                    raise FeatureError(f"{self.path}: dataset {key!r} is virtual and its source {src.file_name} is "
+                                       "missing (it would read as zeros)")
         return obj
 
     def get(self, scan: str, viewpoint: str) -> np.ndarray:
@@ -340,6 +352,10 @@ def write_hdf5_features(path: str | os.PathLike,
                         not all(isinstance(x, str) and x for x in item[:2]):
                     raise FeatureError(f"{path}: item {k} must be (scan, viewpoint, array) with non-empty ids")
                 scan, vp, arr = item
+                for what, x in (("scan", scan), ("viewpoint", vp)):
+                    if "/" in x or x in (".", "..") or any(ord(c) < 32 or c.isspace() for c in x):
+                        raise FeatureError(f"{path}: item {k}: {what} {x!r} cannot be an HDF5 key its reader reads "
+                                           "back (no '/', whitespace or control characters)")
                 key = feature_key(scan, vp)
                 if key in written:
                     raise FeatureError(f"{path}: scan {scan} viewpoint {vp} (key {key!r}) given twice")
