@@ -303,3 +303,26 @@ def test_word_log_probs_exclude_pad_and_bos_over_the_vocabulary_at_every_positio
     assert (logits.grad[:, :, [1, 3, 4, 5]].abs() > 0).all()             # every position gets its gradient
     two = _word_log_probs(torch.randn(3, 6), cfg)
     assert torch.isinf(two[:, [0, 2]]).all() and torch.isfinite(two[:, 1]).all()
+
+
+def test_generic_room_targets_name_rooms_by_their_content_only(world):
+    """With generic_rooms=1 the generated targets name no room type but corridors ("the room with the two
+    nightstands"), keep the rest of the route, and stay true of it; with 0 they name the types."""
+    import random as _random
+
+    from lana_explain.agent.self_critical import TruthRoute, generated_description
+    from lana_explain.data.vocab import tokenize
+    from lana_explain.metrics.claims import check_words, room_mentions, scene_truth
+    from lana_explain.world.toy2.houses import CORRIDORS
+
+    typed = generic = n = bad = 0
+    for e in world.episodes("val_unseen")[:90:3]:
+        r = TruthRoute(e.scan, tuple(e.path), e.heading, True)
+        plain = tokenize(generated_description(world, r, _random.Random(1), generic_rooms=0.0))
+        room_free = tokenize(generated_description(world, r, _random.Random(1), generic_rooms=1.0))
+        typed += any(t not in CORRIDORS for _, t in room_mentions(plain))
+        generic += any(t not in CORRIDORS for _, t in room_mentions(room_free))
+        claims = check_words(room_free, scene_truth(world, e.scan), r.path, r.heading, True)
+        n += 1
+        bad += any(c.verdict == "false" for c in claims)
+    assert typed >= 20 and generic == 0 and bad / n <= 0.05, (typed, generic, bad, n)
