@@ -124,3 +124,27 @@ def test_a_resume_checks_every_record_and_the_inputs(tmp_path, explainers, episo
     run = json.loads((out / RUN_FILE).read_text())
     assert run["features"]["LANA_mt"] == world.features.provenance()
     assert explain_split(explainers, episodes, out, progress=False)["episodes"] == 2     # as it was: resumes
+
+
+def test_a_summary_streams_its_records(tmp_path, world, mt):
+    """summarize holds one full record at a time: its peak memory over 10x the records (with attention,
+    the heavy case) stays within 1.2x of its peak over 1x (tracemalloc, Python allocations)."""
+    import tracemalloc
+
+    from lana_explain.explain.batch import summarize
+
+    rec = json.loads(Explainer(mt, world).run(world.episodes("val_unseen")[0]).to_json())
+    line_bytes = len(json.dumps(rec))
+    peaks = {}
+    for n in (2, 20):
+        out = tmp_path / f"n{n}"
+        out.mkdir()
+        with open(out / EPISODES_FILE, "w") as f:
+            for i in range(n):
+                f.write(json.dumps({**rec, "instr_id": f"{rec['instr_id']}x{i}"}) + "\n")
+        tracemalloc.start()
+        s = summarize(out)
+        peaks[n] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert s["episodes"] == n
+    assert line_bytes > 500_000 and peaks[20] <= 1.2 * peaks[2], (line_bytes, peaks)

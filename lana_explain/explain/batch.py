@@ -12,7 +12,8 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Mapping, Sequence
+from dataclasses import replace
+from typing import Iterator, Mapping, Sequence
 
 from tqdm.auto import tqdm
 
@@ -24,7 +25,7 @@ from ..metrics.navigation import aggregate_navigation
 from .compare import split_comparison
 from .episode import ExplainedEpisode
 from .failures import histogram
-from .report_truth import report_truth
+from .report_truth import truth_of_rows, truth_rows
 
 __all__ = ["explain_split", "explainer_spec", "read_episodes", "summarize", "write_trajectories", "trajectories_file",
            "EPISODES_FILE", "SUMMARY_FILE", "TRAJECTORIES_FILE"]
@@ -36,34 +37,41 @@ RUN_FILE = "run.json"
 TRAJECTORIES_FILE = "trajectories.json"
 
 
-def read_episodes(out_dir: str | os.PathLike, repair: bool = False) -> list[dict]:
-    """The records of DIR/episodes.jsonl; a torn last line (interrupted write) is dropped (and cut off
-    the file with `repair=True`); any other malformed line is an error naming its line number."""
+def iter_records(out_dir: str | os.PathLike) -> Iterator[tuple[int, dict]]:
+    """(line number, record) of DIR/episodes.jsonl, one line in memory at a time; a torn last line
+    (interrupted write: no newline after it) is left out; any other malformed line is an error naming
+    its line number."""
     path = Path(out_dir) / EPISODES_FILE
     if not path.exists():
-        return []
-    data = path.read_bytes()
-    lines = data.split(b"\n")
-    records, good = [], 0
-    for n, line in enumerate(lines):
-        if not line.strip():
-            good += len(line) + 1
-            continue
-        last = n == len(lines) - 1          # no newline after it: the write was interrupted
-        try:
-            rec = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
-            if last:
-                break
-            raise DataError(f"{path}: line {n + 1} is not a JSON record") from None
-        if last:
-            break
-        if not isinstance(rec, dict) or "instr_id" not in rec or "agent" not in rec:
-            raise DataError(f"{path}: line {n + 1} is not an explained-episode record (no instr_id/agent)")
-        records.append(rec)
-        good += len(line) + 1
-    if repair and good < len(data):
-        OutputDir(out_dir).truncate(EPISODES_FILE, good)
+        return
+    with open(path, "rb") as f:
+        for n, line in enumerate(f, 1):
+            if not line.endswith(b"\n"):
+                return                      # the write was interrupted
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
+                raise DataError(f"{path}: line {n} is not a JSON record") from None
+            if not isinstance(rec, dict) or "instr_id" not in rec or "agent" not in rec:
+                raise DataError(f"{path}: line {n} is not an explained-episode record (no instr_id/agent)")
+            yield n, rec
+
+
+def read_episodes(out_dir: str | os.PathLike, repair: bool = False) -> list[dict]:
+    """The records of DIR/episodes.jsonl (`iter_records`); with `repair=True` a torn last line is cut off
+    the file."""
+    records = [r for _, r in iter_records(out_dir)]
+    path = Path(out_dir) / EPISODES_FILE
+    if repair and path.exists():
+        with open(path, "rb") as f:
+            good = 0
+            for line in f:
+                if line.endswith(b"\n"):
+                    good += len(line)
+        if good < path.stat().st_size:
+            OutputDir(out_dir).truncate(EPISODES_FILE, good)
     return records
 
 
@@ -305,25 +313,35 @@ def _mean(xs):
 
 def summarize(out_dir: str | os.PathLike, agent_order: Sequence[str] | None = None,
               generation: Mapping[str, Mapping] | None = None) -> dict:
-    """summary.json's content from the records on disk; `generation` (name -> bleu_4, cider, ...:
+    """summary.json's content from the records on disk, read one record at a time: each is validated as an
+    ExplainedEpisode, its report-truth rows and a light copy (no steps) kept, so memory grows with the
+    number of records by far less than their size; `generation` (name -> bleu_4, cider, ...:
     `describe_scores`) goes into the comparison table."""
-    recs = read_episodes(out_dir)
-    by_agent: dict[str, list[dict]] = {}
-    for r in recs:
-        by_agent.setdefault(r["agent"]["name"], []).append(r)
+    source = Path(out_dir) / EPISODES_FILE
+    by_agent: dict[str, dict] = {}
+    for n, r in iter_records(out_dir):
+        ep = ExplainedEpisode.from_dict(r, source=f"{source}: record {n}")
+        a = by_agent.setdefault(ep.agent.name, {"light": [], "rows": [], "crows": [], "prov": None,
+                                                "warnings": set(), "oov": []})
+        a["rows"] += truth_rows(ep)
+        a["crows"] += truth_rows(ep, constrained=True)
+        a["prov"] = a["prov"] if a["prov"] is not None else (ep.provenance or {})
+        a["warnings"] |= set(ep.provenance.get("warnings", []))
+        a["oov"].append(ep.provenance.get("oov_share"))
+        a["light"].append(replace(ep, steps=[], final_report=None))
+        del ep, r
     if not by_agent:
         raise DataError(f"{out_dir}: no explained episodes")
     agents, explained = {}, {}
-    for name, rs in by_agent.items():
-        eps = explained[name] = [ExplainedEpisode.from_dict(r) for r in rs]
-        prov = rs[0].get("provenance") or {}
-        warnings = sorted({w for r in rs for w in (r.get("provenance") or {}).get("warnings", [])})
-        agents[name] = {"episodes": len(rs), "metrics": aggregate_navigation([r["metrics"] for r in rs]),
-                        "failure_modes": histogram([r["failure_tags"] for r in rs]),
-                        "report_truth": report_truth(eps),
+    for name, a in by_agent.items():
+        eps = explained[name] = a["light"]
+        prov = a["prov"]
+        agents[name] = {"episodes": len(eps), "metrics": aggregate_navigation([e.metrics for e in eps]),
+                        "failure_modes": histogram([e.failure_tags for e in eps]),
+                        "report_truth": truth_of_rows(a["rows"], a["crows"], len(eps)),
                         "provenance": {k: prov.get(k) for k in ("features", "world", "trained_on")}
-                        | {"oov_share": _mean([(r.get("provenance") or {}).get("oov_share") for r in rs])},
-                        "warnings": warnings}
+                        | {"oov_share": _mean(a["oov"])},
+                        "warnings": sorted(a["warnings"])}
     first = next(iter(by_agent))
     summary = {"episodes": agents[first]["episodes"], "agent": first, "metrics": agents[first]["metrics"],
                "failure_modes": agents[first]["failure_modes"], "report_truth": agents[first]["report_truth"],

@@ -21,7 +21,7 @@ from typing import Iterable, Sequence
 from ..metrics.claims import VERDICTS
 from .episode import ExplainedEpisode
 
-__all__ = ["report_truth", "truth_rows", "is_disfluent"]
+__all__ = ["report_truth", "truth_of_rows", "truth_rows", "is_disfluent"]
 
 _PUNCT = set(".,;:!?-")
 
@@ -90,10 +90,15 @@ def _aggregate(rows: list[dict], n_episodes: int) -> dict:
 def report_truth(episodes: Iterable[ExplainedEpisode]) -> dict:
     """The report-truth numbers of explained episodes (see the module docstring)."""
     eps = list(episodes)
-    rows = [row for ep in eps for row in truth_rows(ep)]
-    out = _aggregate(rows, len(eps))
-    crow = [row for ep in eps for row in truth_rows(ep, constrained=True)]
-    if crow:
-        out["constrained"] = {**_aggregate(crow, len(eps)),
-                              "changed_reports": sum(r["changed"] for r in crow) / len(crow)}
+    return truth_of_rows([row for ep in eps for row in truth_rows(ep)],
+                         [row for ep in eps for row in truth_rows(ep, constrained=True)], len(eps))
+
+
+def truth_of_rows(rows: list[dict], constrained_rows: list[dict], n_episodes: int) -> dict:
+    """`report_truth` from the `truth_rows` of the episodes (their own words, and the constrained
+    decoding's), gathered one episode at a time by a streaming summary."""
+    out = _aggregate(rows, n_episodes)
+    if constrained_rows:
+        out["constrained"] = {**_aggregate(constrained_rows, n_episodes),
+                              "changed_reports": sum(r["changed"] for r in constrained_rows) / len(constrained_rows)}
     return out
