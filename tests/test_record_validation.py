@@ -74,3 +74,25 @@ def test_array_lengths_agree_with_the_words_and_labels(record):
 
 def test_a_sound_record_reads_back_equal(record):
     assert json.loads(ExplainedEpisode.from_dict(copy.deepcopy(record)).to_json()) == record
+
+
+def test_load_opens_regular_files_only_and_checks_the_npz_before_reading(record, tmp_path, monkeypatch):
+    import os
+
+    import numpy as np
+
+    ep = ExplainedEpisode.from_dict(copy.deepcopy(record))
+    path = ep.save(tmp_path / "ep.json", arrays="npz")
+    assert json.loads(ExplainedEpisode.load(path).to_json()) == record
+    npz = path.with_suffix(".npz")
+    npz.write_bytes(b"PK\x03\x04 not really a zip")
+    with pytest.raises(DataError, match=r"ep.npz: not a readable \.npz"):
+        ExplainedEpisode.load(path)
+    np.savez_compressed(npz, big=np.zeros((64, 1024, 1024), np.float32))        # 256 MB unpacked, KB packed
+    monkeypatch.setenv("LANA_EXPLAIN_MEMORY_MB", "64")
+    with pytest.raises(DataError, match="take 256 MB unpacked, more than the memory budget of 64 MB"):
+        ExplainedEpisode.load(path)
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    with pytest.raises(DataError, match="is not a regular file"):
+        ExplainedEpisode.load(fifo)

@@ -445,13 +445,46 @@ class ExplainedEpisode:
         from ..files import read_json
 
         path = require_path(path, "path", "ExplainedEpisode.load")
+        _regular(path)
         d = read_json(path, "explained episode", DataError)
-        arrays = None
         npz = path.with_suffix(".npz")
-        if npz.exists():
-            with np.load(npz, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files}
+        arrays = _read_npz(npz) if npz.exists() or npz.is_symlink() else None
         return cls.from_dict(d, arrays, source=str(path))
+
+
+def _regular(path: Path) -> None:
+    """Only regular files are opened (a FIFO or a device would hang or stream forever)."""
+    import stat
+
+    try:
+        mode = path.stat().st_mode
+    except OSError as exc:
+        raise DataError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(mode):
+        raise DataError(f"{path}: is not a regular file")
+
+
+def _read_npz(npz: Path) -> dict[str, np.ndarray]:
+    """The arrays of an episode's .npz, each one's declared size checked against the memory budget before
+    it is read; a malformed file is the package's error naming it."""
+    import zipfile
+
+    from ..resources import memory_budget_mb
+
+    _regular(npz)
+    budget = memory_budget_mb() * 2 ** 20
+    try:
+        with zipfile.ZipFile(npz) as zf:
+            sizes = {i.filename: i.file_size for i in zf.infolist()}
+        if sum(sizes.values()) > budget:
+            raise DataError(f"{npz}: its arrays take {sum(sizes.values()) / 2 ** 20:.0f} MB unpacked, more than the "
+                            f"memory budget of {budget / 2 ** 20:.0f} MB (LANA_EXPLAIN_MEMORY_MB)")
+        with np.load(npz, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except DataError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
+        raise DataError(f"{npz}: not a readable .npz of arrays ({type(exc).__name__}: {exc})") from None
 
 
 def _check_ranges(ep: "ExplainedEpisode", source: str) -> None:
