@@ -74,14 +74,28 @@ def test_replayed_context_reproduces_the_rollout(explained, world, mt):
         assert np.allclose(torch.softmax(sel, -1).numpy(), s.probs, atol=1e-5)
 
 
-def test_integrated_gradients_is_complete(explained):
-    _, _, ep = explained
+def test_integrated_gradients_is_complete(explained, world, mt):
+    """Completeness against an independent forward: the scores sum to F(x) - F(x'), with F(x) the chosen
+    logit of the replayed step and F(x') that logit with every word PAD (words) or every view zero (views),
+    computed here, not read from the attribution."""
+    _, episode, ep = explained
     for s in ep.steps:
-        for subject in ("words", "views"):
+        ctx = step_context(mt.model, mt.vocab, world, episode, ep.trajectory, s.t)
+        tok = candidate_token(ctx, s.chosen)
+        with torch.no_grad():
+            full = float(ctx.logits(mt.model)[0, tok])
+            words = step_context(mt.model, mt.vocab, world, episode, ep.trajectory, s.t)
+            words.tokens[:] = mt.model.config.pad_id
+            no_words = float(words.logits(mt.model)[0, tok])
+            views = step_context(mt.model, mt.vocab, world, episode, ep.trajectory, s.t)
+            views.features.zero_()
+            no_views = float(views.logits(mt.model)[0, tok])
+        for subject, base in (("words", no_words), ("views", no_views)):
             a = s.attributions[f"integrated_gradients:{subject}"]
-            gap = a.target_value - a.baseline_value
-            assert a.scores.sum() - gap == pytest.approx(a.delta, abs=1e-3)      # the delta is that gap
-            assert abs(a.delta) <= 0.05 * abs(gap) + 0.02                        # and it is small at 64 points
+            assert a.target_value == pytest.approx(full, abs=1e-4)
+            assert a.baseline_value == pytest.approx(base, abs=1e-4)
+            gap = full - base
+            assert abs(float(a.scores.sum()) - gap) <= 0.05 * abs(gap) + 0.02, (s.t, subject)   # 64 points
             assert len(a.scores) == len(a.labels) == (len(ep.episode.words) if subject == "words" else 36)
 
 
