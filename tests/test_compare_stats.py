@@ -93,3 +93,17 @@ def test_the_mt_vs_st_sentence_in_both_directions_with_its_intervals():
     assert "150 episodes solved by LANA_mt only, 60 by LANA_st only, p < 0.001." in s
     paired["mcnemar"]["p_value"] = 0.0312
     assert s.replace("p < 0.001", "p = 0.031") == mt_vs_st_sentence(_tables(0.40, 0.475, 0.36, 0.30, paired))
+
+
+@pytest.mark.parametrize("paths, expected", [
+    ([["a", "b", "c"], ["a", "b", "d"]], 1),          # both at b, then apart
+    ([["a", "x"], ["a", "y"]], 0),                    # apart at the first decision
+    ([["a", "b"], ["a", "b", "c"]], 1),               # one stopped at b, the other moved on
+    ([["a", "b", "c"], ["a", "b"]], 1),
+    ([["a", "b", "c"], ["a", "b", "c"]], None),       # identical
+    ([["a", "b", "c"], ["a", "b", "c"], ["a", "q"]], 0),
+])
+def test_divergence_step_by_hand(paths, expected):
+    from lana_explain.explain.compare import divergence_step
+
+    assert divergence_step(paths) == expected

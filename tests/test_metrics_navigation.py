@@ -212,3 +212,13 @@ def test_bad_inputs(g):
 
 def test_success_radius_constant():
     assert nav.SUCCESS_DISTANCE == 3.0
+
+
+def test_aggregate_takes_each_mean_from_its_own_field():
+    """Rows whose every field differs (and differs between rows): each aggregate is the mean of its field."""
+    keys = ("nav_error", "oracle_error", "success", "oracle_success", "spl", "trajectory_length", "ndtw", "sdtw", "cls")
+    rows = [{k: 10.0 * (i + 1) + j for i, k in enumerate(keys)} for j in (0.0, 1.0, 5.0)]
+    agg = aggregate_navigation(rows)
+    expected = {"nav_error": 12.0, "oracle_error": 22.0, "success_rate": 32.0, "oracle_success_rate": 42.0,
+                "spl": 52.0, "trajectory_length": 62.0, "ndtw": 72.0, "sdtw": 82.0, "cls": 92.0}
+    assert {k: agg[k] for k in expected} == pytest.approx(expected) and agg["episodes"] == 3
