@@ -358,3 +358,16 @@ def test_wrong_turns_on_real_graphs_are_the_costly_moves_only(source, world, req
         if sidesteps >= 5 and costly >= 5:
             break
     assert costly == 5 and sidesteps >= 1
+
+
+def test_loop_names_every_revisit_and_its_first_visit(graph):
+    traj = ["a0", "a1", "b1", "a1", "a2", "a1", "b1"]
+    (loop,) = [t for t in tag_trajectory(traj, REF, graph, stopped=True) if t.kind == "loop"]
+    assert loop.steps == [3, 5, 6] and loop.severity == "major"
+    assert loop.evidence["revisits"] == [{"step": 3, "viewpoint": "a1", "first_visit": 1},
+                                         {"step": 5, "viewpoint": "a1", "first_visit": 1},
+                                         {"step": 6, "viewpoint": "b1", "first_visit": 2}]
+    assert "revisits a1 (first seen at step 1) at step 3 and 2 more" == loop.message
+    ok = [t for t in tag_trajectory(["a0", "a1", "a0", "a1", "a2", "a3", "a4"], REF, graph, stopped=True)
+          if t.kind == "loop"]
+    assert ok[0].severity == "minor" and ok[0].steps == [2, 3]               # a success's loop is minor
