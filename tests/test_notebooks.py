@@ -177,6 +177,7 @@ def test_02_attention_and_attribution(tmp_path, kernel_path, monkeypatch):
     assert {"instruction", "views"} <= set(s["attention_views"])
     assert s["word_attributions"] == len(s["methods_run"]) >= 3
     assert s["views_scores"] == 36 and s["route_scores"] >= 1
+    assert {o: o for o in ("logit", "prob", "contrast:runner_up")}.items() <= s["targets"].items()   # each target
     table = s["faithfulness"]
     assert {"attention", "integrated_gradients", "random"} <= set(table)
     for m, row in table.items():
