@@ -326,3 +326,25 @@ def test_generic_room_targets_name_rooms_by_their_content_only(world):
         n += 1
         bad += any(c.verdict == "false" for c in claims)
     assert typed >= 20 and generic == 0 and bad / n <= 0.05, (typed, generic, bad, n)
+
+
+def test_the_greedy_words_join_the_update_against_the_mean_of_the_samples(world):
+    """extra_words add one row per route with advantage r(extra) - mean r(samples): a reward of 1 for the
+    samples and 0 for the extra words makes the loss that row's +mean log q (it is pushed down), so the
+    loss with the extra row is below the loss without it."""
+    from lana_explain.agent.describe import path_observations, routes_states
+    from lana_explain.agent.self_critical import _reinforce
+
+    agent = LanaAgent.load(continued_agent_dir("shipped", "mt"))
+    e = world.episodes("train")[0]
+    with torch.no_grad():
+        states = routes_states(agent.model, [path_observations(world, e.scan, e.path, e.heading)])
+    greedy = ["walk", "down", "the", "hallway"]
+    reward = lambda i, w: 0.0 if w == greedy else 1.0  # noqa: E731
+    plain, rewards, _ = _reinforce(agent.model, agent.vocab, states, reward, torch.Generator().manual_seed(0), 3, 0.5)
+    with_greedy, rewards2, _ = _reinforce(agent.model, agent.vocab, states, reward, torch.Generator().manual_seed(0),
+                                          3, 0.5, extra_words=[greedy])
+    assert rewards.tolist() == rewards2.tolist() == [[1.0, 1.0, 1.0]] and float(plain) == 0.0
+    assert float(with_greedy) < 0.0          # -(-1) x log q(greedy) summed: log q < 0
+    with_greedy.backward()
+    assert any(p.grad is not None and bool(p.grad.abs().sum() > 0) for p in agent.model.word_head.parameters())

@@ -83,6 +83,9 @@ ENV_DROP = 0.0
 #: "greedy" (the reward of the model's own greedy words for the route, which reports show: a sample is
 #: credited for beating them, so a stale or false greedy report is what the update moves away from)
 TRUTH_BASELINE = "others"
+#: the model's own greedy words join each truth update as one more row per route (`_reinforce`'s
+#: extra_words): what reports show is then what the reward moves, a stale greedy report included
+GREEDY_IN_UPDATE = False
 
 
 class TrainingPaths:
@@ -148,12 +151,16 @@ def _sample(model, hidden: torch.Tensor, mask: torch.Tensor, temperature: float,
 
 
 def _reinforce(model, vocab, states: Sequence[torch.Tensor], reward, generator: torch.Generator, samples: int,
-               temperature: float, baseline_words: Sequence[Sequence[str]] | None = None
+               temperature: float, baseline_words: Sequence[Sequence[str]] | None = None,
+               extra_words: Sequence[Sequence[str]] | None = None
                ) -> tuple[torch.Tensor, np.ndarray, list[list[str]]]:
     """REINFORCE over `samples` descriptions sampled per route (r_1..r_T in `states`), the baseline of a
     sample the mean reward of its route's other samples, or with `baseline_words` the reward of those
-    words (Rennie et al.'s greedy baseline); `reward(route index, words)`. Returns the loss (D^l and F^l
-    only inside `speaker_only`), the rewards (routes, samples) and the sampled words."""
+    words (Rennie et al.'s greedy baseline); `reward(route index, words)`. With `extra_words` (one per
+    route: the model's own greedy words) those words join the update as one more row per route, their
+    baseline the mean reward of the route's samples, so a greedy description that earns less than the
+    samples (stale, false) is made less likely. Returns the loss (D^l and F^l only inside
+    `speaker_only`), the rewards (routes, samples) and the sampled words."""
     if samples < 2:
         raise ValueError(f"self-critical training needs >= 2 samples per route (got {samples})")
     cfg = model.config
@@ -167,7 +174,15 @@ def _reinforce(model, vocab, states: Sequence[torch.Tensor], reward, generator: 
         baseline = (rewards.sum(1, keepdims=True) - rewards) / (samples - 1)
     else:
         baseline = np.array([[reward(i, list(w))] for i, w in enumerate(baseline_words)], np.float64)
-    advantage = torch.tensor((rewards - baseline).reshape(-1), dtype=torch.float32, device=route.device)
+    adv = list((rewards - baseline).reshape(-1))
+    hidden, hmask = enc.hidden, enc.mask
+    if extra_words is not None:
+        extra = [[vocab.stoi.get(w, vocab.unk_id) for w in ws][: cfg.max_words - 2] + [cfg.eos_id] for ws in extra_words]
+        adv += [reward(i, list(w)) - rewards[i].mean() for i, w in enumerate(extra_words)]
+        seqs = list(seqs) + extra
+        hidden = torch.cat([hidden, hidden[::samples]])
+        hmask = torch.cat([hmask, hmask[::samples]])
+    advantage = torch.tensor(adv, dtype=torch.float32, device=route.device)
     length = max(len(s) for s in seqs)
     inp = torch.full((len(seqs), length), cfg.pad_id, dtype=torch.long)
     tgt = torch.full((len(seqs), length), cfg.pad_id, dtype=torch.long)
@@ -176,7 +191,7 @@ def _reinforce(model, vocab, states: Sequence[torch.Tensor], reward, generator: 
         inp[i, 1:len(s)] = torch.tensor(s[:-1], dtype=torch.long)
         tgt[i, :len(s)] = torch.tensor(s, dtype=torch.long)
     inp, tgt = inp.to(route.device), tgt.to(route.device)
-    out = model.decode_words(inp, enc.hidden, enc.mask)
+    out = model.decode_words(inp, hidden, hmask)
     valid = tgt != cfg.pad_id
     logp = _word_log_probs(out.logits / temperature, cfg).gather(2, tgt[..., None])[..., 0].masked_fill(~valid, 0.0)
     loss = -(advantage[:, None] * logp).sum() / valid.sum()
@@ -395,13 +410,15 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
             for i, d in zip(entering, before):
                 previous[i] = d.words
         greedy = None
-        if TRUTH_BASELINE == "greedy":
+        if TRUTH_BASELINE == "greedy" or GREEDY_IN_UPDATE:
             was = model.training
             model.eval()
             greedy = [d.words for d in describe_states(model, vocab, states)]
             model.train(was)
     loss, rewards, words = _reinforce(model, vocab, states, lambda i, w: routes.reward(batch[i], w, previous[i]),
-                                      generator, samples, temperature, greedy)
+                                      generator, samples, temperature,
+                                      greedy if TRUTH_BASELINE == "greedy" else None,
+                                      greedy if GREEDY_IN_UPDATE else None)
     stale = [w == previous[i // samples] for i, w in enumerate(words) if previous[i // samples] is not None]
     stats = {"truth_reward": float(rewards.mean()), "truth_words": float(np.mean([len(w) for w in words])),
              "truth_stale": float(np.mean(stale)) if stale else 0.0}
