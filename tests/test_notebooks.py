@@ -272,8 +272,20 @@ def test_06_bring_your_own_r2r(tmp_path, kernel_path, monkeypatch, r2r_dir):
     assert pert["success_rate"] < 1.0 and pert["nav_error"] > 0.0 and pert["ndtw"] < 1.0
     hist = s["tag_histogram"]
     assert hist["success"] == round(pert["success_rate"] * pert["episodes"])
-    # the perturbed copy is built in four equal parts: unchanged, halfway stop, past the goal, wrong first turn
-    assert hist["success"] == hist["early_stop"] == hist["overshoot"] == hist["wrong_turn"] == s["results"] // 4
+    # the perturbed copy is built in four equal parts: unchanged, halfway stop, past the goal, first move to the
+    # neighbour farthest from the goal; that move is a wrong turn where it costs over 1 m of progress
+    # (|uv| + d(v, g) - d(u, g), computed here), else the episode is a stop on a shortest way
+    from lana_explain.world import r2r_world
+
+    world = r2r_world(r2r_dir)
+    costly = 0
+    for e in world.episodes("val_unseen")[: s["results"]][2::4]:
+        g, goal, u = world.graph(e.scan), e.path[-1], e.path[0]
+        v = max(g.neighbors(u), key=lambda x: (g.distance(x, goal), x))
+        costly += g.edge_length(u, v) + g.distance(v, goal) - g.distance(u, goal) > 1.0
+    quarter = s["results"] // 4
+    assert hist["success"] == hist["overshoot"] == quarter and 0 < costly <= quarter
+    assert hist["wrong_turn"] == costly and hist["early_stop"] == quarter + (quarter - costly)
     assert s["synthetic_features"] is True and s["feature_dim"] == 512
     # flagged, never presented like any other result: synthetic features, and an agent of another world
     assert any("synthetic" in w for w in s["warnings"]) and any("trained on world toy" in w for w in s["warnings"])
