@@ -53,7 +53,7 @@ def test_mt_floors_on_val_unseen(tables):
 
 def test_mt_reads_the_instruction(world):
     """Teacher-forced next-action accuracy with the real instruction beats the blind and shuffled ones, and
-    E^l's word states are distinct (the session-2 follower had collapsed to one vector: cosine 0.99998)."""
+    E^l's word states are distinct (the follower shipped on 2026-12-14 had collapsed to one vector: cosine 0.99998)."""
     from lana_explain.agent.evaluate import instruction_use
 
     u = instruction_use(load_agent("mt"), world, world.episodes("val_unseen")[:300])
@@ -120,7 +120,7 @@ def test_mt_carries_its_truth_stage():
 
 
 # Another kind of CPU rounds differently and flips a few close argmax decisions of the rollouts and the
-# decoder: on a session-7 machine, LANA_mt val_seen SR 58.6 vs the README's 59.6 (11 of 1,080 episodes),
+# decoder: on the machine of 2026-12-18 08:18 (commit 680730f), LANA_mt val_seen SR 58.6 vs the README's 59.6 (11 of 1,080 episodes),
 # BLEU-4 29.8 vs 29.7, CIDEr 38.8 vs 38.6; val_unseen was the same to the digit. Numbers with a decimal
 # point may move that much, counts and the words around them may not.
 DRIFT = 2.0
