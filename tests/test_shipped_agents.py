@@ -53,7 +53,7 @@ def test_mt_floors_on_val_unseen(tables):
 
 def test_mt_reads_the_instruction(world):
     """Teacher-forced next-action accuracy with the real instruction beats the blind and shuffled ones, and
-    E^l's word states are distinct (the follower shipped on 2026-12-14 had collapsed to one vector: cosine 0.99998)."""
+    E^l's word states are distinct (an early follower of this project had collapsed to one vector: cosine 0.99998)."""
     from lana_explain.agent.evaluate import instruction_use
 
     u = instruction_use(load_agent("mt"), world, world.episodes("val_unseen")[:300])
