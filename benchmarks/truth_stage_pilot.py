@@ -29,7 +29,10 @@ def train_pilot(out: str, steps: int, lr: str, threads: int, recipe: str, settin
         key, _, value = item.partition("=")
         if not hasattr(sc, key):
             raise SystemExit(f"--set {item}: agent.self_critical has no {key}")
-        setattr(sc, key, type(getattr(sc, key))(value))
+        kind = type(getattr(sc, key))
+        if kind is bool and value not in ("True", "False"):
+            raise SystemExit(f"--set {item}: {key} is True or False")
+        setattr(sc, key, value == "True" if kind is bool else kind(value))
     args = ["train", "--recipe", recipe, "--continue-from", continue_from, "--out", out, "--threads", str(threads),
             "--no-progress"]
     stages = [s.spec() for s in DEFAULT_STAGES]

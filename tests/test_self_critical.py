@@ -348,3 +348,34 @@ def test_the_greedy_words_join_the_update_against_the_mean_of_the_samples(world)
     assert float(with_greedy) < 0.0          # -(-1) x log q(greedy) summed: log q < 0
     with_greedy.backward()
     assert any(p.grad is not None and bool(p.grad.abs().sum() > 0) for p in agent.model.word_head.parameters())
+
+
+def test_the_route_mix_and_the_detour_length_are_what_the_settings_say(world, monkeypatch):
+    import numpy as np
+
+    import lana_explain.agent.self_critical as sc
+
+    routes = sc.TruthRoutes(world, world.episodes("train")[:24])        # no follower: no own rollouts
+    monkeypatch.setattr(sc, "ROUTE_MIX", "2,1,0,5")
+    monkeypatch.setattr(sc, "DETOUR_MOVES", 9)
+    drawn = routes.draw(np.random.default_rng(1), 400)
+    sources = [r.source for r in drawn[:8]]
+    assert sources == ["reference"] * 3 + ["detour"] * 5          # 2 whole + 1 prefix, then 5 detours
+    assert [r.refs is not None for r in drawn[:3]] == [True, True, False]
+    refs: dict = {}
+    for r in routes.full:
+        refs.setdefault(r.scan, []).append(r.path)
+
+    def beyond_reference(r):         # moves after the longest prefix it shares with a reference path
+        shared = max(next((k for k in range(min(len(p), len(r.path)), 0, -1) if p[:k] == r.path[:k]), 0)
+                     for p in refs[r.scan])
+        return len(r.path) - shared
+
+    detours = [r for r in drawn if r.source == "detour"]
+    assert max(beyond_reference(r) for r in detours) > 4 and all(beyond_reference(r) <= 9 for r in detours)
+    monkeypatch.setattr(sc, "DETOUR_MOVES", 1)
+    detours = [r for r in routes.draw(np.random.default_rng(2), 80) if r.source == "detour"]
+    assert all(beyond_reference(r) <= 1 for r in detours)
+    monkeypatch.setattr(sc, "ROUTE_MIX", "3,3,3,3")
+    with pytest.raises(ValueError, match="ROUTE_MIX"):
+        routes.draw(np.random.default_rng(1), 8)

@@ -86,6 +86,12 @@ TRUTH_BASELINE = "others"
 #: the model's own greedy words join each truth update as one more row per route (`_reinforce`'s
 #: extra_words): what reports show is then what the reward moves, a stale greedy report included
 GREEDY_IN_UPDATE = False
+#: the truth stage's batch mix, of every 8 routes: whole reference routes, reference prefixes, own rollouts,
+#: detours (`TruthRoutes.draw`; their sum must be 8)
+ROUTE_MIX = "3,2,2,1"
+#: the most random moves of a detour (back and forth allowed): longer ones wander and loop as a failing
+#: follower does in an unseen house
+DETOUR_MOVES = 4
 
 
 class TrainingPaths:
@@ -257,27 +263,32 @@ class TruthRoutes:
         self._rng_seed = seed
 
     def draw(self, rng: np.random.Generator, n: int) -> list[TruthRoute]:
-        """n routes, of every 8: 3 whole reference routes, 2 reference prefixes (any length), 3 a follower's
-        routes (2 own rollouts' prefixes and ends where there are rollouts, else detours; 1 detour)."""
+        """n routes, of every 8 (`ROUTE_MIX`, default 3, 2, 2, 1): whole reference routes, reference prefixes
+        (any length), own rollouts' prefixes and ends (detours where there are no rollouts), detours."""
+        mix = [int(x) for x in ROUTE_MIX.split(",")]
+        if len(mix) != 4 or sum(mix) != 8 or min(mix) < 0:
+            raise ValueError(f"ROUTE_MIX must be four counts summing to 8, not {ROUTE_MIX!r}")
+        edges = np.cumsum(mix)
         out = []
         for k in range(n):
             r = k % 8
-            if r < 3:
+            if r < edges[0]:
                 out.append(self.full[int(rng.integers(len(self.full)))])
-            elif r < 5 and self.prefixes:
+            elif r < edges[1] and self.prefixes:
                 out.append(self.prefixes[int(rng.integers(len(self.prefixes)))])
-            elif r < 7 and self.rollouts:
+            elif edges[1] <= r < edges[2] and self.rollouts:
                 out.append(self.rollouts[int(rng.integers(len(self.rollouts)))])
             else:
                 out.append(self._detour(rng))
         return out
 
     def _detour(self, rng: np.random.Generator) -> TruthRoute:
-        """A reference prefix that goes astray: 1-4 random moves (back-and-forth allowed), not ended."""
+        """A reference prefix that goes astray: 1 to DETOUR_MOVES random moves (back and forth allowed), not
+        ended."""
         base = self.full[int(rng.integers(len(self.full)))]
         g = self.world.graph(base.scan)
         path = list(base.path[: int(rng.integers(1, len(base.path)))])
-        for _ in range(int(rng.integers(1, 5))):
+        for _ in range(int(rng.integers(1, DETOUR_MOVES + 1))):
             nbrs = g.neighbors(path[-1])
             path.append(nbrs[int(rng.integers(len(nbrs)))])
         return TruthRoute(base.scan, tuple(path), base.heading, False, None, "detour")
