@@ -379,3 +379,35 @@ def test_the_route_mix_and_the_detour_length_are_what_the_settings_say(world, mo
     monkeypatch.setattr(sc, "ROUTE_MIX", "3,3,3,3")
     with pytest.raises(ValueError, match="ROUTE_MIX"):
         routes.draw(np.random.default_rng(1), 8)
+
+
+def test_a_generated_target_longer_than_the_decoder_is_left_out_not_cut(world, monkeypatch):
+    """A cut target would teach the same words for a route and its longer continuation (a stale report)."""
+    import random
+    import warnings
+
+    import lana_explain.agent.self_critical as sc
+    from lana_explain.agent.follow import TruncationWarning
+
+    agent = LanaAgent.load(continued_agent_dir("shipped", "mt"))
+    e = world.episodes("train")[0]
+    g = world.graph(e.scan)
+    rng = random.Random(0)
+    for _ in range(200):                 # a wander of 12 moves whose description is over D^l's positions
+        path = list(e.path[:2])
+        while len(path) < 14:
+            path.append(rng.choice(g.neighbors(path[-1])))
+        long_route = sc.TruthRoute(e.scan, tuple(path), float(e.heading), False, None, "detour")
+        text = sc.generated_description(world, long_route, random.Random(0), 0.0)
+        if len(agent.vocab.encode(text)) > agent.model.config.max_words - 1:
+            break
+    assert len(agent.vocab.encode(text)) > agent.model.config.max_words - 1
+    short_route = sc.TruthRoute(e.scan, tuple(e.path[:3]), float(e.heading), False, None, "detour")
+    routes = sc.TruthRoutes(world, world.episodes("train")[:4])
+    monkeypatch.setattr(sc, "SAMPLES", 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TruncationWarning)
+        with sc.speaker_only(agent.model):
+            _, stats = sc.truth_loss(agent.model, agent.vocab, routes, [long_route, short_route],
+                                     torch.Generator().manual_seed(0))
+    assert "truth_xe" in stats            # the short route's target is still learned

@@ -397,7 +397,7 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
                seed=0) -> tuple[torch.Tensor, dict]:
     """The truth stage's loss over `batch` (call inside `speaker_only`): REINFORCE with the claim reward,
     plus XE_WEIGHT x the teacher-forced cross-entropy of each route's target (its reference instruction,
-    else its generated description). Stats: the mean reward `truth_reward`, the mean sampled length
+    else its generated description; a target longer than D^l's positions is left out, not cut). Stats: the mean reward `truth_reward`, the mean sampled length
     `truth_words`, the share of stale samples `truth_stale`, the cross-entropy `truth_xe`."""
     import random
 
@@ -441,7 +441,8 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
         rng = random.Random(f"truth-xe/{seed}")
         targets = [(i, routes.reference(r, rng) if r.refs is not None else generated_description(routes.world, r, rng))
                    for i, r in enumerate(batch)]
-        targets = [(i, t) for i, t in targets if t]
+        cut = model.config.max_words - 1      # a longer target would be cut: the same words for a longer route
+        targets = [(i, t) for i, t in targets if t and len(vocab.encode(t)) <= cut]
         if targets:
             xe, _ = teacher_forced_loss(model, vocab, [states[i] for i, _ in targets], [t for _, t in targets],
                                         label_smoothing)
