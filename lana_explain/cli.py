@@ -713,6 +713,13 @@ def main(argv: list[str] | None = None) -> int:
     except LanaExplainError as exc:
         print(f"lana-explain {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:          # a write the file system refused where no reader named it: one line too
+        from .files import WRITE_ERRNOS, write_error
+
+        if exc.errno not in WRITE_ERRNOS:
+            raise
+        print(f"lana-explain {args.command}: error: {write_error(exc.filename or 'output', exc)}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 reads with named errors."""
 from __future__ import annotations
 
+import errno
 import gc
 import json
 import os
@@ -11,7 +12,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-__all__ = ["as_path", "atomic_file", "atomic_dir", "atomic_write_json", "apply_umask", "read_json", "read_text", "umask",
+__all__ = ["as_path", "write_error", "WRITE_ERRNOS", "atomic_file", "atomic_dir", "atomic_write_json", "apply_umask", "read_json", "read_text", "umask",
            "gc_paused"]
 
 
@@ -45,23 +46,50 @@ def apply_umask(path: str | os.PathLike, directory: bool = False) -> None:
     os.chmod(path, (0o777 if directory else 0o666) & ~umask())
 
 
+#: the OSErrors of a file system that cannot take a write (the command line says them in one line)
+WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.ELOOP})
+
+
+def write_error(path: str | os.PathLike, exc: OSError):
+    """The package's error for an OSError met writing `path`: a full disk, a read-only file system, no
+    permission or a symlink each say what to do."""
+    from .errors import ConfigError
+
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return ConfigError(f"{path}: the disk is full; free space and rerun (a run resumes where it stopped)")
+    if exc.errno == errno.EROFS:
+        return ConfigError(f"{path}: read-only file system; choose another output directory")
+    if exc.errno in (errno.EACCES, errno.EPERM):
+        return ConfigError(f"{path}: permission denied; choose another output directory")
+    if exc.errno == errno.ELOOP:
+        return ConfigError(f"{path}: is a symlink; output files are never written through a link")
+    return ConfigError(f"{path}: cannot write ({exc.strerror or exc})")
+
+
 @contextmanager
 def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; on success it is renamed to `path`, on failure removed.
+    """Yield a temporary path beside `path`; on success it is renamed to `path`, on failure removed (the
+    old file, if any, is left as it was). An OSError while writing (a full disk, a read-only file system)
+    becomes the package's error naming `path`.
 
     The file gets the permissions a plain ``open(path, "w")`` would give (0666 less the umask).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
+    except OSError as exc:
+        raise write_error(path, exc) from None
     try:
         apply_umask(tmp, directory=False)
         yield Path(tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise write_error(path, exc) from None
         raise
 
 

@@ -13,7 +13,6 @@ by the system too.
 """
 from __future__ import annotations
 
-import errno
 import json
 import os
 import re
@@ -25,6 +24,7 @@ from pathlib import Path
 from typing import Iterator
 
 from .errors import ConfigError
+from .files import write_error
 
 __all__ = ["OutputDir", "safe_name", "LOCK_FILE"]
 
@@ -55,7 +55,7 @@ class OutputDir:
         try:
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise ConfigError(f"{self.path}: cannot create {self.what} ({exc.strerror or exc})") from None
+            raise write_error(self.path, exc) from None
         return self
 
     def file(self, name: str) -> Path:
@@ -76,7 +76,7 @@ class OutputDir:
         try:
             fd = os.open(p, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o666)
         except OSError as exc:
-            raise self._error(p, exc) from None
+            raise write_error(p, exc) from None
         return os.fdopen(fd, "ab")
 
     def truncate(self, name: str, size: int) -> None:
@@ -84,18 +84,11 @@ class OutputDir:
         try:
             fd = os.open(p, os.O_WRONLY | os.O_NOFOLLOW)
         except OSError as exc:
-            raise self._error(p, exc) from None
+            raise write_error(p, exc) from None
         try:
             os.ftruncate(fd, size)
         finally:
             os.close(fd)
-
-    def _error(self, p: Path, exc: OSError) -> ConfigError:
-        if exc.errno == errno.ELOOP:
-            return ConfigError(f"{p}: is a symlink; {self.what} files are never written through a link")
-        if exc.errno == errno.ENOSPC:
-            return ConfigError(f"{p}: the disk is full; free space and rerun (the run resumes where it stopped)")
-        return ConfigError(f"{p}: cannot write ({exc.strerror or exc})")
 
     def check_writable(self, estimate_bytes: int = 0) -> None:
         """A file can be created here, and `estimate_bytes` are free; else the package's error."""
@@ -120,7 +113,7 @@ class OutputDir:
         try:
             fd = os.open(p, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)
         except OSError as exc:
-            raise self._error(p, exc) from None
+            raise write_error(p, exc) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

@@ -44,26 +44,94 @@ def r2r(r2r_dir):
 
 # ------------------------------------------------------------------ the robustness table of docs/reliability.md
 # Produced by the suite: after a full, green run of the files below, the table is written to
-# tests/out/robustness.md, and with LANA_WRITE_TABLES=1 into docs/reliability.md's block. The fuzz counts vary
-# a little from run to run (hypothesis' inputs), so a block from another run is reported, not failed.
+# tests/out/robustness.md, and with LANA_WRITE_TABLES=1 into docs/reliability.md's block; a run whose table
+# differs from the block fails. Each test of the hand-built files says what it asserts with
+# `@pytest.mark.outcome(KIND)` (default "refused"): "refused" is checked while it runs (a LanaExplainError or an
+# argparse error must be raised, else the test fails), "accepted" (the correct result) and "warned" are
+# counted apart, and a test that ends in an exception other than an assertion is counted as "other".
 ROBUSTNESS_FILES = {
     "tests/test_bad_input.py": "malformed files and values built by hand (annotations, connectivity, regions, "
                                "features, checkpoints, results)",
     "tests/test_features_and_errors.py": "missing scans/viewpoints, wrong feature shapes, named errors",
     "tests/test_cli_arguments.py": "out-of-range and misplaced command-line values",
+    "tests/test_resources.py": "work beyond the memory budget (attribution chunks, batches, feature caches)",
+    "tests/test_output_dir.py": "output directories: symlinked or special files, a second writer, records "
+                                "without their run, changed inputs, unsafe names",
+    "tests/test_record_validation.py": "tampered explained-episode records and their arrays",
+    "tests/test_html_payloads.py": "HTML payloads in every field of a record",
     "tests/test_fuzz_readers.py": "property-based fuzzing (hypothesis, derandomized)",
     "tests/test_kill_resume.py": "SIGKILL during batch explanation, then resume",
-    "tests/test_resources.py": "work beyond the memory budget (attribution chunks, batches, feature caches)",
 }
+HAND_BUILT = [f for f in ROBUSTNESS_FILES if f not in ("tests/test_fuzz_readers.py", "tests/test_kill_resume.py")]
+OUTCOMES = ("refused", "accepted", "warned")
 OUT_DIR = Path(__file__).resolve().parent / "out"
 _collected: dict[str, int] = {}
 _passed: dict[str, int] = {}
+_outcomes: dict[str, dict[str, int]] = {}
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "outcome(kind): what a robustness test asserts: refused (the package's "
+                                       "error, checked), accepted (the correct result) or warned")
+
+
+def _outcome(item) -> str:
+    m = item.get_closest_marker("outcome")
+    kind = m.args[0] if m else "refused"
+    if kind not in OUTCOMES:
+        raise pytest.UsageError(f"{item.nodeid}: outcome must be one of {OUTCOMES}, not {kind!r}")
+    return kind
 
 
 def pytest_collection_modifyitems(items):
     for item in items:
         f = item.nodeid.split("::")[0]
         _collected[f] = _collected.get(f, 0) + 1
+        if f in HAND_BUILT:
+            _outcome(item)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item):
+    """A test of the hand-built robustness files that says it asserts a refusal must see one."""
+    f = item.nodeid.split("::")[0]
+    if f not in HAND_BUILT:
+        return (yield)
+    import argparse
+
+    from lana_explain.errors import LanaExplainError
+
+    seen: list[str] = []
+    init, error = LanaExplainError.__init__, argparse.ArgumentParser.error
+
+    def counting_init(self, *a, **k):
+        seen.append(type(self).__name__)
+        init(self, *a, **k)
+
+    def counting_error(self, message):
+        seen.append("argparse")
+        error(self, message)
+
+    LanaExplainError.__init__, argparse.ArgumentParser.error = counting_init, counting_error
+    try:
+        result = yield
+    except AssertionError:
+        raise
+    except BaseException as e:
+        if not isinstance(e, (pytest.skip.Exception, KeyboardInterrupt)):
+            _outcomes.setdefault(f, {}).setdefault("other", 0)
+            _outcomes[f]["other"] += 1
+        raise
+    finally:
+        LanaExplainError.__init__, argparse.ArgumentParser.error = init, error
+    kind = _outcome(item)
+    if kind == "refused" and not seen:
+        pytest.fail(f"{item.nodeid} is counted as refused, but no LanaExplainError or argparse error was raised: "
+                    "mark it @pytest.mark.outcome('accepted') or ('warned') if that is what it asserts",
+                    pytrace=False)
+    _outcomes.setdefault(f, {}).setdefault(kind, 0)
+    _outcomes[f][kind] += 1
+    return result
 
 
 def pytest_runtest_logreport(report):
@@ -77,23 +145,27 @@ def robustness_table() -> str:
 
     fuzz = json.loads((OUT_DIR / "fuzz_counts.json").read_text())
     kill = json.loads((OUT_DIR / "kill_resume.json").read_text())
-    lines = ["| what was tried | cases | refused with the package's error | other exceptions |",
-             "| --- | ---: | ---: | ---: |"]
+    lines = ["| what was tried | cases | refused with the package's error | accepted (the correct result asserted) "
+             "| warned | other exceptions |",
+             "| --- | ---: | ---: | ---: | ---: | ---: |"]
     for reader, c in fuzz.items():
         lines.append(f"| fuzzed `{reader}` ({', '.join(f'{k} {v}' for k, v in c['kinds'].items())}) | {c['cases']} | "
-                     f"{c['refused']} | 0 |")
-    total = sum(c["cases"] for c in fuzz.values())
-    lines.append(f"| **all fuzzed readers** | **{total}** | **{sum(c['refused'] for c in fuzz.values())}** | **0** |")
-    for f, what in ROBUSTNESS_FILES.items():
-        if f in ("tests/test_fuzz_readers.py", "tests/test_kill_resume.py"):
-            continue
-        lines.append(f"| {what} (`{f}`, each a test asserting the named error) | {_passed[f]} | {_passed[f]} | 0 |")
+                     f"{c['refused']} | {c['accepted']} | – | {c['other']} |")
+    total = {k: sum(c[k] for c in fuzz.values()) for k in ("cases", "refused", "accepted", "other")}
+    lines.append(f"| **all fuzzed readers** (every reader also has cases that must be refused) | **{total['cases']}** "
+                 f"| **{total['refused']}** | **{total['accepted']}** | – | **{total['other']}** |")
+    for f in HAND_BUILT:
+        o = _outcomes.get(f, {})
+        lines.append(f"| {ROBUSTNESS_FILES[f]} (`{f}`, one test each) | {_collected.get(f, 0)} | {o.get('refused', 0)} "
+                     f"| {o.get('accepted', 0)} | {o.get('warned', 0)} | {o.get('other', 0)} |")
     lines.append(f"| SIGKILL at random points while `lana-explain explain` writes, each followed by a rerun "
-                 f"(`tests/test_kill_resume.py`) | {kill['kills']} kills | – | 0 |")
+                 f"(`tests/test_kill_resume.py`) | {kill['kills']} kills | – | – | – | {kill['other']} |")
     lines.append("")
-    lines.append(f"After the kills: {kill['records']} of {kill['records']} episode records, {kill['lost']} lost, "
-                 f"{kill['duplicated']} duplicated; `episodes.jsonl` and `summary.json` byte-identical to an "
-                 "uninterrupted run.")
+    lines.append(f"After the kills (counted before the test's assertions): {kill['records']} of {kill['expected']} "
+                 f"episode records, {kill['lost']} lost, {kill['duplicated']} duplicated, {kill['torn']} torn lines; "
+                 f"`episodes.jsonl` "
+                 f"{'byte-identical' if kill['identical'] else 'different from'} and `summary.json` "
+                 f"{'byte-identical' if kill['summary_identical'] else 'different from'} to an uninterrupted run's.")
     return "\n".join(lines) + "\n"
 
 
@@ -116,4 +188,6 @@ def pytest_sessionfinish(session, exitstatus):
         print("\ndocs/reliability.md has no robustness table; write it with LANA_WRITE_TABLES=1 .venv/bin/python -m pytest -q")
         session.exitstatus = 1
     elif text[m.end(1):m.start(2)] != table:
-        print("\ndocs/reliability.md's robustness table is from another run; this run's is in tests/out/robustness.md")
+        print("\ndocs/reliability.md's robustness table differs from this run's (tests/out/robustness.md): refresh "
+              "it with LANA_WRITE_TABLES=1 .venv/bin/python -m pytest -q")
+        session.exitstatus = 1

@@ -81,6 +81,7 @@ def test_connectivity_refused_by_name(tmp_path, edit, match):
         load_connectivity(_write(tmp_path / "scanA_connectivity.json", items))
 
 
+@pytest.mark.outcome("accepted")
 def test_real_booleans_still_make_the_graph(tmp_path):
     items = _conn_items()
     items[2]["included"] = False
@@ -221,6 +222,7 @@ def test_duplicate_detection_is_linear(tmp_path):
     assert time.perf_counter() - t0 < 10.0
 
 
+@pytest.mark.outcome("accepted")
 def test_valid_annotations_round_trip(tmp_path):
     eps = [Episode("7_0", 7, "scanA", ["v0", "v1"], 1.25, "walk", 2.0),
            Episode("7_1", 7, "scanA", ["v0", "v1"], 1.25, "turn", 2.0)]
@@ -276,6 +278,7 @@ def test_hdf5_integer_features_and_float32_overflow(tmp_path):
         InMemoryFeatureStore({("scanA", "v0"): big})
 
 
+@pytest.mark.outcome("accepted")
 def test_feature_membership_takes_only_pairs(tmp_path):
     arr = np.zeros((36, 4), np.float32)
     mem = InMemoryFeatureStore({("a", "b"): arr})
@@ -435,6 +438,7 @@ def _mode(p: Path) -> int:
     return stat.S_IMODE(p.stat().st_mode)
 
 
+@pytest.mark.outcome("accepted")
 def test_atomic_writes_follow_the_umask(tmp_path, umask_022):
     assert _mode(atomic_write_json(tmp_path / "a.json", [1])) == 0o644
     assert _mode(write_hdf5_features(tmp_path / "f.hdf5", [("s", "a", np.zeros((36, 4), np.float32))])) == 0o644
@@ -447,6 +451,7 @@ def test_atomic_writes_follow_the_umask(tmp_path, umask_022):
     assert _mode(_small(tmp_path, "private")) == 0o700
 
 
+@pytest.mark.outcome("accepted")
 def test_export_world_follows_the_umask(tmp_path, umask_022):
     from lana_explain.world import export_world, load_world
 
@@ -481,6 +486,7 @@ def test_tokenizer_edge_cases():
         vocab.decode(["x"])
 
 
+@pytest.mark.outcome("accepted")
 @pytest.mark.parametrize("text", ["", "   ", "?!.,;", "walk " * 3000, "Geh ins Schlafzimmer, dann nach links. 向左转",
                                   "zzqx blorf wug"])
 def test_odd_instructions_never_crash_the_agent(text):
@@ -497,6 +503,7 @@ def test_odd_instructions_never_crash_the_agent(text):
     assert 1 <= len(res.trajectory) <= 16 and res.path[0] == ep.start
 
 
+@pytest.mark.outcome("warned")
 def test_a_batch_of_long_instructions_gives_one_warning_with_the_count():
     from lana_explain.agent.follow import instruction_tensors
 

@@ -67,6 +67,7 @@ def test_a_speaker_is_not_scored_on_following(capsys):
     assert out["success_rate"] is None and out["bleu_4"] is not None
 
 
+@pytest.mark.outcome("warned")
 def test_a_local_directory_named_like_a_shipped_agent_is_named_in_a_warning(tmp_path, monkeypatch):
     from lana_explain.agent import load_agent
 
@@ -92,6 +93,7 @@ def test_a_device_that_cannot_run_is_refused_before_any_work(argv, device, needl
     assert not (tmp_path / "never-written").exists()
 
 
+@pytest.mark.outcome("accepted")
 def test_device_cpu_runs_and_moves_the_agent(capsys):
     import json
 
@@ -124,6 +126,7 @@ def test_an_unreachable_scheduler_is_said_before_any_loading(monkeypatch, capsys
     assert "Traceback" not in err
 
 
+@pytest.mark.outcome("accepted")
 def test_workers_are_capped_at_the_cores_here(monkeypatch, capsys, tmp_path):
     import os
 

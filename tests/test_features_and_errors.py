@@ -30,6 +30,7 @@ def test_memory_store_checks_shape_and_nans():
         st.get("scanA", "zz")
 
 
+@pytest.mark.outcome("accepted")
 def test_hdf5_round_trip_is_lazy_and_exact(tmp_path):
     items = [("scanA", f"v{i}", _feat(i)) for i in range(5)]
     f = write_hdf5_features(tmp_path / "f.hdf5", items)

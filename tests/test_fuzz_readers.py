@@ -55,8 +55,17 @@ class Tally:
                 fn()
         except LanaExplainError:
             c["refused"] += 1
+        except Exception:
+            c["other"] += 1            # counted, then the test fails on it
+            raise
         else:
             c["accepted"] += 1
+
+    def must_refuse(self, reader: str, kind: str, fn) -> None:
+        """A case that must be refused with the package's error: accepting it fails the test."""
+        before = self.counts[reader]["refused"]
+        self.run(reader, kind, fn)
+        assert self.counts[reader]["refused"] == before + 1, f"{reader}: a {kind} case was accepted"
 
 
 @pytest.fixture(scope="session")
@@ -69,7 +78,8 @@ def tally():
         old = {}
     for reader, c in t.counts.items():     # a partial run (-k) keeps the other readers' last counts
         kinds = {k[5:]: v for k, v in sorted(c.items()) if k.startswith("kind:")}
-        old[reader] = {"cases": c["cases"], "refused": c["refused"], "accepted": c["accepted"], "kinds": kinds}
+        old[reader] = {"cases": c["cases"], "refused": c["refused"], "accepted": c["accepted"], "other": c["other"],
+                       "kinds": kinds}
     COUNTS_FILE.write_text(json.dumps(dict(sorted(old.items())), indent=2) + "\n")
 
 
@@ -144,7 +154,10 @@ def _scene() -> dict:
 
         world = load_world("toy")
         full = world.scene(world.scans[0]).to_dict()
-        _SCENE.append({**{k: (v[:2] if isinstance(v, list) else v) for k, v in full.items()}, "scan": "scanA"})
+        door = full["doors"][0]                    # the two rooms it joins, and two of their objects
+        rooms = [r for r in full["rooms"] if r["id"] in door["rooms"]]
+        objects = [o for o in full["objects"] if o["room"] in door["rooms"]][:2]
+        _SCENE.append({"scan": "scanA", "rooms": rooms, "doors": [door], "objects": objects})
     return copy.deepcopy(_SCENE[0])
 
 
@@ -494,3 +507,76 @@ def test_tokenizer_unchanged_on_ascii(tally, text):
 def test_engine_api_list_is_complete(engine):
     marks = [m for m in test_engine_api_given_wrong_types.pytestmark if m.name == "parametrize"]
     assert set(marks[0].args[1]) == set(_engine_api(*engine))
+
+
+# ------------------------------------------------------------------------------------ cases that must be refused
+def _must_refuse_cases(work: Path, checkpoint: Path) -> dict:
+    """One input per fuzzed reader, each built to break one rule the reader checks (a fuzz property of
+    "returns or raises the package's error" would pass a reader that accepted them all)."""
+    def json_case(reader, edit):
+        valid, load, name = READERS[reader]
+        obj = valid()
+        edit(obj)
+        (work / "refuse").mkdir(exist_ok=True)
+        f = _write_json(work / "refuse" / name, obj)
+        return lambda: load(f)
+
+    def r2r_dir():
+        root = work / "refuse_r2r"
+        shutil.rmtree(root, ignore_errors=True)
+        (root / "connectivity").mkdir(parents=True)
+        _write_json(root / "connectivity" / "scanA_connectivity.json", _conn())
+        (root / "connectivity" / "scans.txt").write_text("scanA\nscanB\n")      # scanB has no graph
+        _write_json(root / "R2R_val.json", _annotations())
+        return lambda: r2r_world(root).graph("scanB")
+
+    def hdf5():
+        f = work / "refuse_features.hdf5"
+        with h5py.File(f, "w") as h:
+            h.create_dataset("scanA_v0", data=np.zeros((35, 4), "float32"))      # 35 views, not 36
+        return lambda: HDF5FeatureStore(f).get("scanA", "v0")
+
+    def ckpt():
+        path = work / "refuse_ckpt"
+        shutil.rmtree(path, ignore_errors=True)
+        shutil.copytree(checkpoint, path)
+        cfg = json.loads((path / CONFIG_FILE).read_text())
+        cfg["vocab_size"] += 1                                                   # weights of another shape
+        _write_json(path / CONFIG_FILE, cfg)
+        return lambda: load_checkpoint(path)
+
+    graph = lambda: load_connectivity(_write_json(work / "refuse_conn.json", _conn()))  # noqa: E731
+    return {
+        "annotations": json_case("annotations", lambda o: o[0].update(scan="../victim")),
+        "connectivity": json_case("connectivity", lambda o: o[0].update(unobstructed=[False, True])),
+        "regions": json_case("regions", lambda o: o.update(v1=5)),
+        "results": json_case("results", lambda o: o[0].update(trajectory=[["v0", "north", 0.0]])),
+        "scene": json_case("scene", lambda o: o["objects"][0].update(room="r99")),        # in no room of it
+        "vocabulary": json_case("vocabulary", lambda o: o.update(itos=o["itos"] + ["walk"])),
+        "Episode.from_dict": lambda: Episode.from_dict({"instr_id": "7_0", "path_id": 7, "scan": "scanA", "path": [],
+                                                        "heading": 0.5, "instruction": "walk"}),
+        "score_results": lambda: score_results([{"instr_id": "7_0", "trajectory": [["v0", 0.5, 0.0], ["v9", 0.5, 0.0]]}],
+                                               _EPISODES, {"scanA": graph()}, allow_missing=True),
+        "r2r_world": r2r_dir(),
+        "NavGraph": lambda: NavGraph("s", {"a": (0, 0, 0)}, [("a", "zz")]),
+        "hdf5_features": hdf5(),
+        "checkpoint": ckpt(),
+        "wrong_types": lambda: _api()["load_connectivity"](42),
+        "tokenizer": lambda: VOCAB.encode("walk left", max_len=-1),
+    }
+
+
+_REFUSE_READERS = ["Episode.from_dict", "NavGraph", "annotations", "checkpoint", "connectivity", "hdf5_features",
+                   "r2r_world", "regions", "results", "scene", "score_results", "tokenizer", "vocabulary",
+                   "wrong_types"]
+
+
+@pytest.mark.parametrize("reader", _REFUSE_READERS)
+def test_every_fuzzed_reader_refuses_a_case_built_to_be_wrong(tally, work, checkpoint, reader):
+    tally.must_refuse(reader, "must refuse", _must_refuse_cases(work, checkpoint)[reader])
+
+
+def test_every_fuzzed_reader_has_a_case_that_must_be_refused(work, checkpoint):
+    fuzzed = set(READERS) | {"Episode.from_dict", "score_results", "r2r_world", "NavGraph", "hdf5_features",
+                             "checkpoint", "wrong_types", "tokenizer"}
+    assert set(_REFUSE_READERS) == set(_must_refuse_cases(work, checkpoint)) == fuzzed

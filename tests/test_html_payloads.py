@@ -49,6 +49,7 @@ def record(world, mt):
     return d
 
 
+@pytest.mark.outcome("accepted")
 def test_payloads_in_every_string_field_are_escaped_everywhere(record, world):
     ep = ExplainedEpisode.from_dict(_poison(copy.deepcopy(record)))
     assert PAYLOAD in ep.episode.instruction and PAYLOAD in ep.agent.name and PAYLOAD in ep.steps[1].report.text

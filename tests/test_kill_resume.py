@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from conftest import REPO
 
@@ -22,9 +23,17 @@ def _env():
     return env
 
 
+_STDERR: list = []
+
+
 def _start(out):
-    return subprocess.Popen([sys.executable, "-m", "lana_explain.cli", *ARGS, "--out", str(out)], cwd=REPO,
-                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    """A run of `explain`; its stderr goes to a file of its own (counted for tracebacks at the end)."""
+    err = open(out.parent / f"stderr.{len(_STDERR)}", "wb")
+    _STDERR.append(Path(err.name))
+    p = subprocess.Popen([sys.executable, "-m", "lana_explain.cli", *ARGS, "--out", str(out)], cwd=REPO,
+                         env=_env(), stdout=subprocess.PIPE, stderr=err)
+    err.close()
+    return p
 
 
 def _lines(path) -> int:
@@ -72,15 +81,26 @@ def test_sigkill_at_ten_points_then_resume(tmp_path):
                     f.unlink()
     final = _start(out)
     final_out, _ = final.communicate(timeout=600)
-    assert final.returncode == 0
-    assert (out / "episodes.jsonl").read_bytes() == expected
-    assert json.loads(final_out) == json.loads(ref_out)
-    assert (out / "summary.json").read_text() == (tmp_path / "ref" / "summary.json").read_text()
-    assert kills >= 10 and max(sizes) > 0          # some kills landed after records had been written
-    lines = (out / "episodes.jsonl").read_bytes().splitlines()
-    ids = [json.loads(x)["instr_id"] for x in lines]
+    # what the table reports is counted here, before any assertion
+    got = (out / "episodes.jsonl").read_bytes() if (out / "episodes.jsonl").exists() else b""
+    ids, torn = [], 0
+    for x in got.splitlines():
+        try:
+            ids.append(json.loads(x)["instr_id"])
+        except (ValueError, KeyError, TypeError):
+            torn += 1
     expected_ids = [json.loads(x)["instr_id"] for x in expected.splitlines()]
-    summary = {"kills": kills, "records": len(set(ids)), "lost": len(set(expected_ids) - set(ids)),
-               "duplicated": len(ids) - len(set(ids))}
+    summary_identical = (out / "summary.json").exists() and \
+        (out / "summary.json").read_text() == (tmp_path / "ref" / "summary.json").read_text()
+    summary = {"kills": kills, "runs": runs + 2, "expected": len(expected_ids), "records": len(set(ids)),
+               "lost": len(set(expected_ids) - set(ids)), "duplicated": len(ids) - len(set(ids)),
+               "torn": torn, "identical": got == expected, "summary_identical": summary_identical,
+               "other": sum(b"Traceback (most recent call last)" in f.read_bytes() for f in _STDERR)}
     (REPO / "tests" / "out").mkdir(exist_ok=True)
     (REPO / "tests" / "out" / "kill_resume.json").write_text(json.dumps(summary))
+    assert final.returncode == 0
+    assert got == expected
+    assert json.loads(final_out) == json.loads(ref_out)
+    assert summary_identical
+    assert kills >= 10 and max(sizes) > 0          # some kills landed after records had been written
+    assert summary["other"] == 0, "a run ended in a traceback"

@@ -86,6 +86,7 @@ def test_an_out_that_is_a_file_or_a_dangling_link_is_refused(tmp_path, explainer
     assert not (tmp_path / "nowhere").exists()
 
 
+@pytest.mark.outcome("accepted")
 def test_trajectory_files_have_safe_names(tmp_path):
     from lana_explain.explain.batch import trajectories_file
 
@@ -126,6 +127,7 @@ def test_a_resume_checks_every_record_and_the_inputs(tmp_path, explainers, episo
     assert explain_split(explainers, episodes, out, progress=False)["episodes"] == 2     # as it was: resumes
 
 
+@pytest.mark.outcome("accepted")
 def test_a_summary_streams_its_records(tmp_path, world, mt):
     """summarize holds one full record at a time: its peak memory over 10x the records (with attention,
     the heavy case) stays within 1.2x of its peak over 1x (tracemalloc, Python allocations)."""
@@ -148,3 +150,102 @@ def test_a_summary_streams_its_records(tmp_path, world, mt):
         tracemalloc.stop()
         assert s["episodes"] == n
     assert line_bytes > 500_000 and peaks[20] <= 1.2 * peaks[2], (line_bytes, peaks)
+
+
+class _DiskFullAfter:
+    """A binary file on a disk with `room[0]` bytes left (shared by every handle): it writes what fits of
+    the next write and then fails as a full disk."""
+
+    def __init__(self, f, room: list) -> None:
+        self.f, self.room = f, room
+
+    def write(self, data: bytes) -> int:
+        import errno
+
+        if len(data) > self.room[0]:
+            self.f.write(data[: self.room[0]])
+            self.room[0] = 0
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.room[0] -= len(data)
+        return self.f.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self.f, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.f.close()
+
+
+def test_a_full_disk_mid_run_is_the_package_error_and_a_rerun_recovers(tmp_path, explainers, world, monkeypatch):
+    eps = world.episodes("val_unseen")[:3]
+    ref = explain_split(explainers, eps, tmp_path / "ref", progress=False, batch_size=1)
+    expected = (tmp_path / "ref" / EPISODES_FILE).read_bytes()
+    first_line = len(expected.splitlines()[0]) + 1
+    plain, room = OutputDir.open_append, [first_line + 100]
+    monkeypatch.setattr(OutputDir, "open_append", lambda self, name: _DiskFullAfter(plain(self, name), room))
+    with pytest.raises(ConfigError, match="the disk is full; free space and rerun"):
+        explain_split(explainers, eps, tmp_path / "cut", progress=False, batch_size=1)
+    torn = (tmp_path / "cut" / EPISODES_FILE).read_bytes()
+    assert torn.startswith(expected[:first_line]) and len(torn) == first_line + 100    # one record and a torn line
+    monkeypatch.setattr(OutputDir, "open_append", plain)
+    again = explain_split(explainers, eps, tmp_path / "cut", progress=False, batch_size=1)
+    assert (tmp_path / "cut" / EPISODES_FILE).read_bytes() == expected
+    assert again == ref
+
+
+def test_an_atomic_write_that_fails_midway_leaves_the_old_file(tmp_path, monkeypatch):
+    import errno
+    from pathlib import Path
+
+    from lana_explain.files import atomic_write_json
+
+    f = tmp_path / "summary.json"
+    atomic_write_json(f, {"old": 1})
+    plain = Path.write_text
+
+    def half_then_full(self, text, *a, **k):
+        plain(self, text[: len(text) // 2], *a, **k)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_text", half_then_full)
+    with pytest.raises(ConfigError, match=r"summary.json: the disk is full"):
+        atomic_write_json(f, {"new": list(range(100))})
+    monkeypatch.setattr(Path, "write_text", plain)
+    assert json.loads(f.read_text()) == {"old": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]      # no temporary left
+
+
+@pytest.mark.parametrize("code, needle", [("EROFS", "read-only file system"), ("EACCES", "permission denied")])
+def test_an_unwritable_output_is_the_package_error(tmp_path, monkeypatch, code, needle):
+    import errno
+
+    import lana_explain.files as files
+
+    def refuse(*a, **k):
+        raise OSError(getattr(errno, code), os.strerror(getattr(errno, code)))
+
+    monkeypatch.setattr(files.tempfile, "mkstemp", refuse)
+    with pytest.raises(ConfigError, match=needle):
+        files.atomic_write_json(tmp_path / "x.json", {})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_command_line_says_a_refused_write_in_one_line(tmp_path, monkeypatch, capsys):
+    """An OSError of a full disk from a writer with no handler of its own (here matplotlib's savefig)."""
+    import errno
+
+    import matplotlib.figure
+
+    from lana_explain.cli import main
+
+    def full(self, fname, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(fname))
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", full)
+    assert main(["map", "--scan", "toyhouse000", "--out", str(tmp_path / "m.png")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lana-explain map: error: ") and "m.png: the disk is full" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1

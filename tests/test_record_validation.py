@@ -72,6 +72,7 @@ def test_array_lengths_agree_with_the_words_and_labels(record):
         ExplainedEpisode.from_dict(d, source="rec")
 
 
+@pytest.mark.outcome("accepted")
 def test_a_sound_record_reads_back_equal(record):
     assert json.loads(ExplainedEpisode.from_dict(copy.deepcopy(record)).to_json()) == record
 

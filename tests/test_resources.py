@@ -29,6 +29,7 @@ def step(world, mt):
     return words_problem(mt.model, ctx, ep.episode.words), candidate_token(ctx, ep.steps[1].chosen)
 
 
+@pytest.mark.outcome("accepted")
 def test_saved_bytes_grow_with_the_rows(step):
     problem, _ = step
     one = saved_bytes_per_row(problem.forward, problem.inputs, problem.args, problem.model)
@@ -44,6 +45,7 @@ def test_saved_bytes_grow_with_the_rows(step):
     assert with_weights > one + 0.9 * sum(q.numel() * 4 for q in used)
 
 
+@pytest.mark.outcome("accepted")
 def test_ig_chunks_are_cut_to_the_budget_with_the_same_scores(step, monkeypatch):
     problem, target = step
     monkeypatch.delenv(MEMORY_ENV, raising=False)
@@ -73,6 +75,7 @@ def test_a_bad_budget_variable_is_named(bad, monkeypatch):
         memory_budget_mb()
 
 
+@pytest.mark.outcome("accepted")
 def test_default_budget_is_half_the_available_memory(monkeypatch):
     monkeypatch.delenv(MEMORY_ENV, raising=False)
     with open("/proc/meminfo") as f:
@@ -80,6 +83,7 @@ def test_default_budget_is_half_the_available_memory(monkeypatch):
     assert memory_budget_mb() == pytest.approx(avail / 2, rel=0.2)
 
 
+@pytest.mark.outcome("accepted")
 def test_episode_estimate_bounds_what_an_explained_episode_holds(world, mt):
     def arrays(obj, seen):
         if id(obj) in seen:
@@ -120,6 +124,7 @@ def test_a_batch_that_cannot_fit_is_refused_before_any_work(world, mt, monkeypat
     assert not out.exists()                                     # nothing written
 
 
+@pytest.mark.outcome("accepted")
 def test_hdf5_read_cache_stays_within_its_bound(tmp_path):
     rng = np.random.default_rng(0)
     items = [("scan", f"vp{i}", rng.normal(size=(36, 8)).astype(np.float32)) for i in range(10)]

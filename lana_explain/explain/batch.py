@@ -19,7 +19,7 @@ from tqdm.auto import tqdm
 
 from ..data.episodes import Episode
 from ..errors import ConfigError, DataError
-from ..files import atomic_write_json, read_json
+from ..files import atomic_write_json, read_json, write_error
 from ..outdir import OutputDir, safe_name
 from ..metrics.navigation import aggregate_navigation
 from .compare import split_comparison
@@ -124,11 +124,16 @@ def check_records(records: Sequence[dict], agents: set, instr_ids: set, source) 
 
 
 def _append(out: OutputDir, records: Sequence[dict]) -> None:
-    with out.open_append(EPISODES_FILE) as f:
-        for rec in records:
-            f.write((json.dumps(rec, allow_nan=False, separators=(",", ":")) + "\n").encode())
-        f.flush()
-        os.fsync(f.fileno())
+    """Append records, synced; a full disk is the package's error, and the torn line it may leave is cut
+    by the rerun that resumes the run."""
+    try:
+        with out.open_append(EPISODES_FILE) as f:
+            for rec in records:
+                f.write((json.dumps(rec, allow_nan=False, separators=(",", ":")) + "\n").encode())
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as exc:
+        raise write_error(out.path / EPISODES_FILE, exc) from None
 
 
 # ------------------------------------------------------------------ running chunks on a Dask cluster

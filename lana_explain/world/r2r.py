@@ -130,12 +130,12 @@ def load_scene(path: str | os.PathLike, scan: str | None = None) -> Scene:
     data = _read_json(path, f"scene of scan {scan}")
     if not isinstance(data, dict):
         raise WorldError(f"{path}: expected a scene object, found a {type(data).__name__}")
+    if data.get("scan") != scan:
+        raise WorldError(f"{path}: field 'scan' is {data.get('scan')!r}, but the file is the scene of scan {scan!r}")
     try:
         return Scene.from_dict(data)
-    except WorldError:
-        raise
-    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
-        raise WorldError(f"{path}: malformed scene ({type(exc).__name__}: {exc})") from None
+    except WorldError as exc:
+        raise WorldError(f"{path}: {exc}") from None
 
 
 def _scan_list(root: Path) -> list[str]:
