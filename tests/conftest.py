@@ -7,7 +7,10 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_R2R = REPO.parent / "shared" / "data" / "r2r"
+#: the real R2R reference copy (LANA_SHARED_R2R overrides it); where it is missing, the tests that read it
+#: skip with a banner at the end of the run, and fail instead under CI or LANA_REQUIRE_SHARED_DATA=1
+SHARED_R2R = Path(os.environ.get("LANA_SHARED_R2R") or REPO.parent / "shared" / "data" / "r2r")
+REQUIRE_SHARED = bool(os.environ.get("CI") or os.environ.get("LANA_REQUIRE_SHARED_DATA"))
 
 
 @pytest.fixture(scope="module")
@@ -29,10 +32,20 @@ def mt():
 @pytest.fixture(scope="session")
 def r2r_dir() -> Path:
     if not (SHARED_R2R / "connectivity").is_dir():
-        if os.environ.get("CI"):
-            pytest.fail(f"real R2R data expected at {SHARED_R2R} in CI")
+        if REQUIRE_SHARED:
+            pytest.fail(f"real R2R data expected at {SHARED_R2R} (CI or LANA_REQUIRE_SHARED_DATA is set)")
         pytest.skip(f"real R2R data not found at {SHARED_R2R} (the ../shared reference copy)")
     return SHARED_R2R
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Missing real data is said loudly, never only as an 's' among the dots."""
+    if (SHARED_R2R / "connectivity").is_dir():
+        return
+    n = sum("real R2R data not found" in str(r.longrepr) for r in terminalreporter.stats.get("skipped", []))
+    terminalreporter.write_sep("!", f"REAL R2R DATA MISSING at {SHARED_R2R}", red=True, bold=True)
+    terminalreporter.write_line(f"The tests of the real-data path did not run ({n} skipped that needed it). "
+                                "Under CI or LANA_REQUIRE_SHARED_DATA=1 they fail instead.", red=True)
 
 
 @pytest.fixture(scope="session")

@@ -32,3 +32,26 @@ def test_torch_is_pinned_exactly():
     pins = [line for line in env if line and not line.startswith("#")]
     assert all("==" in p for p in pins), [p for p in pins if "==" not in p]
     assert '"torch==2.13.0"' in (REPO / "pyproject.toml").read_text()
+
+
+def _pytest_without_shared(tmp_path, **env):
+    import os
+    import subprocess
+    import sys
+
+    e = {k: v for k, v in os.environ.items() if k not in ("CI", "LANA_REQUIRE_SHARED_DATA")}
+    e.update(LANA_SHARED_R2R=str(tmp_path / "no-such-r2r"), **env)
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           "tests/test_r2r_real.py::test_position_is_pose_translation"],
+                          cwd=REPO, env=e, capture_output=True, text=True, timeout=300)
+
+
+def test_missing_shared_data_is_said_loudly_and_fails_ci(tmp_path):
+    quiet = _pytest_without_shared(tmp_path)
+    assert quiet.returncode == 0 and "1 skipped" in quiet.stdout
+    assert "REAL R2R DATA MISSING" in quiet.stdout and "1 skipped that needed it" in quiet.stdout
+    required = _pytest_without_shared(tmp_path, LANA_REQUIRE_SHARED_DATA="1")
+    assert required.returncode != 0 and "real R2R data expected at" in required.stdout
+    ci = (REPO / ".ci" / "run").read_text().splitlines()
+    assert "export LANA_REQUIRE_SHARED_DATA=1" in ci
+    assert ci.index("export LANA_REQUIRE_SHARED_DATA=1") < ci.index(_readme_commands()[1])
