@@ -127,3 +127,125 @@ def test_an_empty_sub_instruction_has_no_span():
     ep = _episode(["a", "b", "c", "d", "e"])
     ep.episode.sub_instructions[0]["words"] = [4, 4]
     assert aligned_span(ep, SimpleNamespace(viewpoint="a", t=0)) is None
+
+
+# ------------------------------------------------------------------ faithfulness_table on LANA_mt, recomputed
+def _objective(model, ctx, tokens, features, target):
+    """p(target) of one row, each piece of the forward run anew (no shared encoding, no batching)."""
+    from lana_explain.explain.attribution import objective_values
+
+    with torch.no_grad():
+        enc = model.encode_instruction(tokens, mask=ctx.instruction_mask)
+        obs = model.embed_observation(features, ctx.angles, ctx.step, navigable=ctx.candidate_mask)
+        out = model.follow_step(enc.hidden, ctx.instruction_mask, ctx.history, ctx.history_mask, obs, ctx.obs_mask,
+                                ctx.candidate_mask)
+        return float(objective_values(out.logits.float(), target, "prob")[0])
+
+
+@pytest.fixture(scope="module")
+def explainer(world, mt):
+    from lana_explain.explain import Explainer
+
+    return Explainer(mt, world, report_mode="none")
+
+
+@pytest.mark.parametrize("subject, k_max", [("words", 3), ("views", 2)])
+def test_faithfulness_table_equals_a_loop_written_apart(explainer, world, mt, subject, k_max):
+    from lana_explain.explain.attention import instruction_relevance
+    from lana_explain.explain.context import candidate_token, step_context
+    from lana_explain.explain.faithfulness import faithfulness_table, view_relevance
+
+    episodes = world.episodes("val_unseen")[:2]
+    got = faithfulness_table(explainer, episodes, methods=("attention", "random"), k_max=k_max, seed=3,
+                             subject=subject)
+    rng = np.random.default_rng(3)
+    acc = {m: {"aopc": [], "mass": [], "hit": [], "curves": []} for m in ("attention", "random")}
+    model = mt.model
+    for e in episodes:
+        ep = explainer.run(e)
+        for step in ep.steps:
+            ctx = step_context(model, mt.vocab, world, e, ep.trajectory, step.t)
+            target = candidate_token(ctx, step.chosen)
+            n = len(ep.episode.words) if subject == "words" else 36
+            for m in ("attention", "random"):
+                if m == "random":
+                    scores = rng.random(n)
+                elif subject == "words":
+                    scores = instruction_relevance(step.attention, target)[:n]
+                else:
+                    scores = view_relevance(step, ctx.observation.token_views, target)
+                order = list(np.argsort(-np.abs(scores) if m == "attention" else -np.asarray(scores), kind="stable"))
+                curve = []
+                for k in range(min(k_max, len(order)) + 1):
+                    tokens, feats = ctx.tokens.clone(), ctx.features.clone()
+                    for i in order[:k]:
+                        if subject == "words":
+                            tokens[0, int(i)] = model.config.pad_id
+                        else:
+                            feats[0, torch.as_tensor(np.asarray(ctx.observation.token_views) == int(i))] = 0.0
+                    curve.append(_objective(model, ctx, tokens, feats, target))
+                acc[m]["aopc"].append(np.mean([curve[0] - c for c in curve[1:]]))
+                if len(curve) == k_max + 1:
+                    acc[m]["curves"].append(curve)
+                span = aligned_span(ep, step) if subject == "words" else None
+                if span is not None:
+                    s = np.abs(np.asarray(scores, float))
+                    acc[m]["mass"].append(s[span[0]:span[1]].sum() / s.sum())
+                    acc[m]["hit"].append(span[0] <= int(np.argmax(s)) < span[1])
+    for m, v in acc.items():
+        g = got[m]
+        assert g["steps"] == len(v["aopc"]) == sum(len(explainer.run(e).steps) for e in episodes)
+        assert g["aopc"] == pytest.approx(np.mean(v["aopc"]), abs=1e-5)
+        assert g["deletion_curve"] == pytest.approx(np.mean(v["curves"], axis=0).tolist(), abs=1e-5)
+        assert g["target"] == "prob"
+        if subject == "words":
+            assert g["aligned_steps"] == len(v["mass"]) > 0
+            assert g["aligned_mass"] == pytest.approx(np.mean(v["mass"]), abs=1e-6)
+            assert g["pointing_game"] == pytest.approx(np.mean(v["hit"]))
+        else:
+            assert g["aligned_mass"] is None and g["pointing_game"] is None and g["aligned_steps"] == 0
+
+
+def test_contrast_reference_scores_only_the_steps_off_the_reference(explainer, world):
+    from lana_explain.explain.faithfulness import faithfulness_table
+
+    episodes = world.episodes("val_unseen")[:6]
+    got = faithfulness_table(explainer, episodes, methods=("random",), k_max=2, objective="contrast:reference")
+    off = 0
+    for e in episodes:
+        ep = explainer.run(e)
+        g = world.graph(e.scan)
+        for step in ep.steps:        # on the reference: STOP at the goal, else a move of least detour to it
+            n, goal = len(step.candidates), e.path[-1]
+            if step.viewpoint == goal or not n:
+                on = step.chosen == n
+            else:
+                detour = [g.edge_length(step.viewpoint, c.viewpoint) + g.distance(c.viewpoint, goal)
+                          - g.distance(step.viewpoint, goal) for c in step.candidates]
+                on = step.chosen < n and detour[step.chosen] <= min(detour) + 1e-6
+            off += not on
+    assert 0 < off < sum(len(explainer.run(e).steps) for e in episodes)
+    assert got["random"]["steps"] == off and got["random"]["target"] == "contrast:reference"
+    with pytest.raises(ValueError, match="faithfulness target must be one of"):
+        faithfulness_table(explainer, episodes[:1], methods=("random",), objective="logits")
+    with pytest.raises(ValueError, match="faithfulness subject must be one of"):
+        faithfulness_table(explainer, episodes[:1], methods=("random",), subject="pixels")
+
+
+def test_view_relevance_sums_the_chosen_tokens_attention_per_view():
+    """D^r self-attention of S_t = [history (t), O_t tokens, STOP]: the row of O_t token 1 at step t = 2,
+    over O_t's three tokens (views 0, 0, 5), heads and layers averaged, summed per view."""
+    from lana_explain.explain.episode import AttentionView
+    from lana_explain.explain.faithfulness import view_relevance
+
+    a = np.zeros((2, 2, 6, 6), np.float32)
+    a[0, 0, 3, 2:5] = [0.4, 0.2, 0.4]          # layer 0 head 0; row 3 = t + token, columns t .. t+3
+    a[1, 1, 3, 2:5] = [0.0, 0.8, 0.2]
+    a[:, :, 3, :2] = 9.0                       # the history's columns are not O_t's
+    step = SimpleNamespace(t=2, attention={"route_decoder_self": AttentionView("route_decoder_self", a, [])})
+    got = view_relevance(step, [0, 0, 5], token=1)
+    expect = np.zeros(36)
+    expect[0] = (0.4 + 0.2 + 0.0 + 0.8) / 4
+    expect[5] = (0.4 + 0.2) / 4
+    assert got.shape == (36,) and got == pytest.approx(expect)
+    assert view_relevance(SimpleNamespace(t=0, attention={}), [0], 0) is None
