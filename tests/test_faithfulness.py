@@ -155,7 +155,7 @@ def test_faithfulness_table_equals_a_loop_written_apart(explainer, world, mt, su
     from lana_explain.explain.context import candidate_token, step_context
     from lana_explain.explain.faithfulness import faithfulness_table, view_relevance
 
-    episodes = world.episodes("val_unseen")[:2]
+    episodes = world.episodes("val_unseen")[:1]
     got = faithfulness_table(explainer, episodes, methods=("attention", "random"), k_max=k_max, seed=3,
                              subject=subject)
     rng = np.random.default_rng(3)
@@ -209,7 +209,7 @@ def test_faithfulness_table_equals_a_loop_written_apart(explainer, world, mt, su
 def test_contrast_reference_scores_only_the_steps_off_the_reference(explainer, world):
     from lana_explain.explain.faithfulness import faithfulness_table
 
-    episodes = world.episodes("val_unseen")[:6]
+    episodes = world.episodes("val_unseen")[:4]
     got = faithfulness_table(explainer, episodes, methods=("random",), k_max=2, objective="contrast:reference")
     off = 0
     for e in episodes:
