@@ -64,7 +64,7 @@ def evaluate(speaker_dir: str, follower: str | None) -> dict:
     agent = load_agent(follower) if follower else speaker
     rt = report_truth(Explainer(agent, world, speaker=speaker, attention=False).run_batch(
         sample_episodes(world.episodes("val_unseen"), 30, 0)))
-    scores, _ = evaluate_describe(speaker, world, world.episodes("val_unseen"))
+    scores, _ = evaluate_describe(speaker, world, world.episodes("val_unseen"), metrics=("bleu_4", "cider"))
     return {"speaker": speaker_dir, **{k: round(rt[k], 3) for k in ("true_rate", "claim_precision", "claims_per_report",
                                                                    "stale_rate", "disfluent_rate")},
             "bleu_4": round(scores["bleu_4"], 4), "cider": round(scores["cider"], 4), "seconds": round(time.time() - t0)}

@@ -135,3 +135,21 @@ def test_meteor_process_death_is_reported(monkeypatch):
     monkeypatch.setattr(lang, "_JVM_FLAGS", ["-XX:+NoSuchVmOptionForLanaExplain"] + lang._JVM_FLAGS)
     with pytest.raises(ExternalToolError, match="METEOR.*NoSuchVmOptionForLanaExplain"):
         lang.meteor_score(["a b"], [["a b"]], timeout=60)
+
+
+@needs_java
+def test_a_subset_of_metrics_runs_no_meteor(bleu_case, identical, monkeypatch):
+    """A BLEU-4 / CIDEr summary starts no METEOR (its JVM and paraphrase tables are the slow part)."""
+    def no_meteor(*a, **k):
+        raise AssertionError("METEOR was run for a BLEU-4 / CIDEr summary")
+
+    monkeypatch.setattr(lang, "meteor_score", no_meteor)
+    two = language_metrics({"x": "the cat the cat"}, {"x": ["the cat sat on the mat"]}, metrics=("bleu_4", "bleu_1"))
+    assert set(two) == {"bleu_1", "bleu_4", "unavailable"}
+    assert two["bleu_1"] == pytest.approx(0.75 * math.exp(-0.5), rel=1e-6) and two["bleu_4"] == bleu_case["bleu_4"]
+    c = language_metrics(IDENTICAL_C, IDENTICAL_R, metrics=["cider"])
+    assert set(c) == {"cider", "unavailable"} and c["cider"] == identical["cider"]
+    with pytest.raises(DataError, match="non-empty subset"):
+        language_metrics(IDENTICAL_C, IDENTICAL_R, metrics=["bleu"])
+    with pytest.raises(DataError, match="non-empty subset"):
+        language_metrics(IDENTICAL_C, IDENTICAL_R, metrics=[])

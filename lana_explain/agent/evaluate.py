@@ -27,10 +27,11 @@ def evaluate_follow(agent: LanaAgent, world: World, episodes: Sequence[Episode],
 
 
 def evaluate_describe(agent: LanaAgent, world: World, episodes: Sequence[Episode], beam_size: int = 1,
-                      progress: bool = False, batch_size: int = 64) -> tuple[dict, dict]:
+                      progress: bool = False, batch_size: int = 64,
+                      metrics: Sequence[str] | None = None) -> tuple[dict, dict]:
     """One description per path (not per instruction), scored against all of that path's references.
 
-    Returns (language metrics, {path key: generated text}).
+    Returns (language metrics — all, or only `metrics` —, {path key: generated text}).
     """
     from ..metrics.language import language_metrics
 
@@ -44,7 +45,7 @@ def evaluate_describe(agent: LanaAgent, world: World, episodes: Sequence[Episode
     descs = agent.describe(world, [paths[k] for k in keys], beam_size=beam_size, progress=progress,
                            batch_size=batch_size)
     candidates = {k: (d.text or ".") for k, d in zip(keys, descs)}
-    return language_metrics(candidates, refs), candidates
+    return language_metrics(candidates, refs, metrics=metrics), candidates
 
 
 def evaluate_agent(agent: LanaAgent, world: World, split: str, task: str = "both", r4r: bool | None = None,

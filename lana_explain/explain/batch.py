@@ -305,7 +305,8 @@ def describe_scores(explainers: Mapping[str, object], episodes: Sequence[Episode
     for name, ex in explainers.items():
         if ex.speaker is None:
             continue
-        scores, texts = evaluate_describe(ex.speaker, ex.world, episodes, progress=progress)
+        scores, texts = evaluate_describe(ex.speaker, ex.world, episodes, progress=progress,
+                                          metrics=("bleu_4", "cider"))
         out[name] = {"speaker": ex.speaker.name, "paths": len(texts), "references": len(episodes),
                      "bleu_4": scores["bleu_4"], "cider": scores["cider"]}
     return out

@@ -365,6 +365,7 @@ def language_metrics(
     spice: bool = True,
     spice_dir: str | os.PathLike | None = None,
     timeout: float = 600.0,
+    metrics: Sequence[str] | None = None,
 ) -> dict:
     """Corpus-level coco-caption metrics of generated instructions against their references.
 
@@ -372,11 +373,17 @@ def language_metrics(
     has three). The ids must match exactly. Returns ``bleu_1 .. bleu_4, meteor, rouge_l, cider, spice``
     (floats; ``spice`` is ``None`` when it can't run) and ``unavailable``: metric → reason for each
     ``None``. Set ``spice=False`` to skip SPICE. `timeout` bounds each Java step, in seconds.
+    `metrics`: compute only these (a subset of `LANGUAGE_KEYS`); the others are left out of the result,
+    so a BLEU-4 / CIDEr summary runs no METEOR (its JVM start and paraphrase tables take ~20 s).
 
     Raises `DataError` for mismatched ids, empty or non-string texts, `JavaNotFoundError` without Java,
     and `ExternalToolError` when a Java scorer fails.
     """
     keys = _validate(candidates, references)
+    wanted = set(LANGUAGE_KEYS if metrics is None else metrics)
+    if not wanted or wanted - set(LANGUAGE_KEYS):
+        raise DataError(f"language metrics must be a non-empty subset of {', '.join(LANGUAGE_KEYS)}, "
+                        f"not {sorted(metrics or [])}")
     find_java()
     from pycocoevalcap.bleu.bleu import Bleu
     from pycocoevalcap.cider.cider import Cider
@@ -394,16 +401,21 @@ def language_metrics(
         gts[i] = toks[pos:pos + n]
         pos += n
 
-    bleu, _ = Bleu(4).compute_score(gts, res, verbose=0)
-    rouge, _ = Rouge().compute_score(gts, res)
-    cider, _ = Cider().compute_score(gts, res)
-    meteor = meteor_score([res[i][0] for i in range(len(keys))], [gts[i] for i in range(len(keys))],
-                          timeout=timeout)
-    out: dict[str, Any] = {
-        "bleu_1": float(bleu[0]), "bleu_2": float(bleu[1]), "bleu_3": float(bleu[2]), "bleu_4": float(bleu[3]),
-        "meteor": float(meteor), "rouge_l": float(rouge), "cider": float(cider), "spice": None,
-        "unavailable": {},
-    }
+    out: dict[str, Any] = {}
+    if wanted & {"bleu_1", "bleu_2", "bleu_3", "bleu_4"}:
+        bleu, _ = Bleu(4).compute_score(gts, res, verbose=0)
+        out.update({f"bleu_{n + 1}": float(bleu[n]) for n in range(4) if f"bleu_{n + 1}" in wanted})
+    if "meteor" in wanted:
+        out["meteor"] = float(meteor_score([res[i][0] for i in range(len(keys))], [gts[i] for i in range(len(keys))],
+                                           timeout=timeout))
+    if "rouge_l" in wanted:
+        out["rouge_l"] = float(Rouge().compute_score(gts, res)[0])
+    if "cider" in wanted:
+        out["cider"] = float(Cider().compute_score(gts, res)[0])
+    out["unavailable"] = {}
+    if "spice" not in wanted:
+        return out
+    out["spice"] = None
     if not spice:
         out["unavailable"]["spice"] = "SPICE not requested (spice=False)"
         return out
