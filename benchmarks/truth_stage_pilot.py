@@ -50,7 +50,9 @@ def train_pilot(out: str, steps: int, lr: str, threads: int, recipe: str, settin
     return main(args)
 
 
-def evaluate(speaker_dir: str, follower: str | None) -> dict:
+def evaluate(speaker_dir: str, follower: str | None, samples: tuple[int, ...] = (30, 100)) -> dict:
+    """The report truth of `samples` episodes each (`--sample N --seed 0`; 30 is the issue's floor sample, 100
+    steadies the stale rate), and the whole-route BLEU-4 / CIDEr."""
     from lana_explain.agent import load_agent
     from lana_explain.agent.evaluate import evaluate_describe
     from lana_explain.data.selection import sample_episodes
@@ -62,12 +64,15 @@ def evaluate(speaker_dir: str, follower: str | None) -> dict:
     world = load_world("toy")
     speaker = load_agent(speaker_dir)
     agent = load_agent(follower) if follower else speaker
-    rt = report_truth(Explainer(agent, world, speaker=speaker, attention=False).run_batch(
-        sample_episodes(world.episodes("val_unseen"), 30, 0)))
+    out: dict = {"speaker": speaker_dir}
+    keys = ("true_rate", "claim_precision", "claims_per_report", "stale_rate", "disfluent_rate")
+    for n in samples:
+        rt = report_truth(Explainer(agent, world, speaker=speaker, attention=False).run_batch(
+            sample_episodes(world.episodes("val_unseen"), n, 0)))
+        out.update({(k if n == 30 else f"{k}@{n}"): round(rt[k], 3) for k in keys})
     scores, _ = evaluate_describe(speaker, world, world.episodes("val_unseen"), metrics=("bleu_4", "cider"))
-    return {"speaker": speaker_dir, **{k: round(rt[k], 3) for k in ("true_rate", "claim_precision", "claims_per_report",
-                                                                   "stale_rate", "disfluent_rate")},
-            "bleu_4": round(scores["bleu_4"], 4), "cider": round(scores["cider"], 4), "seconds": round(time.time() - t0)}
+    return {**out, "bleu_4": round(scores["bleu_4"], 4), "cider": round(scores["cider"], 4),
+            "seconds": round(time.time() - t0)}
 
 
 def main(argv=None) -> int:

@@ -433,6 +433,8 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
     stale = [w == previous[i // samples] for i, w in enumerate(words) if previous[i // samples] is not None]
     stats = {"truth_reward": float(rewards.mean()), "truth_words": float(np.mean([len(w) for w in words])),
              "truth_stale": float(np.mean(stale)) if stale else 0.0}
+    if greedy is not None and entering:       # what reports show: the greedy words of the routes that enter a room
+        stats["truth_greedy_stale"] = float(np.mean([list(greedy[i]) == list(previous[i]) for i in entering]))
     if entering and STALE_UNLIKELIHOOD:
         ul, stats["truth_stale_eos"] = _stale_unlikelihood(model, vocab, [states[i] for i in entering],
                                                            [previous[i] for i in entering])
