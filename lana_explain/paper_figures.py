@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 from typing import Callable
 
 from .errors import ConfigError
 from .files import atomic_write_json
+from .outdir import OutputDir
 
 __all__ = ["FIGURES", "make_figures"]
 
@@ -66,9 +66,9 @@ def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy"
     if batch < 1 or faith < 1:
         raise ConfigError("--batch and --faith must be positive numbers of episodes")
     t0 = time.time()
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"{out}: --out must be a directory, and this is a file")
+    od = OutputDir(out_dir).create()       # a file, a dangling link or an unwritable place: refused before the work
+    od.check_writable()
+    out = od.path
     world = load_world(world_spec)
     episodes = world.episodes(split)
     mt, st_f, st_s = load_agent("mt"), load_agent("st-follower"), load_agent("st-speaker")

@@ -249,3 +249,23 @@ def test_the_command_line_says_a_refused_write_in_one_line(tmp_path, monkeypatch
     err = capsys.readouterr().err
     assert err.startswith("lana-explain map: error: ") and "m.png: the disk is full" in err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_training_and_figure_directories_refuse_links_and_files(tmp_path, capsys):
+    from lana_explain.agent.train import _append_log
+    from lana_explain.cli import main
+
+    victim = tmp_path / "victim.jsonl"
+    victim.write_text("keep\n")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "train_log.jsonl").symlink_to(victim)
+    with pytest.raises(ConfigError, match="is a symlink"):
+        _append_log(run / "train_log.jsonl", {"step": 1}, None)
+    assert victim.read_text() == "keep\n"
+    (tmp_path / "gone").symlink_to(tmp_path / "nowhere")
+    for argv in (["figures", "--out", str(tmp_path / "gone")], ["train", "--recipe", "mt", "--out", str(victim)]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "error:" in err and ("symlink to nothing" in err or "must be a directory" in err), err
+    assert victim.read_text() == "keep\n" and not (tmp_path / "nowhere").exists()

@@ -43,6 +43,7 @@ from tqdm.auto import tqdm
 from ..data.episodes import Episode
 from ..data.vocab import Vocabulary
 from ..errors import CheckpointError, ConfigError
+from ..outdir import OutputDir
 from ..world.world import World
 from .agent import RECIPES, SHIPPED_AGENTS, LanaAgent
 from .describe import _pad_routes, path_observations, routes_states
@@ -512,8 +513,8 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     from ..model.checkpoint import load_checkpoint
     from ..world import load_world
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out_dir = OutputDir(out_dir, "the training directory").create()
+    out = out_dir.path
     final = out / "final"
     if resume and final.is_dir():
         done = LanaAgent.load(final)
@@ -557,7 +558,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         _load_optimizer(opt, opt_file, device)
     agent = LanaAgent(model, vocab, name=f"LANA_{cfg.recipe}", recipe=cfg.recipe, metadata=carried or None)
     tasks = RECIPES[cfg.recipe]
-    log_path = out / "train_log.jsonl"
+    log_path = out_dir.file("train_log.jsonl")       # never appended through a symlink
     evals = {s: _eval_subset(world, s, cfg) for s in eval_splits if s in world.splits}
     bar = tqdm(total=cfg.total_steps, initial=start, desc=f"train {cfg.recipe}", disable=not progress)
     t0 = time.time()
@@ -681,8 +682,8 @@ def _latest_checkpoint(out: Path) -> Path | None:
 
 
 def _append_log(path: Path, rec: dict, log: Callable[[dict], None] | None) -> None:
-    with open(path, "a") as f:
-        f.write(json.dumps(rec) + "\n")
+    with OutputDir(path.parent, "the training directory").open_append(path.name) as f:
+        f.write((json.dumps(rec) + "\n").encode())
     if log is not None:
         log(rec)
 
@@ -760,8 +761,7 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
     if stages is not None and len(stages) < 2 and any(r in FINETUNED for r in recipes):
         raise ConfigError(f"stages {[s.spec() for s in stages]}: stage 0 is the shared pre-training, the fine-tuned "
                           f"recipes ({', '.join(FINETUNED)}) need at least one stage after it")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = OutputDir(out_dir).create().path
     fields = dict(world=world, features=features, preset=preset, seed=seed, augment_paths=augment_paths)
     if model_overrides:
         fields["model_overrides"] = {"dropout": 0.0, **model_overrides}
@@ -805,7 +805,7 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
         while pending or running:
             while pending and len(running) < jobs:
                 r = pending.pop(0)
-                log = open(out / f"{r}.stdout.log", "w")
+                log = open(OutputDir(out).file(f"{r}.stdout.log"), "w")
                 echo(f"training {r} in a subprocess (log: {out / (r + '.stdout.log')})")
                 running.append((r, subprocess.Popen(cmd + ["--recipe", r], stdout=log, stderr=subprocess.STDOUT), log))
             for item in list(running):
