@@ -535,23 +535,49 @@ def _device_arg(p) -> None:
                                                    "and attributions run (default cpu)")
 
 
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Defaults shown, except where the help names its own or there is none to show (None, off, empty)."""
+
+    def _get_help_string(self, action):
+        h = action.help or ""
+        if "default" in h or action.default in (None, False, [], argparse.SUPPRESS):
+            return h
+        return super()._get_help_string(action)
+
+
+def _described(add_parser):
+    """Subcommands get their help as their description, and defaults in their option help."""
+    def add(name, **kw):
+        kw.setdefault("description", kw.get("help"))
+        kw.setdefault("formatter_class", _Help)
+        return add_parser(name, **kw)
+    return add
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lana-explain", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(
+        prog="lana-explain", formatter_class=_Help,
+        description="Explain a LANA agent (Wang et al., CVPR 2023) step by step: follow an instruction, report the "
+                    "route so far in the agent's own words at every step, with attention, attributions, failure "
+                    "tags and LANA_mt vs LANA_st comparisons. Runs on the embedded toy houses and shipped agents "
+                    "(nothing to download), or on a real R2R directory (--world r2r:DIR).",
+        epilog="Start with `lana-explain demo`; `lana-explain COMMAND --help` describes each command.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub.add_parser = _described(sub.add_parser)
 
     p = sub.add_parser("world", help="statistics of a world split")
     _world_arg(p)
-    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--split", default="val_unseen", help="the split to count")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_world)
 
     p = sub.add_parser("map", help="top-down map of a scan (rooms, objects, viewpoints, edges, a path)")
     _world_arg(p)
-    p.add_argument("--scan", required=True)
+    p.add_argument("--scan", required=True, help="the scan (house) to draw")
     p.add_argument("--episode", default=None, help="instr_id whose reference path to draw")
     p.add_argument("--split", default=None, help="split holding the episode (default: search all)")
     p.add_argument("--out", required=True, help="output image (.png, .pdf, .svg)")
-    p.add_argument("--dpi", type=_int_in(10, 1200), default=120)
+    p.add_argument("--dpi", type=_int_in(10, 1200), default=120, help="resolution of a .png")
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser("train", help="train LANA (the shared pre-training, then mt, st-follower, st-speaker) on a world")
@@ -575,7 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="toy worlds: N generated paths per train house added to the training data (default 250 "
                         "on toy, 0 on r2r)")
     p.add_argument("--out", default="out/train", help="directory for checkpoints and logs")
-    p.add_argument("--seed", type=_int_in(0), default=0)
+    p.add_argument("--seed", type=_int_in(0), default=0, help="the training seed (weights, batches)")
     p.add_argument("--steps", type=_int_in(1), default=None,
                    help="mt's total steps, pre-training included (default 6600); other recipes scale with it")
     p.add_argument("--stage", action="append", default=[], metavar="NAME:STEPS:IG:IF[:TF[:SCHEDULE[:OBJECTIVE[:LR]]]]",
@@ -595,8 +621,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="run an agent on a split and print its metrics, or score a results file")
     _world_arg(p)
     p.add_argument("--agent", default=None, help="mt | st-follower | st-speaker | checkpoint directory")
-    p.add_argument("--split", default="val_unseen")
-    p.add_argument("--task", default="both", choices=("follow", "describe", "both"))
+    p.add_argument("--split", default="val_unseen", help="the split to evaluate on")
+    p.add_argument("--task", default="both", choices=("follow", "describe", "both"),
+                   help="follow (SR, SPL, nDTW, ...), describe (BLEU, METEOR, ROUGE-L, CIDEr) or both")
     p.add_argument("--trajectories", default=None, help="an R2R results file to score instead of an agent")
     p.add_argument("--allow-missing", action="store_true",
                    help="with --trajectories: score only the episodes the file has (e.g. an explain run's sample); "
@@ -604,21 +631,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=_int_in(1), default=None, help="first N episodes only")
     p.add_argument("--beam", type=_int_in(1, 50), default=1, help="beam size for describing")
     _device_arg(p)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("table", help="the README's LANA_st vs LANA_mt results table, measured now")
-    p.add_argument("--world", default="toy")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--progress", action="store_true")
+    p.add_argument("--world", default="toy", help="the world to measure on")
+    p.add_argument("--json", action="store_true", help="print the rows as JSON")
+    p.add_argument("--progress", action="store_true", help="progress bars while the agents run")
     p.add_argument("--readme", default=None, help="also replace the results-table block of this file")
     p.add_argument("--ablations", default=None, metavar="OUT_DIR",
                    help="add a row for OUT_DIR/scratch-follower and OUT_DIR/scratch-speaker (train --recipe ablations)")
     p.set_defaults(func=cmd_table)
 
-    p = sub.add_parser("demo", help="the main job on the embedded default world")
-    p.add_argument("--world", default="toy")
-    p.add_argument("--split", default="val_unseen")
+    p = sub.add_parser("demo", help="the main job on the embedded default world: one episode explained, its "
+                                    "reports, tags, figures and a page")
+    p.add_argument("--world", default="toy", help="the world ('toy', 'toy:SEED' or 'r2r:DIR')")
+    p.add_argument("--split", default="val_unseen", help="the split the episode comes from")
     p.add_argument("--index", type=_int_in(0), default=0, help="which episode of the split")
     p.add_argument("--episode", default=None, metavar="INSTR_ID", help="this episode instead of --index")
     p.add_argument("--agent", default="mt", help="mt | st-follower | st-speaker | checkpoint directory")
@@ -626,8 +654,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
     p = sub.add_parser("figures", help="regenerate the paper-figure set (PDF, SVG, PNG) from the shipped agents")
     p.add_argument("--out", default="figures", help="output directory")
-    p.add_argument("--world", default="toy")
-    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--world", default="toy", help="the world to draw from")
+    p.add_argument("--split", default="val_unseen", help="the split the episodes come from")
     p.add_argument("--batch", type=_int_in(1), default=30, help="episodes for the failure-tag histogram")
     p.add_argument("--faith", type=_int_in(1), default=10, help="episodes for the faithfulness chart")
     p.set_defaults(func=cmd_figures)
@@ -635,23 +663,27 @@ def build_parser() -> argparse.ArgumentParser:
     _world_arg(p)
     p.add_argument("--agent", default="mt", help="mt | st (st-follower, reported by st-speaker) | name | checkpoint")
     p.add_argument("--speaker", default=None, help="another describing agent for the reports")
-    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--split", default="val_unseen", help="the split to explain")
     _selection_args(p)
     p.add_argument("--compare", default=None, help="further agents to run on the same episodes, e.g. st")
     p.add_argument("--guard", action="store_true",
                    help="also the constrained decoding of every report (no room the route has not visited, no object "
                         "it has not reached, no stop claim before it ends: it reads the world's region labels and "
                         "object positions), stored beside the model's own words, its changed words marked")
-    p.add_argument("--report", default="cumulative", choices=("cumulative", "segment", "none"))
-    p.add_argument("--segment-every", type=_int_in(1, 100), default=3)
+    p.add_argument("--report", default="cumulative", choices=("cumulative", "segment", "none"),
+                   help="each step's report: the whole route so far, the route since the last segment start, or none")
+    p.add_argument("--segment-every", type=_int_in(1, 100), default=3,
+                   help="with --report segment: a new segment at every room change, or after this many steps")
     p.add_argument("--attribution", action="append", default=None, metavar="METHOD",
                    help="attribution computed at every step (repeatable), e.g. integrated_gradients")
     _target_arg(p, "logit", "what each --attribution explains: the chosen action's logit, its probability, or its "
                             "logit minus the runner-up's or the reference action's (a failed episode's wrong turn "
                             "also gets contrast:reference)")
     p.add_argument("--no-attention", dest="attention", action="store_false", help="do not record attention views")
-    p.add_argument("--max-actions", type=_int_in(1, 100), default=15)
-    p.add_argument("--batch-size", type=_int_in(1, 1024), default=16)
+    p.add_argument("--max-actions", type=_int_in(1, 100), default=15,
+                   help="the action budget of an episode (R2R's 15: the agent is stopped after it)")
+    p.add_argument("--batch-size", type=_int_in(1, 1024), default=16,
+                   help="episodes rolled out together (one record each, appended as each batch ends)")
     p.add_argument("--out", required=True, help="output directory (episodes.jsonl, summary.json)")
     p.add_argument("--workers", type=_int_in(1, 256), default=None,
                    help="run the chunks on a local Dask cluster of N worker processes")
@@ -663,22 +695,22 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="performance ratios of the explanation engine, measured side by side")
     p.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
     _device_arg(p)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("tags", help="failure tags of an R2R results file (any agent, no model needed)")
     _world_arg(p)
     p.add_argument("--trajectories", required=True,
                    help="R2R results file ([{instr_id, trajectory}], e.g. the DIR/trajectories.json of explain)")
-    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--split", default="val_unseen", help="the split the results file answers")
     p.add_argument("--max-actions", type=_int_in(1, 100), default=15, help="the action budget (timeout)")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="one JSON object: the histogram and every episode's tags")
     p.set_defaults(func=cmd_tags)
 
     p = sub.add_parser("faithfulness", help="deletion AOPC and plausibility of attention and attributions")
     _world_arg(p)
-    p.add_argument("--agent", default="mt")
-    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--agent", default="mt", help="mt | st-follower | checkpoint directory")
+    p.add_argument("--split", default="val_unseen", help="the split the episodes come from")
     _selection_args(p)          # default: the first 20; --seed also seeds the random ranking
     p.add_argument("--methods", default=None, help="comma list (default: attention, integrated_gradients, "
                                                     "saliency, input_x_gradient, occlusion, random)")
@@ -689,19 +721,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reports", action=argparse.BooleanOptionalAction, default=None,
                    help="the report quality of the same episodes beside the table (default: on, off with --json; "
                         "--json --reports adds it under the key 'reports')")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_faithfulness)
 
     p = sub.add_parser("reports", help="quality of the route-so-far reports (prefix and full routes)")
     _world_arg(p)
-    p.add_argument("--agent", default="mt")
-    p.add_argument("--speaker", default=None)
-    p.add_argument("--split", default="val_unseen")
+    p.add_argument("--agent", default="mt", help="mt | st (st-follower, reported by st-speaker) | checkpoint")
+    p.add_argument("--speaker", default=None, help="another describing agent for the reports")
+    p.add_argument("--split", default="val_unseen", help="the split the episodes come from")
     _selection_args(p)
     p.add_argument("--guard", action="store_true",
                    help="also measure the constrained decoding (the guard: no unvisited room or unreached object, no "
                         "stop claim before the route ends), beside the model's own words")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object (the report_truth keys and more)")
     p.set_defaults(func=cmd_reports)
     return parser
 
