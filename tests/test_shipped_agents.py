@@ -123,13 +123,24 @@ def test_mt_carries_its_truth_stage():
 # decoder: on the machine of 2026-12-18 08:18 (commit 680730f), LANA_mt val_seen SR 58.6 vs the README's 59.6 (11 of 1,080 episodes),
 # BLEU-4 29.8 vs 29.7, CIDEr 38.8 vs 38.6; val_unseen was the same to the digit. Numbers with a decimal
 # point may move that much, counts and the words around them may not.
-DRIFT = 2.0
+POINTS = 2.0          # a number with one decimal is a percentage: it may move by 2 points
+METRES_REL = 0.05     # one with two decimals is metres (trajectory length, errors): by 5% of itself
 _NUMBER = re.compile(r"-?\d[\d,]*(?:\.\d+)?")
 
 
-def differences(printed: str, readme: str, tol: float = DRIFT) -> list[str]:
-    """Where `readme` is not `printed`: lines whose words differ, integers that differ, decimals further
-    apart than `tol`."""
+def _close(u: str, v: str) -> bool:
+    fu, fv = float(u.replace(",", "")), float(v.replace(",", ""))
+    decimals = max(len(x.split(".")[1]) if "." in x else 0 for x in (u, v))
+    if decimals == 0:
+        return fu == fv                    # counts
+    if decimals == 1:
+        return abs(fu - fv) <= POINTS
+    return abs(fu - fv) <= METRES_REL * max(abs(fu), abs(fv))
+
+
+def differences(printed: str, readme: str) -> list[str]:
+    """Where `readme` is not `printed`: lines whose words differ, integers that differ, percentages more
+    than POINTS apart, metres more than METRES_REL apart."""
     a, b = printed.splitlines(), readme.splitlines()
     if len(a) != len(b):
         return [f"{len(a)} lines printed, {len(b)} in the README"]
@@ -139,18 +150,18 @@ def differences(printed: str, readme: str, tol: float = DRIFT) -> list[str]:
         if _NUMBER.sub("#", x) != _NUMBER.sub("#", y) or len(nx) != len(ny):
             out.append(f"printed {x!r}, README {y!r}")
             continue
-        for u, v in zip(nx, ny):
-            fu, fv = float(u.replace(",", "")), float(v.replace(",", ""))
-            if ("." in u or "." in v) and abs(fu - fv) <= tol or fu == fv:
-                continue
-            out.append(f"{u} printed, {v} in the README: {y!r}")
+        out += [f"{u} printed, {v} in the README: {y!r}" for u, v in zip(nx, ny) if not _close(u, v)]
     return out
 
 
 def test_differences_tell_drift_from_a_stale_table():
     row = "| LANA_mt | 59.6 | 57.1 | 9.77 | 1,080 |"
     assert differences(row, "| LANA_mt | 58.6 | 56.1 | 9.78 | 1,080 |") == []           # round-off
+    assert differences(row, "| LANA_mt | 57.6 | 59.1 | 9.30 | 1,080 |") == []           # 2 points, 4.8%
     assert differences(row, "| LANA_mt | 53.5 | 57.1 | 9.77 | 1,080 |")                  # another agent
+    assert differences(row, "| LANA_mt | 59.6 | 57.1 | 10.30 | 1,080 |")                 # 0.53 m is 5.1%
+    assert differences("| 0.50 |", "| 0.53 |") and not differences("| 0.50 |", "| 0.52 |")   # metres: relative
+    assert differences("| 1.0 |", "| 3.1 |") and not differences("| 1.0 |", "| 3.0 |")       # points: absolute
     assert differences(row, "| LANA_mt | 59.6 | 57.1 | 9.77 | 1,200 |")                  # a count
     assert differences(row, "| LANA_st | 59.6 | 57.1 | 9.77 | 1,080 |")                  # a word
     assert differences(row, row + "\n| LANA_st |")
