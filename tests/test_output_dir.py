@@ -269,3 +269,13 @@ def test_training_and_figure_directories_refuse_links_and_files(tmp_path, capsys
         err = capsys.readouterr().err
         assert "error:" in err and ("symlink to nothing" in err or "must be a directory" in err), err
     assert victim.read_text() == "keep\n" and not (tmp_path / "nowhere").exists()
+
+
+def test_a_summary_that_is_a_directory_is_refused_by_name(tmp_path, explainers, episodes):
+    out = tmp_path / "run"
+    explain_split(explainers, episodes, out, progress=False)
+    (out / "summary.json").unlink()
+    (out / "summary.json").mkdir()
+    with pytest.raises(ConfigError, match=r"summary.json: exists and is not a regular file"):
+        explain_split(explainers, episodes, out, progress=False)
+    assert (out / "summary.json").is_dir()
