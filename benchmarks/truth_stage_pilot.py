@@ -47,7 +47,32 @@ def train_pilot(out: str, steps: int, lr: str, threads: int, recipe: str, settin
     names = {s.split(":")[0] for s in stages}
     name = next(n for n in ("truth", *(f"truth{i}" for i in range(2, 99))) if n not in names)
     args += ["--stage", f"{name}:{steps}:1:0:1.0:constant:truth:{lr}"]
-    return main(args)
+    code = main(args)
+    if code == 0:
+        record_stage_settings(f"{out}/{recipe}/final", name, settings)
+    return code
+
+
+def record_stage_settings(agent_dir: str, stage: str, settings: list[str]) -> None:
+    """The `agent.self_critical` constants a stage ran with (they live outside the train config) and the
+    commit of its code, into the agent's metadata.json under ``stage_settings``: how it was trained travels
+    with it."""
+    import subprocess
+    from pathlib import Path
+
+    import lana_explain.agent.self_critical as sc
+    from lana_explain.files import atomic_write_json
+
+    meta_path = Path(agent_dir) / "metadata.json"
+    meta = json.loads(meta_path.read_text())
+    code = Path(sc.__file__).resolve().parents[2]
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=code, capture_output=True, text=True).stdout.strip()
+    dirty = bool(subprocess.run(["git", "status", "--porcelain", "lana_explain"], cwd=code, capture_output=True,
+                                text=True).stdout.strip())
+    meta.setdefault("stage_settings", {})[stage] = {
+        "settings": {k: getattr(sc, k) for k in (item.partition("=")[0] for item in settings)},
+        "code": commit + ("+changes" if dirty else ""), "date": time.strftime("%Y-%m-%d")}
+    atomic_write_json(meta_path, meta, indent=2)
 
 
 def evaluate(speaker_dir: str, follower: str | None, samples: tuple[int, ...] = (30, 100)) -> dict:

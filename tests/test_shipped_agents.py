@@ -84,9 +84,10 @@ def truth_runs(world, tmp_path_factory):
 
 
 #: regression floors of the shipped speakers' own words on the issue's sample (docs/reports.md has the
-#: numbers: LANA_mt 0.563 / 0.328 after its truth stage, 0.405 / 0.344 before; LANA_st 0.603 / 0.585). The
-#: truth issue's floors (no false claim >= 0.75, stale <= 0.20) are NOT met yet; these keep what ships.
-TRUTH_FLOORS = {"LANA_mt": (0.50, 0.40), "LANA_st-follower": (0.55, 0.65)}
+#: numbers: LANA_mt 0.744 true / 0.453 stale after its three truth stages, 0.563 / 0.328 with one, 0.405 /
+#: 0.344 before; LANA_st 0.603 / 0.585). The truth issue's stale floor (<= 0.20) is NOT met yet, nor quite
+#: its truth floor (>= 0.75) on this sample; these keep what ships.
+TRUTH_FLOORS = {"LANA_mt": (0.70, 0.50), "LANA_st-follower": (0.55, 0.65)}
 
 
 @pytest.mark.parametrize("name", sorted(TRUTH_FLOORS))
@@ -106,17 +107,35 @@ def test_reports_in_the_models_own_words_hold_their_truth(truth_runs, name):
     assert truth_runs["agents"][name]["warnings"] == []                          # trained on this world
 
 
-def test_mt_carries_its_truth_stage():
-    """LANA_mt continued the default schedule (6,600 steps) by the truth stage (TRUTH_STAGE, 900 steps);
-    the stage updates D^l and F^l alone (tests/test_self_critical.py), so the follower's rows of the
-    README table are those of the agent it continued."""
-    from lana_explain.agent.train import TRUTH_STAGE
+def test_mt_carries_its_truth_stages_and_the_follower_it_continued():
+    """LANA_mt continued the default schedule (6,600 steps) by the truth stage (TRUTH_STAGE, 900 steps), then
+    two more truth stages of 600 steps whose settings its metadata records; the stages update D^l and F^l
+    alone (tests/test_self_critical.py), so the follower is bit for bit the one it continued: the hash of
+    every tensor outside the speaker's modules equals the one stored from the previous weights."""
+    import hashlib
+
+    from safetensors.torch import load_file
+
+    from lana_explain.agent.self_critical import SPEAKER_MODULES
+    from lana_explain.agent.train import TRUTH_STAGE, Stage
 
     meta = load_agent("mt").metadata
-    from lana_explain.agent.train import Stage
-
-    assert Stage(**meta["train_config"]["stages"][-1]) == TRUTH_STAGE
-    assert meta["continued_from"]["training_steps"] == 6600 and meta["training_steps"] == 6600 + TRUTH_STAGE.steps
+    stages = [Stage(**x) for x in meta["train_config"]["stages"]]
+    assert [s.name for s in stages[-3:]] == ["truth", "truth2", "truth3"] and stages[-3] == TRUTH_STAGE
+    assert all(s.objective == "truth" and s.steps == 600 for s in stages[-2:])
+    assert meta["continued_from"]["training_steps"] == 6600 + TRUTH_STAGE.steps
+    assert meta["training_steps"] == 6600 + TRUTH_STAGE.steps + 1200
+    assert set(meta["stage_settings"]) == {"truth2", "truth3"}
+    assert meta["stage_settings"]["truth3"]["settings"]["GREEDY_IN_UPDATE"] is True
+    tensors = load_file(str(shipped_agent_dir("mt") / "model.safetensors"))
+    h = hashlib.sha256()
+    for k in sorted(tensors):
+        if k.split(".")[0] in SPEAKER_MODULES:
+            continue
+        t = tensors[k]
+        h.update(k.encode()); h.update(str(t.dtype).encode()); h.update(str(tuple(t.shape)).encode())
+        h.update(t.contiguous().numpy().tobytes())
+    assert h.hexdigest() == meta["continued_from"]["follower_sha256"]
 
 
 # Another kind of CPU rounds differently and flips a few close argmax decisions of the rollouts and the
