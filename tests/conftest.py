@@ -38,6 +38,50 @@ def r2r_dir() -> Path:
     return SHARED_R2R
 
 
+# ------------------------------------------------------------------ nothing written into the checkout
+# Every test writes under its tmp_path (or tests/out/, the suite's own record): the checkout's files, tracked,
+# untracked and ignored alike, are the same after the run as before it (LANA_WRITE_TABLES=1 may rewrite the
+# robustness block of docs/reliability.md).
+_TREE_BEFORE: list[set[str]] = []
+_TREE_SKIP = ("tests/out/", ".pytest_cache/", ".hypothesis/", "mutants/")
+
+
+def _tree_state() -> set[str] | None:
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "status", "--porcelain", "--ignored=matching", "--untracked-files=all"], cwd=REPO,
+                             capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    if out.returncode != 0:
+        return None
+    lines = set()
+    for line in out.stdout.splitlines():
+        path = line[3:]
+        if path.startswith(_TREE_SKIP) or "__pycache__/" in path or path.endswith(".pyc") or path.startswith(".venv/"):
+            continue
+        if os.environ.get("LANA_WRITE_TABLES") == "1" and path == "docs/reliability.md":
+            continue
+        lines.add(f"{line[:2]} {path}" + (f" {(REPO / path).stat().st_mtime_ns}" if (REPO / path).is_file() else ""))
+    return lines
+
+
+def pytest_sessionstart(session):
+    state = _tree_state()
+    if state is not None:
+        _TREE_BEFORE.append(state)
+
+
+def _tree_changes() -> list[str]:
+    if not _TREE_BEFORE:
+        return []
+    after = _tree_state()
+    if after is None:
+        return []
+    return sorted((after - _TREE_BEFORE[0]) | (_TREE_BEFORE[0] - after))
+
+
 def pytest_terminal_summary(terminalreporter):
     """Missing real data is said loudly, never only as an 's' among the dots."""
     if (SHARED_R2R / "connectivity").is_dir():
@@ -185,6 +229,11 @@ def robustness_table() -> str:
 def pytest_sessionfinish(session, exitstatus):
     import re
 
+    changed = _tree_changes()
+    if changed:
+        print("\nthe tests changed files in the checkout (a test must write under its tmp_path):\n  "
+              + "\n  ".join(changed[:20]))
+        session.exitstatus = 1
     if exitstatus != 0 or any(_collected.get(f, 0) == 0 or _passed.get(f, 0) != _collected[f]
                               for f in ROBUSTNESS_FILES):
         return                                   # a partial or failing run says nothing about the table

@@ -229,14 +229,15 @@ def test_reports_command_keys_are_summary_jsons_report_truth(tmp_path, capsys):
 
 
 def test_explain_guard_stores_both_texts(tmp_path, capsys, world):
-    code, out, _ = run(capsys, "explain", "--agent", "mt", "--split", "val_unseen", "--episodes", "30060000_0",
+    """On 30060000_1, where the guard changes a report of the LANA_mt shipped 2026-12-20."""
+    code, out, _ = run(capsys, "explain", "--agent", "mt", "--split", "val_unseen", "--episodes", "30060000_1",
                        "--guard", "--no-attention", "--out", str(tmp_path / "g"), "--json")
     assert code == 0
     (rec,) = [json.loads(x) for x in (tmp_path / "g" / "episodes.jsonl").read_text().splitlines()]
     own = ExplainedEpisode.from_dict(rec)
     from lana_explain.agent import load_agent
 
-    plain = Explainer(load_agent("mt"), world, attention=False).run(world.episode("val_unseen", "30060000_0"))
+    plain = Explainer(load_agent("mt"), world, attention=False).run(world.episode("val_unseen", "30060000_1"))
     for s, p in zip(own.steps, plain.steps):
         assert s.report.text == p.report.text                      # the model's words, guard or not
         c = s.report.constrained

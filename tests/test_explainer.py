@@ -389,9 +389,10 @@ def test_the_guard_bans_unreached_objects_but_keeps_the_longest_reached_name(wor
 def test_guarded_greedy_backs_off_from_a_banned_phrase_it_began(world, mt, monkeypatch):
     """Masking only the last word of a banned phrase leaves the decoder half-way into it (the shipped
     agents said "walk out of the dining table" where "dining room" was banned); backing off to where the
-    phrase began gives the model's next choice there. Found on the first route prefix of the first 40
-    val_unseen episodes where masking alone walks into one; teacher-forcing the final words shows none left
-    half-said, and the words before it are the model's own greedy ones."""
+    phrase began gives the model's next choice there. Found on the first route prefix, from val_unseen
+    episode 130 on, where masking alone walks into one (for the LANA_mt shipped 2026-12-20 that is episode
+    141, 30061007_0; its predecessor had one in the first 40); teacher-forcing the final words shows none
+    left half-said, and the words before it are the model's own greedy ones."""
     import lana_explain.agent.describe as describe
     from lana_explain.agent.describe import _dead_end, describe_states, path_observations, routes_states
     from lana_explain.explain.reports import guard_bans
@@ -405,7 +406,7 @@ def test_guarded_greedy_backs_off_from_a_banned_phrase_it_began(world, mt, monke
         return [x for k in range(len(d.token_ids)) if (x := _dead_end(d.token_ids[:k], wanted[k], bans))]
 
     found = None
-    for e in world.episodes("val_unseen")[:40]:
+    for e in world.episodes("val_unseen")[130:400]:
         for k in range(2, len(e.path)):
             path = e.path[:k]
             bans = guard_bans(mt.vocab, scene_truth(world, e.scan), path, ended=False)

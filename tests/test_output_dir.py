@@ -279,3 +279,28 @@ def test_a_summary_that_is_a_directory_is_refused_by_name(tmp_path, explainers, 
     with pytest.raises(ConfigError, match=r"summary.json: exists and is not a regular file"):
         explain_split(explainers, episodes, out, progress=False)
     assert (out / "summary.json").is_dir()
+
+
+@pytest.mark.outcome("accepted")
+def test_two_concurrent_runs_on_one_directory_leave_each_record_once(tmp_path):
+    """Two `explain` processes started together on one --out: one is refused while the other holds the
+    lock (or, if the first has finished, resumes and adds nothing); every record is there once."""
+    import subprocess
+    import sys
+
+    from conftest import REPO
+
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore")
+    args = [sys.executable, "-m", "lana_explain.cli", "explain", "--agent", "mt", "--split", "val_unseen", "--limit", "3",
+            "--batch-size", "1", "--no-attention", "--report", "none", "--json", "--out", str(tmp_path / "run")]
+    procs = [subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    results = [p.communicate(timeout=600) + (p.returncode,) for p in procs]
+    codes = sorted(r[2] for r in results)
+    assert codes in ([0, 0], [0, 2]), results
+    for out, err, code in results:
+        if code == 2:
+            assert "another run is writing here (pid " in err and "Traceback" not in err
+    ids = [json.loads(x)["instr_id"] for x in (tmp_path / "run" / EPISODES_FILE).read_text().splitlines()]
+    assert len(ids) == 3 == len(set(ids))
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["episodes"] == 3

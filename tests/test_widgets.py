@@ -317,7 +317,8 @@ def test_explore(world, explainer, episodes):
 
 def test_the_report_shows_its_claims_by_verdict_and_the_constrained_decoding_on_request(world, episodes):
     ex = Explainer(load_agent("mt"), world, attention=False, report_guard=True)
-    ep = ex.run(episodes[0])
+    guarded = episodes[1]      # 30060000_1: a report with a false claim that the guard changes (LANA_mt of 2026-12-20)
+    ep = ex.run(guarded)
     x = StepExplorer(ep, world)
     t = next(i for i, s in enumerate(ep.steps) if s.report.false_claims and s.report.constrained["changed_words"])
     x.show(t)
@@ -331,7 +332,7 @@ def test_the_report_shows_its_claims_by_verdict_and_the_constrained_decoding_on_
     x.constrained_checkbox.value = True
     assert "constrained decoding" in x.report_html.value and "outline:1px solid" in x.report_html.value
     assert bytes(x.report_image.value) != own_png
-    plain = StepExplorer(Explainer(load_agent("mt"), world, attention=False).run(episodes[0]), world)
+    plain = StepExplorer(Explainer(load_agent("mt"), world, attention=False).run(guarded), world)
     assert plain.constrained_checkbox.layout.display == "none"
 
 
