@@ -304,3 +304,24 @@ def test_two_concurrent_runs_on_one_directory_leave_each_record_once(tmp_path):
     ids = [json.loads(x)["instr_id"] for x in (tmp_path / "run" / EPISODES_FILE).read_text().splitlines()]
     assert len(ids) == 3 == len(set(ids))
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["episodes"] == 3
+
+
+def test_a_finished_run_on_a_read_only_file_system_is_the_package_error(tmp_path, explainers, episodes, monkeypatch):
+    """Even with nothing left to do, a run takes its lock; on a read-only file system that is one line."""
+    import errno
+
+    out = tmp_path / "run"
+    explain_split(explainers, episodes, out, progress=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    plain_open = os.open
+
+    def read_only(path, flags, *a, **k):
+        if str(path).startswith(str(out)) and flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT):
+            raise OSError(errno.EROFS, "Read-only file system", str(path))
+        return plain_open(path, flags, *a, **k)
+
+    monkeypatch.setattr(os, "open", read_only)
+    with pytest.raises(ConfigError, match="read-only file system; choose another output directory"):
+        explain_split(explainers, episodes, out, progress=False)
+    monkeypatch.setattr(os, "open", plain_open)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
