@@ -24,9 +24,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: group -> (modules mutated, test files run)
 GROUPS = {
-    "metrics": (["lana_explain/metrics/navigation.py", "lana_explain/metrics/paired.py",
-                 "lana_explain/metrics/cider.py"],
-                ["tests/test_metrics_navigation.py", "tests/test_compare_stats.py", "tests/test_self_critical.py"]),
+    "metrics": (["lana_explain/metrics/navigation.py", "lana_explain/metrics/paired.py"],
+                ["tests/test_metrics_navigation.py", "tests/test_compare_stats.py"]),
+    "cider": (["lana_explain/metrics/cider.py"], ["tests/test_self_critical.py"]),
     "claims": (["lana_explain/metrics/claims.py", "lana_explain/explain/report_truth.py"],
                ["tests/test_claims.py"]),
     "failures": (["lana_explain/explain/failures.py"], ["tests/test_failures.py"]),
