@@ -147,6 +147,17 @@ def explained_episode_bytes(cfg, max_actions: int, words: int, attention: bool, 
     return total
 
 
+#: an ExplainedEpisode's line of episodes.jsonl against `explained_episode_bytes`: its float32 arrays as
+#: JSON text took at most 2.6x (attention on) and 2.1x (off) on 6 toy val_unseen episodes of the shipped
+#: LANA_mt (2026-12-20); 4x leaves room for longer numbers
+RECORD_TEXT_FACTOR = 4
+
+
+def record_file_bytes(cfg, max_actions: int, words: int, attention: bool, report_words: int) -> int:
+    """Upper estimate of one record's bytes on disk (`explained_episode_bytes` x RECORD_TEXT_FACTOR)."""
+    return RECORD_TEXT_FACTOR * explained_episode_bytes(cfg, max_actions, words, attention, report_words)
+
+
 def _budget_source() -> str:
     return f"set by {MEMORY_ENV}" if os.environ.get(MEMORY_ENV, "").strip() else \
         f"half of the available memory; set {MEMORY_ENV} to change it"

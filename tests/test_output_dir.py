@@ -325,3 +325,20 @@ def test_a_finished_run_on_a_read_only_file_system_is_the_package_error(tmp_path
         explain_split(explainers, episodes, out, progress=False)
     monkeypatch.setattr(os, "open", plain_open)
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
+
+def test_a_run_the_disk_cannot_hold_is_refused_before_any_work(tmp_path, explainers, episodes, monkeypatch):
+    """The estimate bounds what a run writes, and a disk with less free is refused before the first record."""
+    import shutil
+    from collections import namedtuple
+
+    out = tmp_path / "run"
+    explain_split(explainers, episodes, out, progress=False)
+    need = sum(ex.record_bytes() for ex in explainers.values()) * len(episodes)
+    written = (out / EPISODES_FILE).stat().st_size
+    assert written <= need <= 10 * written
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(need, need - 1000, 1000))
+    with pytest.raises(ConfigError, match=r"MB free, the run needs about"):
+        explain_split(explainers, episodes, tmp_path / "small", progress=False)
+    assert not (tmp_path / "small" / EPISODES_FILE).exists()

@@ -200,7 +200,7 @@ def explain_split(explainers: Mapping[str, object], episodes: Sequence[Episode],
     od = OutputDir(out)
     for ex in explainers.values():         # before anything is written
         ex.check_batch_memory(min(batch_size, len(episodes)))
-    od.create().check_writable()
+    od.create().check_writable(sum(ex.record_bytes() for ex in explainers.values()) * len(episodes))
     with od.lock():
         return _explain_locked(explainers, episodes, od, batch_size, progress, run_info, client, specs, split,
                                references)

@@ -216,6 +216,14 @@ class Explainer:
                    f"{'on' if s.attention else 'off'})", need,
                    "use a smaller batch size (explain --batch-size) or no attention (--no-attention)")
 
+    def record_bytes(self) -> int:
+        """Upper estimate of one explained episode's line in episodes.jsonl (`resources.record_file_bytes`)."""
+        from ..resources import record_file_bytes
+
+        s, cfg = self.settings, self.agent.model.config
+        words = s.max_report_words or cfg.max_words - 1
+        return record_file_bytes(cfg, s.max_actions, cfg.max_words, s.attention, words if s.report_mode != "none" else 0)
+
     def _start(self, episodes, defer_reports: bool) -> "ExplanationRun":
         r = self.start(episodes)
         # the naive reference (decode="full") stays one decoding per step, as LANA's code does
