@@ -12,13 +12,13 @@ parsing it (see tests/test_bad_input.py::test_large_annotation_file_loads_in_sec
 """
 from __future__ import annotations
 
-from typing import Annotated, Any, Callable, Optional, Union
+from typing import Annotated, Any, Callable, Literal, Optional, Union
 
 from pydantic import ConfigDict, Field, PlainValidator, StrictBool, StrictInt, TypeAdapter, ValidationError
 from pydantic_core import PydanticCustomError
 from typing_extensions import NotRequired, TypedDict
 
-__all__ = ["validate", "ANNOTATIONS", "EPISODE", "CONNECTIVITY", "REGIONS", "METADATA", "SCAN_ID_PATTERN"]
+__all__ = ["validate", "ANNOTATIONS", "EPISODE", "CONNECTIVITY", "REGIONS", "SCENE", "METADATA", "SCAN_ID_PATTERN"]
 
 _STRICT = ConfigDict(strict=True, allow_inf_nan=False)
 
@@ -100,6 +100,56 @@ CONNECTIVITY = TypeAdapter(Annotated[list[ConnectivityEntry], Field(min_length=1
 
 # ---------------------------------------------------------------- regions: {viewpoint: room label}
 REGIONS = TypeAdapter(dict[NonEmptyStr, str], config=_STRICT)
+
+
+# ---------------------------------------------------------------- scenes: {scan}_scene.json (toy geometry)
+_ENTRY = ConfigDict(strict=True, allow_inf_nan=False, extra="forbid")
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+Point = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+
+
+class RoomEntry(TypedDict):
+    __pydantic_config__ = _ENTRY  # type: ignore[misc]
+    id: NonEmptyStr
+    type: NonEmptyStr
+    floor: StrictInt
+    x0: Finite
+    y0: Finite
+    x1: Finite
+    y1: Finite
+
+
+class DoorEntry(TypedDict):
+    __pydantic_config__ = _ENTRY  # type: ignore[misc]
+    id: NonEmptyStr
+    rooms: Annotated[list[NonEmptyStr], Field(min_length=2, max_length=2)]
+    position: Point
+    width: NotRequired[Positive]
+    kind: NotRequired[Literal["door", "opening", "stairs"]]
+
+
+class ObjectEntry(TypedDict):
+    __pydantic_config__ = _ENTRY  # type: ignore[misc]
+    id: NonEmptyStr
+    type: NonEmptyStr
+    room: NonEmptyStr
+    position: Point
+    size: NotRequired[Annotated[list[Positive], Field(min_length=3, max_length=3)]]
+    colour: NotRequired[Optional[NonEmptyStr]]
+    material: NotRequired[Optional[NonEmptyStr]]
+
+
+class SceneEntry(TypedDict):
+    """`Scene.to_dict()`: rooms, doors and objects of one house (unknown top-level fields are ignored)."""
+
+    __pydantic_config__ = _STRICT  # type: ignore[misc]
+    scan: ScanId
+    rooms: list[RoomEntry]
+    doors: list[DoorEntry]
+    objects: list[ObjectEntry]
+
+
+SCENE = TypeAdapter(SceneEntry)
 
 
 # ---------------------------------------------------------------- checkpoint metadata.json

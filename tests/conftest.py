@@ -107,7 +107,7 @@ def r2r(r2r_dir):
 # argparse error must be raised, else the test fails), "accepted" (the correct result) and "warned" are
 # counted apart, and a test that ends in an exception other than an assertion is counted as "other".
 ROBUSTNESS_FILES = {
-    "tests/test_bad_input.py": "malformed files and values built by hand (annotations, connectivity, regions, "
+    "tests/test_bad_input.py": "malformed files and values built by hand (annotations, connectivity, regions, scenes, "
                                "features, checkpoints, results)",
     "tests/test_features_and_errors.py": "missing scans/viewpoints, wrong feature shapes, named errors",
     "tests/test_cli_arguments.py": "out-of-range and misplaced command-line values",
@@ -172,12 +172,11 @@ def pytest_runtest_call(item):
     LanaExplainError.__init__, argparse.ArgumentParser.error = counting_init, counting_error
     try:
         result = yield
-    except AssertionError:
-        raise
-    except BaseException as e:
-        if not isinstance(e, (pytest.skip.Exception, KeyboardInterrupt)):
-            _outcomes.setdefault(f, {}).setdefault("other", 0)
-            _outcomes[f]["other"] += 1
+    except (AssertionError, pytest.fail.Exception, pytest.skip.Exception, pytest.xfail.Exception, KeyboardInterrupt):
+        raise                       # a failed assertion or pytest's own outcome: not an exception of the code
+    except BaseException:
+        _outcomes.setdefault(f, {}).setdefault("other", 0)
+        _outcomes[f]["other"] += 1
         raise
     finally:
         LanaExplainError.__init__, argparse.ArgumentParser.error = init, error

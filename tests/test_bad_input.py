@@ -514,3 +514,44 @@ def test_a_batch_of_long_instructions_gives_one_warning_with_the_count():
     cuts = [w for w in caught if issubclass(w.category, TruncationWarning)]
     assert len(cuts) == 1 and "2 of 3 instructions cut to the first 80 words (the longest has 100)" in str(cuts[0].message)
     assert t.shape == (3, 80) and t[1, :2].tolist() == [4, 5] and int(t[1, 2]) == 0
+
+
+def _toy_scene() -> dict:
+    from lana_explain.world import load_world
+
+    world = load_world("toy")
+    return json.loads(json.dumps(world.scene(world.scans[0]).to_dict()))
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: d["rooms"][0].update(x0=float("nan")), r"field 'rooms'\[0\]\['x0'\]"),
+    (lambda d: d["rooms"][0].update(floor=1.5), r"field 'rooms'\[0\]\['floor'\]"),
+    (lambda d: d["doors"][0].update(kind="window"), r"field 'doors'\[0\]\['kind'\]"),
+    (lambda d: d["objects"][0].update(size=[0.5, 0.0, 0.5]), r"field 'objects'\[0\]\['size'\]\[1\]"),
+    (lambda d: d["objects"][0].update(shape="round"), r"field 'objects'\[0\]\['shape'\]"),
+    (lambda d: d["rooms"][0].update(x1=d["rooms"][0]["x0"]), "is not a rectangle"),
+    (lambda d: d["doors"][0].update(rooms=[d["doors"][0]["rooms"][0]] * 2), "must name two different rooms"),
+    (lambda d: d["objects"].append(dict(d["objects"][0])), "object id 'o000' is given twice"),
+    (lambda d: d.update(scan="another"), "the file is the scene of scan"),
+])
+def test_a_malformed_scene_is_refused_by_field(tmp_path, edit, message):
+    from lana_explain.world.r2r import load_scene
+
+    d = _toy_scene()
+    edit(d)
+    f = tmp_path / f"{_toy_scene()['scan']}_scene.json"
+    f.write_text(json.dumps(d))
+    with pytest.raises(WorldError, match=message):
+        load_scene(f)
+
+
+@pytest.mark.outcome("accepted")
+def test_a_scene_reads_back_equal(tmp_path):
+    from lana_explain.world import load_world
+    from lana_explain.world.r2r import load_scene
+
+    world = load_world("toy")
+    for scan in world.scans[:5]:
+        f = tmp_path / f"{scan}_scene.json"
+        f.write_text(json.dumps(world.scene(scan).to_dict()))
+        assert load_scene(f) == world.scene(scan)

@@ -130,8 +130,11 @@ def load_scene(path: str | os.PathLike, scan: str | None = None) -> Scene:
     data = _read_json(path, f"scene of scan {scan}")
     if not isinstance(data, dict):
         raise WorldError(f"{path}: expected a scene object, found a {type(data).__name__}")
-    if data.get("scan") != scan:
-        raise WorldError(f"{path}: field 'scan' is {data.get('scan')!r}, but the file is the scene of scan {scan!r}")
+    from ..schema import SCENE, validate
+
+    data = validate(SCENE, data, str(path), WorldError)
+    if data["scan"] != scan:
+        raise WorldError(f"{path}: field 'scan' is {data['scan']!r}, but the file is the scene of scan {scan!r}")
     try:
         return Scene.from_dict(data)
     except WorldError as exc:

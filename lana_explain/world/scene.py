@@ -98,91 +98,41 @@ class Scene:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Scene":
-        """A scene from its dict, checked: ids unique strings, rooms non-empty rectangles, doors joining two
-        of its rooms, objects in one, coordinates finite (a WorldError names the entry and field)."""
+        """A scene from its dict (`to_dict`; the reader validates a file's types first, `schema.SCENE`), its
+        references checked: ids unique, rooms non-empty rectangles, each door joining two different rooms
+        of the scene, each object in one (a WorldError names the entry and field)."""
         from ..errors import WorldError
 
-        if not isinstance(d, dict):
-            raise WorldError(f"a scene must be an object, not a {type(d).__name__}")
-        scan = d.get("scan")
-        if not isinstance(scan, str) or not scan:
-            raise WorldError(f"scene: field 'scan' must be a non-empty string, not {scan!r}")
-        where = f"scene of scan {scan}"
-        lists = {}
-        for key in ("rooms", "doors", "objects"):
-            v = d.get(key)
-            if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
-                raise WorldError(f"{where}: field {key!r} must be a list of objects")
-            lists[key] = v
+        where = f"scene of scan {d['scan']}"
 
-        def number(entry, what, field_, value, positive=False):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) \
-                    or (positive and value <= 0):
-                kind = "a positive finite number" if positive else "a finite number"
-                raise WorldError(f"{where}: {what} {entry!r} field {field_!r} must be {kind}, not {value!r}")
-            return float(value)
+        def unique(what: str, entries) -> None:
+            seen: set = set()
+            for x in entries:
+                if x["id"] in seen:
+                    raise WorldError(f"{where}: {what} id {x['id']!r} is given twice")
+                seen.add(x["id"])
 
-        def triple(entry, what, field_, value, positive=False):
-            if not isinstance(value, (list, tuple)) or len(value) != 3:
-                raise WorldError(f"{where}: {what} {entry!r} field {field_!r} must be 3 numbers, not {value!r}")
-            return tuple(number(entry, what, field_, v, positive) for v in value)
-
-        fields = {"room": {"id", "type", "floor", "x0", "y0", "x1", "y1"},
-                  "door": {"id", "rooms", "position", "width", "kind"},
-                  "object": {"id", "type", "room", "position", "size", "colour", "material"}}
-
-        def ident(what, x, ids):
-            i = x.get("id")
-            extra = sorted(set(x) - fields[what], key=str)
-            if extra:
-                raise WorldError(f"{where}: a {what} ({i!r}) has unknown fields {extra}")
-            if not isinstance(i, str) or not i:
-                raise WorldError(f"{where}: a {what} has no string 'id' ({i!r})")
-            if i in ids:
-                raise WorldError(f"{where}: {what} id {i!r} is given twice")
-            ids.add(i)
-            return i
-
-        def text(entry, what, field_, value, optional=False):
-            if value is None and optional:
-                return None
-            if not isinstance(value, str) or not value:
-                raise WorldError(f"{where}: {what} {entry!r} field {field_!r} must be a non-empty string, not {value!r}")
-            return value
-
-        rooms, ids = [], set()
-        for r in lists["rooms"]:
-            i = ident("room", r, ids)
-            floor = r.get("floor")
-            if isinstance(floor, bool) or not isinstance(floor, int):
-                raise WorldError(f"{where}: room {i!r} field 'floor' must be an integer, not {floor!r}")
-            x0, y0, x1, y1 = (number(i, "room", k, r.get(k)) for k in ("x0", "y0", "x1", "y1"))
-            if not (x0 < x1 and y0 < y1):
-                raise WorldError(f"{where}: room {i!r} is not a rectangle (x0 < x1 and y0 < y1)")
-            rooms.append(Room(i, text(i, "room", "type", r.get("type")), floor, x0, y0, x1, y1))
-        room_ids = {r.id for r in rooms}
-        doors, ids = [], set()
-        for x in lists["doors"]:
-            i = ident("door", x, ids)
-            joined = x.get("rooms")
-            if not isinstance(joined, (list, tuple)) or len(joined) != 2 or not all(isinstance(j, str) for j in joined) \
-                    or joined[0] == joined[1] or not set(joined) <= room_ids:
-                raise WorldError(f"{where}: door {i!r} field 'rooms' must name two different rooms of the scene, "
-                                 f"not {joined!r}")
-            kind = x.get("kind", "door")
-            if kind not in ("door", "opening", "stairs"):
-                raise WorldError(f"{where}: door {i!r} field 'kind' must be door, opening or stairs, not {kind!r}")
-            doors.append(Door(i, (joined[0], joined[1]), triple(i, "door", "position", x.get("position")),
-                              number(i, "door", "width", x.get("width", 0.9), positive=True), kind))
-        objects, ids = [], set()
-        for o in lists["objects"]:
-            i = ident("object", o, ids)
-            room = o.get("room")
-            if room not in room_ids:
-                raise WorldError(f"{where}: object {i!r} field 'room' names no room of the scene ({room!r})")
-            objects.append(SceneObject(i, text(i, "object", "type", o.get("type")), room,
-                                       triple(i, "object", "position", o.get("position")),
-                                       triple(i, "object", "size", o.get("size", (0.5, 0.5, 0.5)), positive=True),
-                                       text(i, "object", "colour", o.get("colour"), optional=True),
-                                       text(i, "object", "material", o.get("material"), optional=True)))
-        return cls(scan=scan, rooms=rooms, doors=doors, objects=objects)
+        for what in ("room", "door", "object"):
+            unique(what, d[what + "s"])
+        rooms = [Room(r["id"], r["type"], r["floor"], float(r["x0"]), float(r["y0"]), float(r["x1"]), float(r["y1"]))
+                 for r in d["rooms"]]
+        for r in rooms:
+            if not (r.x0 < r.x1 and r.y0 < r.y1):
+                raise WorldError(f"{where}: room {r.id!r} is not a rectangle (x0 < x1 and y0 < y1)")
+        ids = {r.id for r in rooms}
+        for x in d["doors"]:
+            a, b = x["rooms"]
+            if a == b or a not in ids or b not in ids:
+                raise WorldError(f"{where}: door {x['id']!r} field 'rooms' must name two different rooms of the "
+                                 f"scene, not {list(x['rooms'])!r}")
+        for o in d["objects"]:
+            if o["room"] not in ids:
+                raise WorldError(f"{where}: object {o['id']!r} field 'room' names no room of the scene ({o['room']!r})")
+        return cls(
+            scan=d["scan"], rooms=rooms,
+            doors=[Door(x["id"], (x["rooms"][0], x["rooms"][1]), tuple(float(v) for v in x["position"]),
+                        float(x.get("width", 0.9)), x.get("kind", "door")) for x in d["doors"]],
+            objects=[SceneObject(o["id"], o["type"], o["room"], tuple(float(v) for v in o["position"]),
+                                 tuple(float(v) for v in o.get("size", (0.5, 0.5, 0.5))), o.get("colour"),
+                                 o.get("material")) for o in d["objects"]],
+        )
