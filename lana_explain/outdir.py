@@ -117,7 +117,12 @@ class OutputDir:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            holder = os.pread(fd, 4096, 0).decode(errors="replace").strip()
+            holder = ""
+            for _ in range(40):        # the holder writes who it is just after taking the lock: give it 2 s
+                holder = os.pread(fd, 4096, 0).decode(errors="replace").strip()
+                if holder:
+                    break
+                time.sleep(0.05)
             os.close(fd)
             try:
                 h = json.loads(holder)
