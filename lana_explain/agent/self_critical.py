@@ -51,7 +51,7 @@ from .describe import _pad_routes, _word_log_probs, describe_states, path_observ
 __all__ = ["SPEAKER_MODULES", "SAMPLES", "TEMPERATURE", "WARMUP", "TrainingPaths", "speaker_only",
            "self_critical_loss", "TruthRoutes", "truth_loss", "truth_reward", "TRUTH_WEIGHT", "INFO_WEIGHT",
            "NEWEST_WEIGHT", "STALE_WEIGHT", "CIDER_WEIGHT", "XE_WEIGHT", "ENV_DROP", "newest_step_claim", "enters_a_room",
-           "generated_description"]
+           "generated_description", "STALE_MARGIN", "divergence"]
 
 #: the modules a self-critical step updates: D^l (language_decoder) and F^l (word_head)
 SPEAKER_MODULES = ("language_decoder", "word_head")
@@ -92,6 +92,12 @@ ROUTE_MIX = "3,2,2,1"
 #: the most random moves of a detour (back and forth allowed): longer ones wander and loop as a failing
 #: follower does in an unseen house
 DETOUR_MOVES = 4
+#: weight of the divergence margin against stale greedy words (`_divergence_margin`): where the greedy words
+#: of a route entering another room are its greedy words one move shorter and a sample of the route earned
+#: more, a hinge on the one word where the two part, max(0, m - (log q(fresh word) - log q(stale word))),
+#: with m = STALE_MARGIN_NATS; 0 = off
+STALE_MARGIN = 0.0
+STALE_MARGIN_NATS = 1.0
 
 
 class TrainingPaths:
@@ -421,7 +427,7 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
             for i, d in zip(entering, before):
                 previous[i] = d.words
         greedy = None
-        if TRUTH_BASELINE == "greedy" or GREEDY_IN_UPDATE:
+        if TRUTH_BASELINE == "greedy" or GREEDY_IN_UPDATE or STALE_MARGIN:
             was = model.training
             model.eval()
             greedy = [d.words for d in describe_states(model, vocab, states)]
@@ -435,6 +441,23 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
              "truth_stale": float(np.mean(stale)) if stale else 0.0}
     if greedy is not None and entering:       # what reports show: the greedy words of the routes that enter a room
         stats["truth_greedy_stale"] = float(np.mean([list(greedy[i]) == list(previous[i]) for i in entering]))
+    if entering and STALE_MARGIN and greedy is not None:
+        pairs = []
+        for i in entering:
+            if list(greedy[i]) != list(previous[i]):
+                continue
+            fresh = [(rewards[i, j], words[i * samples + j]) for j in range(samples)
+                     if list(words[i * samples + j]) != list(previous[i])]
+            if fresh:
+                r, w = max(fresh, key=lambda c: c[0])
+                if r > routes.reward(batch[i], greedy[i], previous[i]):
+                    pairs.append((i, w))
+        stats["truth_margin_pairs"] = len(pairs)
+        if pairs:
+            hinge, stats["truth_margin_gap"] = _divergence_margin(
+                model, vocab, [states[i] for i, _ in pairs], [previous[i] for i, _ in pairs], [w for _, w in pairs],
+                STALE_MARGIN_NATS)
+            loss = loss + STALE_MARGIN * hinge
     if entering and STALE_UNLIKELIHOOD:
         ul, stats["truth_stale_eos"] = _stale_unlikelihood(model, vocab, [states[i] for i in entering],
                                                            [previous[i] for i in entering])
@@ -473,3 +496,35 @@ def _stale_unlikelihood(model, vocab, states: Sequence[torch.Tensor], previous: 
     logp = _word_log_probs(out.logits[torch.arange(len(previous)), last.to(route.device)], cfg)
     p_eos = logp[:, cfg.eos_id].exp().clamp(max=1 - 1e-6)
     return -torch.log1p(-p_eos).mean(), float(p_eos.detach().mean())
+
+
+def divergence(stale: Sequence[int], fresh: Sequence[int]) -> int:
+    """The first position where two word-id sequences (EOS last) differ."""
+    k = 0
+    while k < min(len(stale), len(fresh)) and stale[k] == fresh[k]:
+        k += 1
+    return k
+
+
+def _divergence_margin(model, vocab, states: Sequence[torch.Tensor], stale: Sequence[Sequence[str]],
+                       fresh: Sequence[Sequence[str]], margin: float) -> tuple[torch.Tensor, float]:
+    """The hinge max(0, m - (log q(f_k) - log q(s_k))) at k, the first word where the stale words s and the
+    fresh words f (EOS appended to both) part, after their shared words s_<k, given the longer route:
+    the one decision that makes a greedy description stale, pushed until the fresh word leads it by m nats.
+    Returns the mean hinge and the mean log-probability gap (fresh minus stale) before the update."""
+    cfg = model.config
+    ids = lambda ws: [vocab.stoi.get(x, vocab.unk_id) for x in ws][: cfg.max_words - 2] + [cfg.eos_id]
+    s_ids, f_ids = [ids(w) for w in stale], [ids(w) for w in fresh]
+    ks = [divergence(a, b) for a, b in zip(s_ids, f_ids)]
+    with torch.no_grad():
+        route, mask = _pad_routes(list(states))
+        enc = model.encode_route(route, mask)
+    n = max(ks) + 1
+    inp = torch.full((len(ks), n), cfg.pad_id, dtype=torch.long)
+    for i, (a, k) in enumerate(zip(s_ids, ks)):
+        inp[i, : k + 1] = torch.tensor([cfg.bos_id] + a[:k], dtype=torch.long)
+    out = model.decode_words(inp.to(route.device), enc.hidden, enc.mask)
+    rows = torch.arange(len(ks))
+    logp = _word_log_probs(out.logits[rows, torch.tensor(ks)], cfg)
+    gap = logp[rows, torch.tensor([b[k] for b, k in zip(f_ids, ks)])] - logp[rows, torch.tensor([a[k] for a, k in zip(s_ids, ks)])]
+    return torch.relu(margin - gap).mean(), float(gap.detach().mean())
