@@ -28,12 +28,13 @@ GROUPS = {
                 ["tests/test_metrics_navigation.py", "tests/test_compare_stats.py"]),
     "cider": (["lana_explain/metrics/cider.py"], ["tests/test_self_critical.py"]),
     "claims": (["lana_explain/metrics/claims.py", "lana_explain/explain/report_truth.py"],
-               ["tests/test_claims.py"]),
+               ["tests/test_claims.py", "tests/test_report_truth.py"]),
     "failures": (["lana_explain/explain/failures.py"], ["tests/test_failures.py"]),
     "faithfulness": (["lana_explain/explain/faithfulness.py"], ["tests/test_faithfulness.py"]),
     "compare": (["lana_explain/explain/compare.py"], ["tests/test_compare_stats.py"]),
     "files": (["lana_explain/files.py", "lana_explain/schema.py", "lana_explain/outdir.py"],
-              ["tests/test_bad_input.py", "tests/test_output_dir.py", "tests/test_record_validation.py"]),
+              ["tests/test_files.py", "tests/test_schema.py", "tests/test_outdir.py", "tests/test_bad_input.py",
+               "tests/test_output_dir.py", "tests/test_record_validation.py"]),
     "batch": (["lana_explain/explain/batch.py"], ["tests/test_output_dir.py"]),
 }
 

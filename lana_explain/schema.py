@@ -191,7 +191,10 @@ def _field_path(loc: tuple) -> str:
 
 
 def _short(value: Any, limit: int = 60) -> str:
-    text = repr(value)
+    try:
+        text = repr(value)
+    except RecursionError:          # a value nested deeper than repr can go
+        return f"{describe_type(value)} nested too deeply to show"
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
@@ -216,7 +219,7 @@ def validate(adapter: TypeAdapter, data: Any, source: str, error: type[Exception
         return _raise(error, f"{head}: {err['msg']}, got {_short(err.get('input'))}")
     if not loc:
         if err["type"] in ("list_type", "dict_type", "too_short"):
-            return _raise(error, f"{head} {err['msg'].lower()}, found {_describe_type(err.get('input'))}")
+            return _raise(error, f"{head} {err['msg'].lower()}, found {describe_type(err.get('input'))}")
         return _raise(error, f"{head} {err['msg']} (got {_short(err.get('input'))})")
     if err["type"] == "missing":
         return _raise(error, f"{head} has no field {_field_path(loc)}")
@@ -226,8 +229,9 @@ def validate(adapter: TypeAdapter, data: Any, source: str, error: type[Exception
     return _raise(error, f"{head} {text}" if where else f"{source}: {text}")
 
 
-def _describe_type(value: Any) -> str:
-    return f"a {type(value).__name__}"
+def describe_type(value: Any) -> str:
+    name = type(value).__name__
+    return f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
 
 
 def _raise(error: type[Exception], message: str):

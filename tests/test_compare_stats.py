@@ -107,3 +107,80 @@ def test_divergence_step_by_hand(paths, expected):
     from lana_explain.explain.compare import divergence_step
 
     assert divergence_step(paths) == expected
+
+
+def _walk(iid: str, scan: str, path: list[str], ne: float, spl: float, ndtw: float, tags=()) -> ExplainedEpisode:
+    from lana_explain.explain.episode import FailureTag
+
+    e = _ep(iid, scan, ne, spl)
+    e.trajectory = [[v, 0.0, 0.0] for v in path]
+    e.metrics["ndtw"] = ndtw
+    e.failure_tags = [FailureTag(k, [0], "minor", {}, k) for k in tags]
+    return e
+
+
+def test_split_comparison_on_constructed_episodes_with_all_distinct_values():
+    """Three agents; A has one episode the others lack (left out everywhere). By hand over 1_0, 1_1, 2_0:
+    A: SR 2/3, SPL (0.9+0.6+0.3)/3 = 0.6, nDTW (0.8+0.7+0.1)/3, NE (1+2+7)/3; B solves 1_0 and 2_0;
+    C solves 1_1 only. Divergence steps (A, B, C): 1_0 at 1 (c vs d), 1_1 none, 2_0 at 0."""
+    a = [_walk("1_0", "s1", ["a", "b", "c"], 1.0, 0.9, 0.8, ["success"]),
+         _walk("1_1", "s1", ["a", "b"], 2.0, 0.6, 0.7, ["success", "loop"]),
+         _walk("2_0", "s2", ["x", "y"], 7.0, 0.3, 0.1, ["timeout", "loop", "loop"]),
+         _walk("9_0", "s3", ["q"], 0.5, 1.0, 1.0, ["success"])]
+    b = [_walk("2_0", "s2", ["x", "z"], 2.5, 0.4, 0.6, ["success"]),
+         _walk("1_0", "s1", ["a", "b", "d"], 0.2, 0.5, 0.9, ["success"]),
+         _walk("1_1", "s1", ["a", "b"], 4.0, 0.0, 0.3, ["near_miss"])]
+    c = [_walk("1_0", "s1", ["a", "b", "c"], 6.0, 0.0, 0.2, ["overshoot"]),
+         _walk("1_1", "s1", ["a", "b"], 1.5, 0.7, 0.4, ["success"]),
+         _walk("2_0", "s2", ["x"], 9.0, 0.0, 0.05, ["early_stop"])]
+    comp = split_comparison({"A": a, "B": b, "C": c}, generation={"B": {"bleu_4": 0.21, "cider": 0.43, "paths": 70}})
+    assert comp["episodes"] == 3
+    ta, tb, tc = (comp["table"][k] for k in "ABC")
+    assert ta == {"success_rate": pytest.approx(2 / 3), "spl": pytest.approx(0.6), "ndtw": pytest.approx(1.6 / 3),
+                  "nav_error": pytest.approx(10 / 3), "episodes": 3}
+    assert tb["success_rate"] == pytest.approx(2 / 3) and tb["nav_error"] == pytest.approx(6.7 / 3)
+    assert (tb["bleu_4"], tb["cider"], tb["language_paths"]) == (0.21, 0.43, 70) and "language_note" not in tb
+    assert tc["spl"] == pytest.approx(0.7 / 3) and tc["ndtw"] == pytest.approx(0.65 / 3) and "bleu_4" not in tc
+    only = comp["solved_by_one_only"]
+    assert only == {"A not B": ["1_1"], "A not C": ["1_0"], "B not A": ["2_0"], "B not C": ["1_0", "2_0"],
+                    "C not A": [], "C not B": ["1_1"]}
+    assert comp["agreement"] == 0.0                 # no episode where all three agree
+    assert comp["failure_modes"]["A"]["loop"] == 2 and comp["failure_modes"]["A"]["success"] == 2
+    assert comp["failure_modes"]["A"]["timeout"] == 1 and comp["failure_modes"]["C"]["early_stop"] == 1
+    assert comp["mean_divergence_step"] == pytest.approx(0.5)           # (1 + 0) / 2, 1_1 identical
+    assert set(comp["paired"]) == {"A vs B", "A vs C"}
+    ab = comp["paired"]["A vs B"]
+    assert ab["episodes"] == 3 and ab["paths"] == 2 and ab["scans"] == 2
+    assert ab["only"]["a"] == 1 and ab["only"]["b"] == 1 and ab["only"]["b_borderline"] == 1    # B: 2.5 m
+    assert ab["metrics"]["spl"]["diff"] == pytest.approx((0.9 - 0.5 + 0.6 - 0.0 + 0.3 - 0.4) / 3)
+    two = split_comparison({"A": a[:1], "C": c[:1]})            # the same path: no divergence, A alone solves
+    assert two["agreement"] == 0.0 and two["mean_divergence_step"] is None
+    both = split_comparison({"A": a[:1], "B": [b[1]]})
+    assert both["agreement"] == 1.0 and both["mean_divergence_step"] == 1.0
+    agree = split_comparison({"A": a[:2], "B": [b[1], b[2]]})
+    assert agree["agreement"] == 0.5 and agree["solved_by_one_only"] == {"A not B": ["1_1"], "B not A": []}
+
+
+def test_compare_runs_every_explainer_and_finds_where_they_part():
+    from lana_explain.errors import ConfigError
+    from lana_explain.explain.compare import compare
+
+    class Fake:
+        def __init__(self, name, ep):
+            self.agent, self.ep = type("A", (), {"name": name})(), ep
+
+        def run(self, episode):
+            assert episode is x.episode
+            return self.ep
+
+    x = _walk("1_0", "s1", ["a", "b", "c"], 1.0, 0.9, 0.8, ["success"])
+    y = _walk("1_0", "s1", ["a", "b", "d", "e"], 5.0, 0.0, 0.2, ["overshoot"])
+    got = compare([Fake("mt", x), Fake("st", y)], x.episode)
+    assert got.instr_id == "1_0" and got.divergence == 1 and list(got.episodes) == ["mt", "st"]
+    assert got.metrics == {"mt": x.metrics, "st": y.metrics}
+    d = got.to_dict()
+    assert d["divergence_step"] == 1 and d["tags"] == {"mt": ["success"], "st": ["overshoot"]}
+    assert d["reports"] == {"mt": [], "st": []}
+    assert compare({"one": Fake("mt", x), "two": Fake("mt", x)}, x.episode).divergence is None
+    with pytest.raises(ConfigError, match="at least two agents"):
+        compare([Fake("mt", x)], x.episode)

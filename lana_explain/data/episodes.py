@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from ..schema import describe_type
 from ..files import as_path, atomic_write_json, gc_paused, read_json
 from ..errors import DataError
 
@@ -126,7 +127,7 @@ def load_r2r_annotations(path: str | os.PathLike) -> list[Episode]:
     with gc_paused():
         data = read_json(path, "annotation file", DataError)
         if not isinstance(data, list):
-            raise DataError(f"{path}: expected a list of path entries, found a {type(data).__name__}")
+            raise DataError(f"{path}: expected a list of path entries, found {describe_type(data)}")
         entries = validate(ANNOTATIONS, data, str(path), DataError, entry_label(data, "path_id"))
         del data
         episodes: list[Episode] = []

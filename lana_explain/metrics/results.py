@@ -17,6 +17,7 @@ import os
 from numbers import Real
 from typing import Any, Callable, Iterable, Mapping, Sequence, Union
 
+from ..schema import describe_type
 from ..data.episodes import Episode
 from ..files import as_path, gc_paused, read_json
 from ..errors import DataError, LanaExplainError
@@ -55,7 +56,7 @@ def parse_results(results: Iterable[Any], source: str = "results") -> list[tuple
     file or object in error messages.
     """
     if isinstance(results, (str, bytes, Mapping)) or not isinstance(results, Iterable):
-        raise DataError(f"{source}: expected a list of result entries, found a {type(results).__name__}")
+        raise DataError(f"{source}: expected a list of result entries, found {describe_type(results)}")
     out = []
     for i, entry in enumerate(results):
         if not isinstance(entry, Mapping):

@@ -22,6 +22,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from ..schema import describe_type
 from ..files import as_path, atomic_dir, atomic_write_json, read_json, read_text
 from ..data.episodes import episodes_to_r2r, load_r2r_annotations
 from ..errors import WorldError
@@ -103,7 +104,7 @@ def load_regions(path: str | os.PathLike, scan: str | None = None) -> dict[str, 
     scan = scan or path.name.replace("_regions.json", "")
     data = _read_json(path, f"regions of scan {scan}")
     if not isinstance(data, dict):
-        raise WorldError(f"{path}: expected an object {{viewpoint: room label}}, found a {type(data).__name__}")
+        raise WorldError(f"{path}: expected an object {{viewpoint: room label}}, found {describe_type(data)}")
     return validate(REGIONS, data, str(path), WorldError, lambda vp: f"viewpoint {vp} room label")
 
 
@@ -129,7 +130,7 @@ def load_scene(path: str | os.PathLike, scan: str | None = None) -> Scene:
     scan = scan or path.name.replace("_scene.json", "")
     data = _read_json(path, f"scene of scan {scan}")
     if not isinstance(data, dict):
-        raise WorldError(f"{path}: expected a scene object, found a {type(data).__name__}")
+        raise WorldError(f"{path}: expected a scene object, found {describe_type(data)}")
     from ..schema import SCENE, validate
 
     data = validate(SCENE, data, str(path), WorldError)
