@@ -393,6 +393,41 @@ def bench_batch(world, agent, n: int = 100, dask_workers: int = 2, repeats: int 
     return out
 
 
+def bench_interactive(world, agent, candidates: int = 16) -> dict:
+    """The notebook's costs on one episode, the longest of the first `candidates` toy val_unseen episodes
+    (explained as `explain` does: a report at every step, the default attention views):
+    ``explain_episode_s`` (Explainer.run of it), ``record_bytes`` (its line of episodes.jsonl),
+    ``widget_step_s`` (the median over its steps of a StepExplorer's Python-side update of every panel when
+    the slider moves to a step not shown before, on a warm process) and ``playground_follow_s`` (the
+    Playground's Follow of its instruction, to the live explorer's first step shown)."""
+    from .explain import Explainer
+    from .explain.batch import record_line
+    from .widgets import Playground, StepExplorer
+
+    ex = Explainer(agent, world)
+    episodes = world.episodes("val_unseen")[:candidates]
+    longest = max(ex.run_batch(episodes), key=lambda e: len(e.steps))
+    episode = next(e for e in episodes if e.instr_id == longest.instr_id)
+    ex.run(episode)                                       # warm
+    explain_s = _timed(lambda: ex.run(episode))
+    ep = ex.run(episode)
+    explorer = StepExplorer(ep, world, ex)
+    steps = []
+    for t in range(1, len(ep.steps)):
+        t0 = time.perf_counter()
+        explorer.slider.value = t                         # the observer redraws every panel
+        steps.append(time.perf_counter() - t0)
+        assert explorer.t == t
+    play = Playground(ex, world)
+    play.scan_select.value = episode.scan
+    play.start_select.value = episode.path[0]
+    play.instruction_text.value = episode.instruction
+    follow_s = _timed(play.follow)
+    return {"instr_id": ep.instr_id, "steps": len(ep.steps), "explain_episode_s": round(explain_s, 3),
+            "record_bytes": len(record_line(ep.to_dict())), "widget_step_s": round(float(np.median(steps)), 3),
+            "widget_step_max_s": round(max(steps), 3), "playground_follow_s": round(follow_s, 3)}
+
+
 def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print, device: str = "cpu") -> dict:
     """All measurements on `device`; `quick` shrinks them (a smoke run, not for the table)."""
     global _DEVICE
@@ -418,6 +453,10 @@ def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print,
     if not quick:
         progress("integrated gradients (paper)")
         r["ig_paper"] = bench_ig(world, random_agent("paper", mt.vocab), n_steps=50, repeats=2)
+    progress("notebook: an episode explained, its record, explorer steps, Playground follow")
+    r["interactive"] = bench_interactive(world, mt, candidates=4 if quick else 16)
+    for k in ("widget_step_s", "playground_follow_s", "explain_episode_s", "record_bytes"):
+        r[k] = r["interactive"][k]
     progress("batch explanation")
     r["batch"] = bench_batch(world, mt, n=6 if quick else 100, repeats=1 if quick else 2)
     r["peak_rss_mb"] = round(_peak_mb(), 1)
@@ -463,6 +502,12 @@ def format_table(r: dict) -> str:
                 f"batched {ig['batched_s']} s, one point {ig['one_point_s']} s; same scores: {ig['same_scores']}; "
                 f"peak +MB batched {ig['peak_mb_above_start']['batched']}, one point "
                 f"{ig['peak_mb_above_start']['one_point']}")
+    x = r.get("interactive")
+    if x:
+        row(f"notebook, one {x['steps']}-step episode ({x['instr_id']}): explorer step (median) <= 0.5 s",
+            None, None, f"explorer step median {x['widget_step_s']} s (max {x['widget_step_max_s']} s); explained in "
+            f"{x['explain_episode_s']} s; record {x['record_bytes']:,} bytes (target <= 300,000); Playground follow "
+            f"{x['playground_follow_s']} s")
     b = r["batch"]
     row("explaining toy val_unseen episodes: one at a time / batched (16)", b["speedup"], None,
         f"batched {b['batched_s']} s ({b['batched_episodes_per_s']} episodes/s), one at a time {b['one_at_a_time_s']} s; "

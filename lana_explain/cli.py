@@ -312,6 +312,7 @@ def _explainer(agent_spec: str, world, args, speaker_spec: str | None = None):
     settings = ExplainSettings(report_mode=getattr(args, "report", "cumulative"),
                                segment_every=getattr(args, "segment_every", 3),
                                attention=getattr(args, "attention", True),
+                               full_attention=getattr(args, "full_attention", False),
                                attributions=tuple(getattr(args, "attribution", None) or ()),
                                attribution_target=getattr(args, "target", None) or "logit",
                                max_actions=getattr(args, "max_actions", 15),
@@ -680,6 +681,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "logit minus the runner-up's or the reference action's (a failed episode's wrong turn "
                             "also gets contrast:reference)")
     p.add_argument("--no-attention", dest="attention", action="store_false", help="do not record attention views")
+    p.add_argument("--full-attention", action="store_true",
+                   help="keep every head and every query row of the attention views (by default their head mean and "
+                        "the action tokens' rows: a record is about 10x smaller)")
     p.add_argument("--max-actions", type=_int_in(1, 100), default=15,
                    help="the action budget of an episode (R2R's 15: the agent is stopped after it)")
     p.add_argument("--batch-size", type=_int_in(1, 1024), default=16,

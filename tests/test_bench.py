@@ -12,8 +12,12 @@ def test_bench_quick_prints_every_key(capsys):
     assert main(["bench", "--quick", "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
     for k in ("report_speedup_paper", "report_tokens_identical", "decode_matmul_fraction_b16", "ig_batched_speedup",
-              "batch_explain_speedup", "dask_speedup"):
+              "batch_explain_speedup", "dask_speedup", "widget_step_s", "playground_follow_s", "explain_episode_s",
+              "record_bytes"):
         assert k in r
+    x = r["interactive"]
+    assert x["steps"] >= 2 and x["widget_step_s"] <= x["widget_step_max_s"] and x["record_bytes"] == r["record_bytes"]
+    assert 10_000 < r["record_bytes"] < 2_000_000
     assert r["report_tokens_identical"] is True and r["ig"]["same_scores"] is True
     # every timed report runs to its full length (8 words in the quick run), whatever the random weights
     assert r["report_tiny"]["words"] == 8 * r["report_tiny"]["steps"]

@@ -19,8 +19,40 @@ from lana_explain.explain.reports import segment_starts
 
 @pytest.fixture(scope="module")
 def explained(world, mt):
-    ex = Explainer(mt, world, attributions=("integrated_gradients",), subjects=("words", "views"), n_steps=64)
+    ex = Explainer(mt, world, attributions=("integrated_gradients",), subjects=("words", "views"), n_steps=64,
+                   full_attention=True)
     return ex, world.episodes("val_unseen")[3], ex.run(world.episodes("val_unseen")[3])
+
+
+def test_the_default_views_are_the_full_ones_head_averaged_on_the_action_rows(explained, world, mt):
+    """By default a step keeps each view's head mean and, of the self-attention maps over S_t, only the
+    action tokens' rows (candidates, STOP), at float16 precision: computed here from the full views."""
+    _, episode, full = explained
+    compact = Explainer(mt, world).run(episode)
+    assert compact.path == full.path
+    for f, c in zip(full.steps, compact.steps):
+        assert set(c.attention) == set(f.attention)
+        for name, fv in f.attention.items():
+            cv = c.attention[name]
+            want = fv.array.mean(axis=1, keepdims=True)
+            rows = list(range(want.shape[2]))
+            if name in ("route_decoder_self", "route_encoder_self"):
+                rows = [i for i, q in enumerate(fv.labels["query"]) if q.startswith("→ ") or q == "STOP"]
+                assert len(rows) == len(f.candidates) + 1 and cv.labels["query"] == [fv.labels["query"][i] for i in rows]
+                assert cv.labels["key"] == fv.labels["key"]
+            assert cv.labels["head"] == ["mean"] and not cv.heads_kept and fv.heads_kept
+            assert cv.array.shape == want[:, :, rows].shape
+            np.testing.assert_allclose(cv.array, want[:, :, rows], atol=2e-3, rtol=2e-3)
+            assert np.array_equal(cv.array.astype(np.float16).astype(np.float32), cv.array)   # float16 values
+        assert c.report.route_attention_heads is None and f.report.route_attention_heads is not None
+    view = compact.steps[1].attention["instruction"]
+    assert np.allclose(view.reduced(), view.array.mean(axis=(0, 1)))
+    with pytest.raises(ConfigError, match="keeps only the mean over heads .*full_attention=True"):
+        view.reduced(head=0)
+    with pytest.raises(ConfigError, match="square self-attention stack .*--full-attention"):
+        attention_rollout(compact.steps[1].attention["route_encoder_self"])
+    small = len(compact.to_json()) / len(full.to_json())
+    assert small < 0.25, small
 
 
 def test_every_step_has_a_decision_a_report_and_labelled_views(explained):
@@ -206,8 +238,41 @@ def test_json_round_trip_is_lossless(explained, tmp_path):
         d["schema_version"] = older
         old_file = tmp_path / "older.json"
         old_file.write_text(json.dumps(d))
-        with pytest.raises(DataError, match=f"older.json: schema_version {older!r} is not supported .* reads version 2"):
+        with pytest.raises(DataError, match=f"older.json: schema_version {older!r} is not supported .* reads versions "
+                                            "2, 3"):
             ExplainedEpisode.load(old_file)
+
+
+def _as_version_2(x):
+    """A record as version 2 wrote it: every array a list of its values (decoded here with base64/zlib/numpy
+    directly, not by the package)."""
+    import base64
+    import zlib
+
+    if isinstance(x, dict):
+        if "zlib_b64" in x:
+            raw = zlib.decompress(base64.b64decode(x["zlib_b64"]))
+            values = np.frombuffer(raw, dtype=np.dtype(x["stored"]).newbyteorder("<")).astype(x["__ndarray__"])
+            return {"__ndarray__": x["__ndarray__"], "shape": x["shape"], "data": values.tolist()}
+        return {k: _as_version_2(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_as_version_2(v) for v in x]
+    return x
+
+
+def test_a_version_2_record_reads_as_the_same_episode(explained):
+    _, _, ep = explained
+    d = ep.to_dict()
+    assert any("zlib_b64" in json.dumps(s["attention"]) for s in d["steps"])      # compressed in version 3
+    old = dict(_as_version_2(d), schema_version=2)
+    assert "zlib_b64" not in json.dumps(old)
+    back = ExplainedEpisode.from_dict(old)
+    assert back.schema_version == 3
+    assert json.dumps(back.to_dict(), sort_keys=True) == json.dumps(d, sort_keys=True)
+    bad = ep.to_dict()
+    bad["steps"][0]["attention"]["instruction"]["array"]["zlib_b64"] = "not base64!"
+    with pytest.raises(DataError, match="malformed inline array"):
+        ExplainedEpisode.from_dict(bad, source="x.json")
     d = ep.to_dict()
     del d["steps"][0]["chosen"]
     with pytest.raises(DataError, match="StepRecord"):

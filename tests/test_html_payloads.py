@@ -16,8 +16,8 @@ from lana_explain.widgets import CompareWidget, StepExplorer
 PAYLOAD = '<img src=x onerror="alert(1)">'
 #: strings the widgets look up in the world (a payload there is a bad id, refused elsewhere) or that name
 #: the record's own structure
-STRUCTURE = {"scan", "viewpoint", "path", "trajectory", "__ndarray__", "schema", "axes", "subject", "mode",
-             "instr_id", "action", "world", "verdict", "severity"}
+STRUCTURE = {"scan", "viewpoint", "path", "trajectory", "__ndarray__", "stored", "zlib_b64", "schema", "axes", "subject",
+             "mode", "instr_id", "action", "world", "verdict", "severity"}
 
 
 def _poison(x, key=None):

@@ -135,7 +135,7 @@ def test_a_summary_streams_its_records(tmp_path, world, mt):
 
     from lana_explain.explain.batch import summarize
 
-    rec = json.loads(Explainer(mt, world).run(world.episodes("val_unseen")[0]).to_json())
+    rec = json.loads(Explainer(mt, world, full_attention=True).run(world.episodes("val_unseen")[0]).to_json())
     line_bytes = len(json.dumps(rec))
     peaks = {}
     for n in (2, 20):

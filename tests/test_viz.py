@@ -31,7 +31,7 @@ def explained(world):
     from lana_explain.explain import Explainer
 
     ep = world.episodes("val_unseen")[0]
-    return Explainer(load_agent("mt"), world, attributions=("integrated_gradients",)).run(ep)
+    return Explainer(load_agent("mt"), world, attributions=("integrated_gradients",), full_attention=True).run(ep)
 
 
 @pytest.fixture(scope="module")
@@ -205,6 +205,13 @@ def test_attention_matrix_has_labels_and_the_selected_layer_head(explained):
     np.testing.assert_allclose(fig.axes[0].images[0].get_array(), view.array[1, 0, 36:38], rtol=1e-6)
     with pytest.raises(ConfigError, match="layer must be 'mean' or 0..1"):
         viz.draw_attention(view, layer=5)
+    from lana_explain.explain.attention import compact_view
+
+    small = compact_view(view)                       # what a default explanation keeps: the head mean
+    np.testing.assert_allclose(viz.draw_attention(small).axes[0].images[0].get_array(), view.array.mean(axis=(0, 1)),
+                               atol=2e-3)
+    with pytest.raises(ConfigError, match="keeps only the mean over heads"):
+        viz.draw_attention(small, layer=1, head=0)
     r = explained.steps[2].report
     fig = viz.draw_report_attention(r)
     assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == [f"step {j}" for j in range(r.route_attention.shape[1])]

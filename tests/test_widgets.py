@@ -116,7 +116,21 @@ def test_without_an_explainer_only_stored_attributions_are_offered(ep, world):
     assert not x.errors.value and "integrated_gradients:views" not in ep.steps[0].attributions
 
 
-def test_attention_view_layer_and_head_selectors(ep, world):
+def test_a_default_explanation_offers_the_head_mean_and_the_action_rows_only(ep, world):
+    x = StepExplorer(ep, world)
+    x.slider.value = 1
+    assert [v for _, v in x.head_select.options] == ["mean"]
+    n_layers = ep.steps[1].attention["instruction"].array.shape[0]
+    assert [v for _, v in x.layer_select.options] == ["mean"] + list(range(n_layers))
+    assert not x.rows_checkbox.disabled                                 # the instruction view: every token row
+    x.view_select.value = "route_encoder_self"
+    assert x.rows_checkbox.disabled and x.rows_checkbox.value is False  # only the action rows were kept
+    assert x.detail_image.value and not x.errors.value
+
+
+def test_attention_view_layer_and_head_selectors(world, explainer, episodes):
+    full = Explainer(explainer.agent, world, full_attention=True).run(episodes[0])
+    ep = full
     x = StepExplorer(ep, world)
     x.slider.value = 1
     mean_detail, mean_instruction = x.detail_image.value, x.instruction_image.value

@@ -19,7 +19,7 @@ import numpy as np
 from ..agent.observation import N_VIEWS
 from .episode import AttentionView
 
-__all__ = ["step_attention_views", "instruction_self_view", "attention_rollout", "view_labels", "token_labels", "head_mean",
+__all__ = ["step_attention_views", "compact_view", "ATTENTION_PRECISION", "instruction_self_view", "attention_rollout", "view_labels", "token_labels", "head_mean",
            "instruction_relevance"]
 
 
@@ -93,6 +93,31 @@ def instruction_self_view(att: Mapping, row: int, words: Sequence[str]) -> dict[
                                               {"query": list(words), "key": list(words)})}
 
 
+#: the precision the default attention views are kept at (in memory and on disk): float16's 11 significant bits, about
+#: 3 significant digits, far below what a heatmap or a top-k shows, and half the bytes
+ATTENTION_PRECISION = np.float16
+
+
+def compact_view(view: AttentionView, full: bool = False) -> AttentionView:
+    """`view` as an explained episode keeps it by default: the mean over heads (the head axis kept, of size 1,
+    labelled "mean") and, of a self-attention map over S_t, only the action tokens' query rows (the candidates
+    and STOP: what decided a_t; the explorer shows these), its values rounded to `ATTENTION_PRECISION` (held
+    as float32); with `full`, every head and every row at float32, as computed."""
+    a, labels = view.array, dict(view.labels)
+    if not full and "head" in view.axes:
+        a = a.mean(axis=view.axes.index("head"), keepdims=True)
+        labels["head"] = ["mean"]
+    if not full and view.axes[-2:] == ["query", "key"] and labels.get("query") == labels.get("key"):
+        rows = [i for i, q in enumerate(labels["query"]) if q.startswith("→ ") or q == "STOP"]
+        if rows:
+            a = np.take(a, rows, axis=-2)
+            labels["query"] = [labels["query"][i] for i in rows]
+    a = np.asarray(a, np.float32)
+    if not full:
+        a = a.astype(ATTENTION_PRECISION).astype(np.float32)
+    return AttentionView(view.name, a, list(view.axes), labels)
+
+
 def head_mean(view: AttentionView) -> np.ndarray:
     """(layer, query, key) with heads averaged."""
     return view.array.mean(axis=view.axes.index("head"))
@@ -102,7 +127,11 @@ def attention_rollout(view: AttentionView, residual: float = 0.5) -> np.ndarray:
     """Attention rollout (Abnar & Zuidema 2020) of a self-attention stack: prod_l (residual I + (1-residual) Ā_l),
     rows renormalised; (query, key)."""
     if view.axes[:2] != ["layer", "head"] or view.array.shape[-1] != view.array.shape[-2]:
-        raise ValueError(f"attention rollout needs a square self-attention stack, not {view.name} {view.axes}")
+        from ..errors import ConfigError
+
+        raise ConfigError(f"attention rollout needs a square self-attention stack (every query row: explain with "
+                          f"full_attention=True, --full-attention), not {view.name} {view.axes} of shape "
+                          f"{tuple(view.array.shape)}")
     a = head_mean(view)
     n = a.shape[-1]
     out = np.eye(n)

@@ -123,13 +123,18 @@ def check_records(records: Sequence[dict], agents: set, instr_ids: set, source) 
         ExplainedEpisode.from_dict(r, source=what)
 
 
+def record_line(record: dict) -> bytes:
+    """One line of episodes.jsonl: the record's JSON, compact, no NaN."""
+    return (json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n").encode()
+
+
 def _append(out: OutputDir, records: Sequence[dict]) -> None:
     """Append records, synced; a full disk is the package's error, and the torn line it may leave is cut
     by the rerun that resumes the run."""
     try:
         with out.open_append(EPISODES_FILE) as f:
             for rec in records:
-                f.write((json.dumps(rec, allow_nan=False, separators=(",", ":")) + "\n").encode())
+                f.write(record_line(rec))
             f.flush()
             os.fsync(f.fileno())
     except OSError as exc:

@@ -3,13 +3,19 @@
 One dataclass tree holds what a figure or a widget needs: the episode, the agent's identity, every
 step (candidates with probabilities, STOP, the chosen action, entropy, the route report, attention
 views, attributions), the trajectory, metrics and failure tags. It round-trips through JSON: arrays
-are stored inline (``{"__ndarray__": dtype, "shape": [...], "data": [...]}``, exact for float32) or,
-with ``save(path, arrays="npz")``, in an adjacent compressed ``.npz`` referenced by key. Files carry
-``schema_version``; a file of another version is refused by name.
+are stored inline, exactly: up to `INLINE_LIST_MAX` values as a list (``{"__ndarray__": dtype, "shape": [...],
+"data": [...]}``), larger ones as their little-endian bytes, zlib-compressed and base64-encoded
+(``"zlib_b64"``), as float16 (``"stored": "float16"``) where every value is exactly a float16 (the attention
+views, `attention.ATTENTION_PRECISION`); or, with ``save(path, arrays="npz")``, in an adjacent compressed
+``.npz`` referenced by key. Files carry ``schema_version``; version 2 (every array a list) is read, and
+any other version is refused by name.
 """
 from __future__ import annotations
 
+import base64
+import binascii
 import io
+import zlib
 import json
 import math
 import os
@@ -31,7 +37,12 @@ SCHEMA = "lana_explain.explained_episode"
 #: the values a claim's verdict and a failure tag's severity take
 VERDICTS = ("true", "false", "unverifiable")
 SEVERITIES = ("info", "minor", "major")
-SCHEMA_VERSION = 2          # 2: Report.claims and Report.constrained (the guard beside the model's words)
+SCHEMA_VERSION = 3          # 2: Report.claims and Report.constrained (the guard beside the model's words);
+                            # 3: arrays as compressed bytes, attention views as head means at float16 precision
+#: the schema versions this code reads (2's arrays are lists, which 3 reads as well)
+READ_VERSIONS = (2, 3)
+#: arrays of at most this many values stay a readable list inline
+INLINE_LIST_MAX = 16
 
 
 # --------------------------------------------------------------------------- array <-> JSON
@@ -42,7 +53,14 @@ def encode_value(x: Any, arrays: dict[str, np.ndarray] | None = None, key: str =
             k = f"{key}#{len(arrays)}"
             arrays[k] = x
             return {"__npz__": k}
-        return {"__ndarray__": str(x.dtype), "shape": list(x.shape), "data": x.reshape(-1).tolist()}
+        if x.size <= INLINE_LIST_MAX or x.dtype.kind not in "biuf":
+            return {"__ndarray__": str(x.dtype), "shape": list(x.shape), "data": x.reshape(-1).tolist()}
+        stored = x.dtype
+        if x.dtype == np.float32 and np.array_equal(x.astype(np.float16).astype(np.float32), x, equal_nan=True):
+            stored = np.dtype(np.float16)
+        raw = np.ascontiguousarray(x, dtype=stored.newbyteorder("<")).tobytes()
+        return {"__ndarray__": str(x.dtype), "shape": list(x.shape), "stored": str(stored),
+                "zlib_b64": base64.b64encode(zlib.compress(raw, 6)).decode("ascii")}
     if hasattr(x, "__dataclass_fields__"):
         return {f.name: encode_value(getattr(x, f.name), arrays, f"{key}.{f.name}") for f in fields(x)}
     if isinstance(x, dict):
@@ -58,9 +76,13 @@ def decode_value(x: Any, arrays: Mapping[str, np.ndarray] | None = None, source:
     if isinstance(x, dict):
         if "__ndarray__" in x:
             try:
+                if "zlib_b64" in x:
+                    raw = zlib.decompress(base64.b64decode(x["zlib_b64"], validate=True))
+                    stored = np.dtype(x.get("stored", x["__ndarray__"])).newbyteorder("<")
+                    return np.frombuffer(raw, dtype=stored).astype(np.dtype(x["__ndarray__"])).reshape(x["shape"])
                 return np.asarray(x["data"], dtype=np.dtype(x["__ndarray__"])).reshape(x["shape"])
-            except (TypeError, ValueError) as exc:
-                raise DataError(f"{source}: malformed inline array ({exc})") from None
+            except (TypeError, ValueError, KeyError, zlib.error, binascii.Error) as exc:
+                raise DataError(f"{source}: malformed inline array ({type(exc).__name__}: {exc})") from None
         if "__npz__" in x:
             if arrays is None or x["__npz__"] not in arrays:
                 raise DataError(f"{source}: array {x['__npz__']!r} is missing from its .npz file")
@@ -243,8 +265,31 @@ class AttentionView:
     axes: list[str]
     labels: dict[str, list[str]] = field(default_factory=dict)
 
+    @property
+    def heads_kept(self) -> bool:
+        """Whether each head's maps are here (else only their mean: the head axis is labelled "mean")."""
+        return "head" in self.axes and self.labels.get("head") != ["mean"]
+
+    def query_index(self, i: int) -> int:
+        """The array's row of query i of the whole sequence (as the key axis labels it): i where every row is
+        kept, else its place among the rows kept (the action tokens'); a row not kept is the package's error."""
+        q, k = self.labels.get("query"), self.labels.get("key")
+        if q is None or k is None or q == k:
+            return i
+        if not 0 <= i < len(k) or k[i] not in q:
+            from ..errors import ConfigError
+
+            raise ConfigError(f"attention view {self.name!r} keeps only the action tokens' query rows (row {i} asked): "
+                              "explain with full_attention=True (--full-attention) for every row")
+        return q.index(k[i])
+
     def reduced(self, layer: int | str = "mean", head: int | str = "mean") -> np.ndarray:
         """The (query, key) map of one layer/head, or their mean ("mean")."""
+        if head != "mean" and "head" in self.axes and not self.heads_kept:
+            from ..errors import ConfigError
+
+            raise ConfigError(f"attention view {self.name!r} keeps only the mean over heads (head {head!r} asked): "
+                              "explain with full_attention=True (--full-attention) for each head's maps")
         a = self.array
         if "layer" in self.axes:
             a = a.mean(0) if layer == "mean" else a[int(layer)]
@@ -395,10 +440,12 @@ class ExplainedEpisode:
         if d.get("schema") != SCHEMA:
             raise DataError(f"{source}: field 'schema' is {d.get('schema')!r}, not {SCHEMA!r}")
         version = d.get("schema_version")
-        if version != SCHEMA_VERSION:
+        if version not in READ_VERSIONS or isinstance(version, bool):
             raise DataError(f"{source}: schema_version {version!r} is not supported by this lana_explain "
-                            f"(it reads version {SCHEMA_VERSION}); re-run the explanation with this version")
+                            f"(it reads versions {', '.join(map(str, READ_VERSIONS))}); re-run the explanation "
+                            "with this version")
         d = decode_value({k: v for k, v in d.items() if k not in ("schema", "instr_id", "scan")}, arrays, source)
+        d["schema_version"] = SCHEMA_VERSION          # read into this version's classes: saved as this version
         try:
             d["episode"] = _build(EpisodeInfo, d["episode"], source)
             d["agent"] = _build(AgentInfo, d["agent"], source)

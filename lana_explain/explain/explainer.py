@@ -26,7 +26,7 @@ from ..errors import ConfigError, DataError
 from ..metrics.claims import scene_truth
 from ..metrics.navigation import navigation_metrics
 from ..world.world import World
-from .attention import instruction_self_view, step_attention_views
+from .attention import compact_view, instruction_self_view, step_attention_views
 from .attribution import OBJECTIVES, SUBJECTS, attribute, get_method, route_problem, views_problem, words_problem
 from .context import candidate_token, step_context
 from .episode import (AgentInfo, Attribution, Candidate, EpisodeInfo, ExplainedEpisode, Report, StepRecord)
@@ -48,6 +48,8 @@ class ExplainSettings:
     report_mode: str = "cumulative"           # cumulative | segment | none
     segment_every: int | None = 3             # segment mode: close a segment after this many steps
     attention: bool = True                    # record the attention views
+    full_attention: bool = False              # ... every head and every query row; by default the head mean
+                                              # and the action tokens' rows (attention.compact_view)
     attributions: tuple[str, ...] = ()        # method ids computed at every step for the chosen action
     subjects: tuple[str, ...] = ("words",)    # ... over these (words, views)
     attribution_target: str = "logit"         # ... explaining this (attribution.OBJECTIVES); a failed episode's
@@ -453,6 +455,7 @@ class ExplanationRun:
         enc = self.rollout.instruction_attentions
         if so.t == 0 and enc:          # E^l's self-attention over the words: once per episode, at step 0
             views.update(instruction_self_view(enc, i, info.words))
+        views = {k: compact_view(v, full=self.explainer.settings.full_attention) for k, v in views.items()}
         return StepRecord(t=so.t, viewpoint=so.viewpoint, heading=float(so.heading), elevation=float(so.elevation),
                           region=region, candidates=cands, stop_prob=float(so.stop_prob), chosen=int(so.chosen),
                           entropy=float(so.entropy), margin=margin, on_reference=so.viewpoint in set(info.path),
@@ -517,7 +520,7 @@ class ExplanationRun:
                 if g is not None:
                     constrained = constrained_words(d.words, g, judge(ex.world, q.scan, g.words, q.path, q.heading,
                                                                       q.ended) if s.check_claims else None)
-                q.record.report = to_report(d, q.span, mode, name, heads=s.attention, claims=claims,
+                q.record.report = to_report(d, q.span, mode, name, heads=s.attention and s.full_attention, claims=claims,
                                             constrained=constrained)
         self._results = None
 

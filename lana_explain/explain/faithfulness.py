@@ -76,7 +76,7 @@ def view_relevance(step: StepRecord, views: Sequence[int], token: int) -> np.nda
     v = step.attention.get("route_decoder_self")
     if v is None:
         return None
-    a = v.array[:, :, step.t + token, step.t: step.t + len(views)].mean(axis=(0, 1))
+    a = v.array[:, :, v.query_index(step.t + token), step.t: step.t + len(views)].mean(axis=(0, 1))
     out = np.zeros(36, np.float64)
     np.add.at(out, np.asarray(views), a)
     return out.astype(np.float32)

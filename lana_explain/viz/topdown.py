@@ -10,6 +10,7 @@ import weakref
 from typing import Sequence
 
 import numpy as np
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
@@ -100,9 +101,9 @@ def _draw_base(a, fl: int, graph: NavGraph, scene: Scene | None, pos, vp_floor, 
                 a.annotate(o.type, (o.position[0], o.position[1]), fontsize=5, color="#54278f",
                            xytext=(2, 2), textcoords="offset points")
     on_floor = {vp for vp in pos if vp_floor[vp] == fl}
-    for u, v in graph.edges():
-        if u in on_floor or v in on_floor:
-            a.plot([pos[u][0], pos[v][0]], [pos[u][1], pos[v][1]], color=ROLE["graph"], lw=0.6, zorder=1)
+    edges = [[pos[u][:2], pos[v][:2]] for u, v in graph.edges() if u in on_floor or v in on_floor]
+    if edges:                  # one artist for every edge: drawing (and placing a legend) stays fast
+        a.add_collection(LineCollection(edges, colors=ROLE["graph"], linewidths=0.6, zorder=1, gid="graph-edges"))
     xs = np.array([pos[v][:2] for v in sorted(on_floor)]) if on_floor else np.zeros((0, 2))
     if len(xs):
         a.scatter(xs[:, 0], xs[:, 1], s=8, color=ROLE["viewpoint"], zorder=3)
@@ -161,7 +162,8 @@ def _finish(a, title: str, fl: int, several: bool, legend: bool = True) -> None:
     a.set_ylabel("y (m)")
     a.set_title(title + (f" — floor {fl}" if several else ""))
     if legend and a.get_legend_handles_labels()[0]:
-        a.legend(loc="best", fontsize=6, frameon=True, framealpha=0.8)
+        # below the map, never over it (and no "best" search over every artist at each draw)
+        a.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=6, frameon=False)
     _fit_room_labels(a)
 
 

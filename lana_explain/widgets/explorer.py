@@ -217,11 +217,17 @@ class StepExplorer(W.VBox):
         try:
             for sel, axis in ((self.layer_select, "layer"), (self.head_select, "head")):
                 n = view.array.shape[view.axes.index(axis)] if view is not None and axis in view.axes else 0
+                if view is not None and view.labels.get(axis) == ["mean"]:
+                    n = 0                         # only the mean was kept (the default, not full_attention)
                 opts = [("mean", "mean")] + [(str(i), i) for i in range(n)]
                 if [o if isinstance(o, tuple) else (o, o) for o in sel.options] != opts:
                     keep = sel.value if sel.value in [v for _, v in opts] else "mean"
                     sel.options = opts
                     sel.value = keep
+            every_row = view is not None and view.labels.get("query", 0) == view.labels.get("key", 1)
+            self.rows_checkbox.disabled = view is None or ("query" in view.axes and not every_row)
+            if self.rows_checkbox.disabled:
+                self.rows_checkbox.value = False
         finally:
             self._quiet = False
 
