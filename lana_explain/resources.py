@@ -128,34 +128,45 @@ def check_fits(what: str, need_bytes: float, advice: str, budget_mb: float | Non
                             f"{budget / MB:.0f} MB ({_budget_source()}): {advice}")
 
 
-def explained_episode_bytes(cfg, max_actions: int, words: int, attention: bool, report_words: int) -> int:
+def explained_episode_bytes(cfg, max_actions: int, words: int, attention: bool, report_words: int,
+                            full_attention: bool = True) -> int:
     """Upper estimate of one ExplainedEpisode's arrays (float32) for a model config `cfg`.
 
     Per step t <= max_actions+1: the candidate list, D^r's cross (heads, S, L) and self (heads, S, S)
     maps per layer, E^r's action attention (heads, K, 36), and a report of `report_words` words with its
-    D^l attention over t steps (per layer and head when `attention`)."""
+    D^l attention over t steps (per layer and head with `full_attention`). Without `full_attention` the
+    views are what an explanation keeps by default (`attention.compact_view`): head means, and of the
+    self-attention maps the action tokens' rows only (at most 17: 16 candidates and STOP)."""
     steps = max_actions + 1
     k = 36 + 16                   # observation tokens: 36 views and up to 16 candidates
+    actions = 17                  # the action tokens' rows: candidates and STOP
     layers, heads = cfg.n_route_decoder_layers, cfg.n_heads
-    total = 4 * cfg.n_language_encoder_layers * heads * words * words if attention else 0
+    h = heads if full_attention else 1
+    total = 4 * cfg.n_language_encoder_layers * h * words * words if attention else 0
     for t in range(1, steps + 1):
         s = (t - 1) + k + 1
         total += 4 * 64           # candidates, probabilities, scalars
         if attention:
-            total += 4 * heads * (layers * (s * words + s * s) + k * 36)
-        total += 4 * report_words * (2 + t + (cfg.n_language_decoder_layers * heads * t if attention else 0))
+            rows = s if full_attention else actions
+            total += 4 * h * (layers * (s * words + 2 * rows * s) + k * 36)
+        total += 4 * report_words * (2 + t + (cfg.n_language_decoder_layers * heads * t
+                                              if attention and full_attention else 0))
     return total
 
 
-#: an ExplainedEpisode's line of episodes.jsonl against `explained_episode_bytes`: its float32 arrays as
-#: JSON text took at most 2.6x (attention on) and 2.1x (off) on 6 toy val_unseen episodes of the shipped
-#: LANA_mt (2026-12-20); 4x leaves room for longer numbers
-RECORD_TEXT_FACTOR = 4
+#: an ExplainedEpisode's line of episodes.jsonl against `explained_episode_bytes` (its arrays as float32,
+#: for the longest episode and instruction): the arrays are stored compressed, as float16 where they are
+#: (the default views), beside the labels and the text. Measured on toy val_unseen episodes of the shipped
+#: LANA_mt (2026-12-20): at most 0.26 (default views, 16 episodes) and 0.47 (full_attention, 4 episodes);
+#: tests/test_resources.py measures it again
+RECORD_TEXT_FACTOR = 1
 
 
-def record_file_bytes(cfg, max_actions: int, words: int, attention: bool, report_words: int) -> int:
+def record_file_bytes(cfg, max_actions: int, words: int, attention: bool, report_words: int,
+                      full_attention: bool = False) -> int:
     """Upper estimate of one record's bytes on disk (`explained_episode_bytes` x RECORD_TEXT_FACTOR)."""
-    return RECORD_TEXT_FACTOR * explained_episode_bytes(cfg, max_actions, words, attention, report_words)
+    return RECORD_TEXT_FACTOR * explained_episode_bytes(cfg, max_actions, words, attention, report_words,
+                                                        full_attention)
 
 
 def _budget_source() -> str:

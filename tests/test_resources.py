@@ -97,15 +97,21 @@ def test_episode_estimate_bounds_what_an_explained_episode_holds(world, mt):
             return sum(arrays(v, seen) for v in obj)
         return sum(arrays(v, seen) for v in vars(obj).values()) if hasattr(obj, "__dict__") else 0
 
+    from lana_explain.explain.batch import record_line
+
     cfg = mt.model.config
-    for attention in (True, False):
-        ex = Explainer(mt, world, attention=attention)
+    for attention, full in ((True, True), (True, False), (False, False)):
+        ex = Explainer(mt, world, attention=attention, full_attention=full)
         for e in world.episodes("val_unseen")[:3]:
-            held = arrays(ex.run(e), set())
-            est = explained_episode_bytes(cfg, 15, cfg.max_words, attention, cfg.max_words - 1)
+            explained = ex.run(e)
+            held = arrays(explained, set())
+            est = explained_episode_bytes(cfg, 15, cfg.max_words, attention, cfg.max_words - 1, full)
             assert held < est
-            if attention:
-                assert est < 10 * held
+            n, w = len(explained.steps) - 1, len(explained.episode.words)        # this episode's own sizes
+            own = explained_episode_bytes(cfg, n, w, attention, max(len(s.report.words) for s in explained.steps), full)
+            assert held < own < 10 * held, (attention, full, own, held)
+            line = len(record_line(explained.to_dict()))          # the record on disk: under its estimate
+            assert line < ex.record_bytes() < 40 * line, (attention, full, line, ex.record_bytes())
 
 
 def test_a_batch_that_cannot_fit_is_refused_before_any_work(world, mt, monkeypatch, tmp_path):

@@ -224,7 +224,8 @@ class Explainer:
 
         s, cfg = self.settings, self.agent.model.config
         words = s.max_report_words or cfg.max_words - 1
-        return record_file_bytes(cfg, s.max_actions, cfg.max_words, s.attention, words if s.report_mode != "none" else 0)
+        return record_file_bytes(cfg, s.max_actions, cfg.max_words, s.attention, words if s.report_mode != "none" else 0,
+                                 s.full_attention)
 
     def _start(self, episodes, defer_reports: bool) -> "ExplanationRun":
         r = self.start(episodes)
