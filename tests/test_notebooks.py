@@ -249,7 +249,7 @@ def test_05_paper_figures(tmp_path, kernel_path, monkeypatch):
                   LANA_FIGURES_BATCH=8, LANA_FIGURES_FAITH=2)
     s = run.summary
     out = Path(s["out_dir"])
-    assert out.resolve() == (tmp_path / "figures").resolve()       # ../figures of the copy, not the repo's
+    assert out.resolve().is_relative_to((tmp_path / "tmp").resolve())      # a new temporary folder by default
     manifest = json.loads((out / "manifest.json").read_text())
     assert set(manifest["figures"]) == set(FIGURES) == set(s["figures"])
     for stem, entry in manifest["figures"].items():
