@@ -367,3 +367,28 @@ def test_paired_chart_draws_each_interval_where_it_is():
     assert "p = 0.023" in ax.get_title() and "only 2 scans" in ax.get_title()
     texts = [t.get_text() for t in ax.texts]
     assert "+8.0 [+2.0, +15.0]" in texts and "-0.6 [-1.1, -0.1]" in texts
+
+
+def test_map_frames_look_as_the_map_drawn_for_each_step(explained, graph, scene):
+    """The explorer's map (EpisodeMapFrames: laid out once, the routes and marks drawn over a cached house)
+    against draw_episode_map drawn anew for the same step, pixel by pixel."""
+    import io
+
+    from PIL import Image
+
+    from lana_explain.viz.topdown import EpisodeMapFrames
+    from lana_explain.widgets._common import png
+
+    frames = EpisodeMapFrames(explained, graph, scene)
+    pixels = lambda b: np.asarray(Image.open(io.BytesIO(b)).convert("RGB")).astype(int)  # noqa: E731
+    order = list(range(len(explained.steps)))[::-1] + [0]
+    seen = {}
+    for t in order:
+        got, want = pixels(frames.png(t)), pixels(png(viz.draw_episode_map(explained, graph, scene, t)))
+        assert got.shape == want.shape
+        off = (np.abs(got - want).max(axis=2) > 40).mean()
+        assert off < 0.005, (t, off)                       # the same picture up to antialiasing at edges
+        seen[t] = got
+    assert not np.array_equal(seen[0], seen[len(explained.steps) - 1])   # the step shows
+    with pytest.raises(DataError, match="no step 99"):
+        frames.png(99)

@@ -18,9 +18,10 @@ from ..errors import DataError
 from ..explain.episode import ExplainedEpisode
 from ..world.graph import NavGraph
 from ..world.scene import FLOOR_HEIGHT, Scene
-from .style import ROLE, agent_color, styled
+from .style import ROLE, agent_color, figure_style, styled
 
-__all__ = ["ROOM_COLORS", "room_color", "draw_topdown", "draw_episode_map", "floor_of", "viewpoint_floors"]
+__all__ = ["ROOM_COLORS", "room_color", "draw_topdown", "draw_episode_map", "EpisodeMapFrames", "floor_of",
+           "viewpoint_floors"]
 
 ROOM_COLORS = {
     "bedroom": "#c6dbef", "bathroom": "#b3e2cd", "kitchen": "#fdcdac", "dining room": "#f4cae4",
@@ -178,8 +179,10 @@ def draw_topdown(graph: NavGraph, scene: Scene | None = None, path: Sequence[str
     """
     pos = {vp: graph.position(vp) for vp in graph.viewpoints}
     fig, panels, vp_floor = _panels(graph, scene, floor, ax, path[0] if path else None)
+    drawn = []
     for a, fl in panels:
         on_floor = _draw_base(a, fl, graph, scene, pos, vp_floor, label_objects)
+        drawn.append((a, fl, on_floor))
         for seq, color, lw, lab in ((path, ROLE["reference"], 3.0, "reference"), (trajectory, ROLE["agent"], 2.0, "agent")):
             if seq:
                 _draw_route(a, seq, on_floor, pos, color, lw, lab)
@@ -237,8 +240,9 @@ def _failure_markers(a, ep: ExplainedEpisode, on_floor: set[str], pos) -> None:
 def _heading_arrow(a, xy, heading: float, color: str, length: float = 0.9) -> None:
     """The agent at `xy` facing `heading` (radians, clockwise from +y)."""
     dx, dy = length * math.sin(heading), length * math.cos(heading)
-    a.annotate("", xy=(xy[0] + dx, xy[1] + dy), xytext=(xy[0], xy[1]), zorder=9,
-               arrowprops=dict(arrowstyle="-|>", color=color, lw=1.6, mutation_scale=9))
+    arrow = a.annotate("", xy=(xy[0] + dx, xy[1] + dy), xytext=(xy[0], xy[1]), zorder=9,
+                       arrowprops=dict(arrowstyle="-|>", color=color, lw=1.6, mutation_scale=9))
+    arrow.set_gid("heading-arrow")
     sc = a.scatter([xy[0]], [xy[1]], s=90, facecolor="none", edgecolor=color, lw=1.6, zorder=9)
     sc.set_gid("current")
 
@@ -260,6 +264,19 @@ def draw_episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None 
     One panel per floor the episode touches, or the floor of the position at `t` (else the start) on a
     given `ax` (or `floor`).
     """
+    return _episode_map(ep, graph, scene, t, ax=ax, floor=floor, others=others, failures=failures,
+                        step_numbers=step_numbers, others_step_numbers=others_step_numbers,
+                        label_objects=label_objects, title=title, legend=legend)[0]
+
+
+def _map_title(ep: ExplainedEpisode, t: int | None, title: str | None, fl: int, several: bool) -> str:
+    head = title if title is not None else (f"{ep.instr_id} — {ep.agent.name}" + (f", step {t}" if t is not None else ""))
+    return head + (f" — floor {fl}" if several else "")
+
+
+def _episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None, t: int | None, *, ax, floor, others,
+                 failures, step_numbers, others_step_numbers, label_objects, title, legend):
+    """`draw_episode_map`'s figure, its panels [(axes, floor, viewpoints on it)] and the positions."""
     if t is not None and not 0 <= t < len(ep.steps):
         raise DataError(f"{ep.instr_id}: no step {t} (the episode has {len(ep.steps)})")
     pos = {vp: graph.position(vp) for vp in graph.viewpoints}
@@ -271,8 +288,10 @@ def draw_episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None 
     agents = [ep, *others]
     fig, panels, vp_floor = _panels(graph, scene, floor, ax, current, size=4.0,
                                     visited=[v for e in agents for v in e.path + e.episode.path])
+    drawn = []
     for a, fl in panels:
         on_floor = _draw_base(a, fl, graph, scene, pos, vp_floor, label_objects)
+        drawn.append((a, fl, on_floor))
         _draw_route(a, ep.episode.path, on_floor, pos, ROLE["reference"], 3.2, "reference", gid="reference")
         for k, e in enumerate(agents):
             color = ROLE["agent"] if k == 0 else agent_color(k)
@@ -284,6 +303,81 @@ def draw_episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None 
             _failure_markers(a, ep, on_floor, pos)
         if t is not None and current in on_floor:
             _heading_arrow(a, pos[current][:2], ep.steps[t].heading, ROLE["agent"])
-        head = title if title is not None else (f"{ep.instr_id} — {ep.agent.name}" + (f", step {t}" if t is not None else ""))
-        _finish(a, head, fl, len(panels) > 1, legend)
-    return fig
+        _finish(a, _map_title(ep, t, title, fl, False), fl, len(panels) > 1, legend)
+    return fig, drawn, pos
+
+
+class EpisodeMapFrames:
+    """`draw_episode_map(ep, graph, scene, t)` as PNG for every step t of one episode, fast: the figure is
+    built and laid out once, what lies under the routes (rooms, doors, objects, edges, viewpoints) is
+    rendered once, and each frame draws over it only the routes, marks and labels, with the agent's moves
+    dashed from t on, its position and heading at t, and the title of step t (Agg blitting). A frame looks
+    as the figure drawn for t does (tests/test_viz.py compares their pixels)."""
+
+    #: artists at or above this z-order are drawn at every frame (the routes are at 4)
+    DYNAMIC_ZORDER = 4
+
+    def __init__(self, ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None = None, *, failures: bool = True,
+                 dpi: int = 90) -> None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        with figure_style():
+            self.fig, self.panels, self.pos = _episode_map(
+                ep, graph, scene, 0, ax=None, floor=None, others=(), failures=failures, step_numbers=True,
+                others_step_numbers=False, label_objects=False, title=None, legend=True)
+        self.ep, self.dpi = ep, dpi
+        self.fig.set_dpi(dpi)
+        self.canvas = FigureCanvasAgg(self.fig)
+        self._background = None
+
+    def _dynamic(self, a) -> list:
+        from matplotlib.legend import Legend
+
+        arts = [c for c in a.get_children() if c.get_zorder() >= self.DYNAMIC_ZORDER and c.get_visible()
+                and not isinstance(c, Legend)]           # the legend, below the map, is part of the background
+        return sorted(arts + [a.title], key=lambda c: c.get_zorder())
+
+    def _set_step(self, t: int) -> None:
+        several = len(self.panels) > 1
+        current = self.ep.steps[t].viewpoint
+        for a, fl, on_floor in self.panels:
+            for c in list(a.get_children()):
+                gid = c.get_gid() or ""
+                if gid in ("current", "heading-arrow"):
+                    c.remove()
+                elif gid.startswith("agent0-move-"):
+                    future = int(gid.rsplit("-", 1)[1]) >= t
+                    c.set_alpha(0.35 if future else 0.9)
+                    c.set_linestyle("--" if future else "-")
+            if current in on_floor:
+                _heading_arrow(a, self.pos[current][:2], self.ep.steps[t].heading, ROLE["agent"])
+            a.set_title(_map_title(self.ep, t, None, fl, several))
+
+    def png(self, t: int) -> bytes:
+        """Frame t as PNG bytes (no metadata)."""
+        import io
+
+        from PIL import Image
+
+        if not 0 <= t < len(self.ep.steps):
+            raise DataError(f"{self.ep.instr_id}: no step {t} (the episode has {len(self.ep.steps)})")
+        with figure_style():
+            self._set_step(t)
+            if self._background is None:         # everything under the routes, rendered once
+                self.canvas.draw()               # laid out with every artist, then the layout is kept
+                self.fig.set_layout_engine("none")
+                hidden = [c for a, _, _ in self.panels for c in self._dynamic(a)]
+                for c in hidden:
+                    c.set_visible(False)
+                self.canvas.draw()
+                self._background = self.canvas.copy_from_bbox(self.fig.bbox)
+                for c in hidden:
+                    c.set_visible(True)
+            self.canvas.restore_region(self._background)
+            renderer = self.canvas.get_renderer()
+            for a, _, _ in self.panels:
+                for c in self._dynamic(a):
+                    c.draw(renderer)
+        buf = io.BytesIO()
+        Image.fromarray(np.asarray(self.canvas.buffer_rgba())).save(buf, format="png")
+        return buf.getvalue()

@@ -37,10 +37,14 @@ class PngCache:
         self._png: dict[tuple, bytes] = {}
 
     def __call__(self, key: tuple, draw: Callable[[], Figure]) -> bytes:
+        return self.image(key, lambda: png(draw()))
+
+    def image(self, key: tuple, make: Callable[[], bytes]) -> bytes:
+        """PNG bytes by key, made by `make()` on a miss."""
         if key not in self._png:
             if len(self._png) >= self.size:
                 self._png.pop(next(iter(self._png)))
-            self._png[key] = png(draw())
+            self._png[key] = make()
         return self._png[key]
 
     def clear(self) -> None:

@@ -29,7 +29,7 @@ from ..explain.html import claims_html, warnings_html
 from ..viz.matrices import draw_attention, draw_attribution
 from ..viz.step import draw_candidates, draw_instruction, draw_report, shaded_words
 from ..viz.style import TEXT_WIDTH, new_figure
-from ..viz.topdown import draw_episode_map
+from ..viz.topdown import EpisodeMapFrames
 from ._common import ErrorArea, PngCache, esc, image, tags_html
 
 __all__ = ["StepExplorer", "ATTENTION", "SUBJECTS", "path_summary", "metrics_summary"]
@@ -83,6 +83,7 @@ class StepExplorer(W.VBox):
         self.run = run                                     # the ExplanationRun of a live explorer
         self.graph, self.scene = world.graph(ep.episode.scan), world.scene(ep.episode.scan)
         self._cache = PngCache()
+        self._frames: dict[bool, EpisodeMapFrames] = {}     # the map of this episode, laid out once
         self._quiet = False
         self.errors = ErrorArea()
         last = len(ep.steps) - 1
@@ -164,6 +165,7 @@ class StepExplorer(W.VBox):
                 break
         self.ep = self.run.result()
         self._cache.clear()                                # the map of every t shows the longer route
+        self._frames.clear()
         last = len(self.ep.steps) - 1
         self.play.max = self.slider.max = last
         self._live_state()
@@ -294,8 +296,7 @@ class StepExplorer(W.VBox):
         self._set_heads()
         self.header_html.value = self._header()
         marks = self.goal_known and self.finished
-        self.map_image.value = self._cache(("map", t, marks), lambda: draw_episode_map(
-            ep, self.graph, self.scene, t, failures=marks))
+        self.map_image.value = self._cache.image(("map", t, marks), lambda: self._map_frames(marks).png(t))
         self.candidates_image.value = self._cache(("candidates", t), lambda: draw_candidates(step))
         p = step.probs[step.chosen]
         self.step_html.value = (f"<b>step {t}</b> at <code>{esc(step.viewpoint)}</code> ({esc(step.region or '?')})"
@@ -315,6 +316,12 @@ class StepExplorer(W.VBox):
             wk = self._word_key()
             self.instruction_image.value = self._cache(("instruction", t, wk), lambda: self._draw_instruction(wk))
             self._show_detail()
+
+    def _map_frames(self, marks: bool) -> EpisodeMapFrames:
+        """The map of every step t (`viz.topdown.EpisodeMapFrames`: drawn as `draw_episode_map` draws it)."""
+        if marks not in self._frames:
+            self._frames[marks] = EpisodeMapFrames(self.ep, self.graph, self.scene, failures=marks)
+        return self._frames[marks]
 
     def _header(self) -> str:
         ep = self.ep
