@@ -109,16 +109,24 @@ def _find_episode(world, instr_id: str, split: str | None, scan: str | None = No
     raise DataError(f"world {world.name}: no episode {instr_id!r}{where} (split {split or 'any'})")
 
 
+def _loading(what: str, quiet: bool = False):
+    """A status line with its elapsed time while the world and the agents load (they take seconds)."""
+    from .progress import progress_bar
+
+    return progress_bar(desc=f"loading {what}", bar_format="{desc} {elapsed}", leave=False, disable=quiet)
+
+
 def cmd_demo(args) -> int:
     """The main job: LANA_mt explains one toy episode step by step (actions, reports, attributions, tags)."""
     import math
 
-    from .agent import load_agent
-    from .explain import Explainer
-    from .viz.topdown import draw_topdown
-    from .world import load_world
+    with _loading(f"the {args.world} world"):
+        from .agent import load_agent
+        from .explain import Explainer
+        from .viz.topdown import draw_topdown
+        from .world import load_world
 
-    world = load_world(args.world)
+        world = load_world(args.world)
     eps = world.episodes(args.split)
     if args.episode:
         ep = _find_episode(world, args.episode, args.split)
@@ -139,15 +147,20 @@ def cmd_demo(args) -> int:
           + " → ".join(f"{vp} ({regions.get(vp, '?')})" for vp in ep.path))
     for sub in ep.sub_instructions or []:
         print(f"  steps {sub.start}-{sub.end}: {sub.text}")
-    agent = load_agent(args.agent)
+    with _loading(f"agent {args.agent}"):
+        agent = load_agent(args.agent)
     explainer = Explainer(agent, world, attributions=("integrated_gradients",))
     for w in explainer.provenance["warnings"]:
         print(f"WARNING: {w}")
     print(f"\n{agent.name} follows it (checkpoint {agent.digest[:12]}), explaining every step; each report is its "
           "own words, its claims checked against the house:")
+    from .progress import progress_bar
+
     run = explainer.start(ep)
     while not run.finished:
-        s = run.step()
+        with progress_bar(desc=f"  step {run.t}: acting, attributing (IG), reporting", leave=False,
+                          bar_format="{desc} {elapsed}"):
+            s = run.step()
         where = f"{s.viewpoint} ({s.region or '?'})"
         if s.stopped:
             act = f"STOP (p = {s.stop_prob:.2f})"
@@ -192,7 +205,8 @@ def cmd_demo(args) -> int:
 
 def cmd_figures(args) -> int:
     """The committed paper-figure set from the shipped agents on the toy world (PDF, SVG, PNG)."""
-    from .paper_figures import make_figures
+    with _loading("the figure code"):
+        from .paper_figures import make_figures
 
     make_figures(args.out, world_spec=args.world, split=args.split, batch=args.batch, faith=args.faith)
     return 0
@@ -330,7 +344,7 @@ def _episodes(world, split: str, args):
 
 
 def _target_arg(p, default: str, help: str) -> None:
-    from .explain.attribution import OBJECTIVES
+    from .explain.objectives import OBJECTIVES
 
     p.add_argument("--target", default=default, choices=OBJECTIVES, help=help)
 
@@ -360,14 +374,15 @@ def cmd_explain(args) -> int:
             print(f"--workers {args.workers} is more than the {cores} cores here: using {cores} "
                   "(a cluster named by --scheduler takes any number)", file=sys.stderr)
             args.workers = cores
-    world = load_world(args.world, features=args.features)
-    explainers, specs = {}, {}
-    for spec in [args.agent] + ([c for c in args.compare.split(",") if c] if args.compare else []):
-        agent, speaker = _agent_pair(spec, args.speaker if spec == args.agent else None)
-        ex = _explainer(agent, world, args, speaker)
-        explainers[ex.agent.name] = ex
-        specs[ex.agent.name] = explainer_spec(ex, agent, args.world, speaker, args.features)
-    episodes = _episodes(world, args.split, args)
+    with _loading("the world and the agents", quiet=args.json):
+        world = load_world(args.world, features=args.features)
+        explainers, specs = {}, {}
+        for spec in [args.agent] + ([c for c in args.compare.split(",") if c] if args.compare else []):
+            agent, speaker = _agent_pair(spec, args.speaker if spec == args.agent else None)
+            ex = _explainer(agent, world, args, speaker)
+            explainers[ex.agent.name] = ex
+            specs[ex.agent.name] = explainer_spec(ex, agent, args.world, speaker, args.features)
+        episodes = _episodes(world, args.split, args)
     if args.workers and not args.scheduler:
         from dask.distributed import Client, LocalCluster
 
@@ -469,8 +484,9 @@ def cmd_faithfulness(args) -> int:
     from .explain.report_quality import report_quality
     from .world import load_world
 
-    world = load_world(args.world, features=args.features)
-    ex = _explainer(args.agent, world, args)
+    with _loading("the world and the agent", quiet=args.json):
+        world = load_world(args.world, features=args.features)
+        ex = _explainer(args.agent, world, args)
     methods = args.methods.split(",") if args.methods else FAITHFULNESS_METHODS
     if args.limit is None and args.sample is None and args.episodes is None:
         args.limit = 20
@@ -501,10 +517,11 @@ def cmd_reports(args) -> int:
     from .explain.report_quality import report_quality
     from .world import load_world
 
-    world = load_world(args.world, features=args.features)
-    agent_spec, speaker_spec = _agent_pair(args.agent, args.speaker)
-    agent = load_agent(agent_spec)
-    speaker = load_agent(speaker_spec) if speaker_spec else None
+    with _loading("the world and the agents", quiet=args.json):
+        world = load_world(args.world, features=args.features)
+        agent_spec, speaker_spec = _agent_pair(args.agent, args.speaker)
+        agent = load_agent(agent_spec)
+        speaker = load_agent(speaker_spec) if speaker_spec else None
     out = report_quality(agent, world, _episodes(world, args.split, args), speaker=speaker,
                          progress=not args.json, guard=args.guard)
     if args.json:

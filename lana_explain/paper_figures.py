@@ -53,14 +53,15 @@ def _pick(mt_eps, st_eps):
 
 def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy", split: str = "val_unseen",
                  batch: int = 30, faith: int = 10, formats=("pdf", "svg", "png"),
-                 echo: Callable[[str], None] = print) -> dict:
-    """Regenerate the figure set into `out_dir`; returns the manifest."""
+                 echo: Callable[[str], None] = print, progress: bool = True) -> dict:
+    """Regenerate the figure set into `out_dir`; returns the manifest. `progress`: bars while it works."""
     from .agent import load_agent
     from .explain import Explainer, ExplainSettings
     from .explain.compare import AgentComparison, divergence_step, split_comparison
     from .data.selection import sample_episodes
     from .explain.faithfulness import faithfulness_table
     from . import viz
+    from .progress import progress_bar, status
     from .world import load_world
 
     if batch < 1 or faith < 1:
@@ -69,18 +70,26 @@ def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy"
     od = OutputDir(out_dir).create()       # a file, a dangling link or an unwritable place: refused before the work
     od.check_writable()
     out = od.path
-    world = load_world(world_spec)
-    episodes = world.episodes(split)
-    mt, st_f, st_s = load_agent("mt"), load_agent("st-follower"), load_agent("st-speaker")
+    with progress_bar(desc="loading the world and the agents", bar_format="{desc} {elapsed}", leave=False,
+                      disable=not progress):
+        world = load_world(world_spec)
+        episodes = world.episodes(split)
+        mt, st_f, st_s = load_agent("mt"), load_agent("st-follower"), load_agent("st-speaker")
     ex_mt = Explainer(mt, world)
     ex_st = Explainer(st_f, world, speaker=st_s)
     pool = sample_episodes(episodes, min(batch, len(episodes)), seed=0)     # across the split's houses
     echo(f"explaining {len(pool)} {split} episodes with {mt.name} and {st_f.name} (+ {st_s.name})")
-    mt_eps, st_eps = ex_mt.run_batch(pool), ex_st.run_batch(pool)
+    with progress_bar(total=2 * len(pool), desc="explain", unit="episode", leave=False, disable=not progress) as bar:
+        mt_eps = ex_mt.run_batch(pool, progress=status(bar))
+        bar.update(len(pool))
+        st_eps = ex_st.run_batch(pool, progress=status(bar))
+        bar.update(len(pool))
     main_id = _pick(mt_eps, st_eps)
     main = world.episode(split, main_id)
-    ep = Explainer(mt, world, attributions=("integrated_gradients",)).run(main)
-    seg = Explainer(mt, world, settings=ExplainSettings(report_mode="segment", segment_every=3)).run(main)
+    with progress_bar(desc=f"explaining {main_id} with IG at every step, and in segments", bar_format="{desc} {elapsed}",
+                      leave=False, disable=not progress):
+        ep = Explainer(mt, world, attributions=("integrated_gradients",)).run(main)
+        seg = Explainer(mt, world, settings=ExplainSettings(report_mode="segment", segment_every=3)).run(main)
     st_ep = next(e for e in st_eps if e.instr_id == main_id)
     fail_id = next((e.instr_id for e in mt_eps if e.tags("wrong_turn")), None)
     graph, scene = world.graph(main.scan), world.scene(main.scan)
@@ -115,7 +124,7 @@ def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy"
     save("failure_histogram", viz.draw_failure_histogram(split_cmp["failure_modes"],
                                                          episodes=split_cmp["episodes"]))
     echo(f"faithfulness over {faith} episodes (first 4 steps each)")
-    table = faithfulness_table(ex_mt, episodes[:faith], FAITH_METHODS, steps_per_episode=4)
+    table = faithfulness_table(ex_mt, episodes[:faith], FAITH_METHODS, steps_per_episode=4, progress=progress)
     save("faithfulness", viz.draw_faithfulness(table))
     curves = {m: v["deletion_curve"] for m, v in table.items() if v.get("deletion_curve")}
     if curves:

@@ -34,10 +34,7 @@ __all__ = ["AttributionMethod", "AttributionProblem", "register_method", "list_m
            "attribute", "SUBJECTS", "OBJECTIVES", "objective_values", "words_problem", "views_problem", "route_problem"]
 
 SUBJECTS = ("words", "views", "route")
-#: what an attribution over words or views explains, for the chosen output c (`objective_values`):
-#: its logit; its probability p(c); the contrast with the runner-up, logit(c) - logit(second best);
-#: the contrast with the reference action, logit(c) - logit(the candidate on a shortest path to the goal)
-OBJECTIVES = ("logit", "prob", "contrast:runner_up", "contrast:reference")
+from .objectives import OBJECTIVES  # noqa: E402  (what an attribution explains: names only)
 
 
 @dataclass(frozen=True)

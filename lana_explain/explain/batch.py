@@ -15,12 +15,12 @@ from pathlib import Path
 from dataclasses import replace
 from typing import Iterator, Mapping, Sequence
 
-from tqdm.auto import tqdm
 
 from ..data.episodes import Episode
 from ..errors import ConfigError, DataError
 from ..files import atomic_write_json, read_json, write_error
 from ..outdir import OutputDir, safe_name
+from ..progress import progress_bar, status
 from ..metrics.navigation import aggregate_navigation
 from .compare import split_comparison
 from .episode import ExplainedEpisode
@@ -237,7 +237,19 @@ def _explain_locked(explainers, episodes, od: OutputDir, batch_size, progress, r
                   out / EPISODES_FILE)
     done = {(r["agent"]["name"], r["instr_id"]) for r in recs}
     total = len(episodes) * len(explainers)
-    bar = tqdm(total=total, initial=len(done), desc="explain", unit="episode", disable=not progress)
+    with progress_bar(total=total, initial=len(done), desc="explain", unit="episode", disable=not progress) as bar:
+        _explain_jobs(explainers, episodes, od, done, bar, batch_size, client, specs, split)
+    generation = describe_scores(explainers, episodes, progress=progress, references=references) \
+        if len(explainers) > 1 else None
+    summary = summarize(out, list(explainers), generation=generation)
+    summary["trajectories"] = write_trajectories(out, [ex.agent.name for ex in explainers.values()],
+                                                 [e.instr_id for e in episodes])
+    atomic_write_json(od.file(SUMMARY_FILE), summary, indent=1)
+    return summary
+
+
+def _explain_jobs(explainers, episodes, od: OutputDir, done: set, bar, batch_size: int, client, specs, split) -> None:
+    """Explain what is not `done` yet, chunk by chunk, appending each chunk's records as it ends."""
     jobs = []                        # (chunk, name): chunks with something left to explain, in order
     for i in range(0, len(episodes), batch_size):
         chunk = list(episodes[i:i + batch_size])
@@ -254,22 +266,14 @@ def _explain_locked(explainers, episodes, od: OutputDir, batch_size, progress, r
             if futures is not None:
                 recs = futures[k].result()
             else:                   # the whole chunk: the same batch, the same numbers, after a resume too
-                recs = [r.to_dict() for r in ex.run_batch(chunk, batch_size=len(chunk))]
+                recs = [r.to_dict() for r in ex.run_batch(chunk, batch_size=len(chunk), progress=status(bar))]
             recs = [r for r in recs if (ex.agent.name, r["instr_id"]) not in done]
             _append(od, recs)
             done.update((ex.agent.name, r["instr_id"]) for r in recs)
             bar.update(len(recs))
     finally:
-        bar.close()
         if futures is not None:
             client.cancel(futures)
-    generation = describe_scores(explainers, episodes, progress=progress, references=references) \
-        if len(explainers) > 1 else None
-    summary = summarize(out, list(explainers), generation=generation)
-    summary["trajectories"] = write_trajectories(out, [ex.agent.name for ex in explainers.values()],
-                                                 [e.instr_id for e in episodes])
-    atomic_write_json(od.file(SUMMARY_FILE), summary, indent=1)
-    return summary
 
 
 def trajectories_file(index: int, name: str) -> str:

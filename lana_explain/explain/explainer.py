@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import torch
@@ -193,15 +193,20 @@ class Explainer:
             r.step()
         return r.result()
 
-    def run_batch(self, episodes: Sequence[Episode], batch_size: int = 16) -> list[ExplainedEpisode]:
+    def run_batch(self, episodes: Sequence[Episode], batch_size: int = 16,
+                  progress: Callable[[str], None] | None = None) -> list[ExplainedEpisode]:
         """Episodes `batch_size` at a time: rollouts batched, then every step report of the batch decoded
-        in batches of `REPORT_BATCH`."""
+        in batches of `REPORT_BATCH`. `progress(message)` hears each step and each batch of reports
+        (`lana_explain.progress.status` shows them on a bar)."""
         self.check_batch_memory(min(batch_size, len(episodes)))
         out: list[ExplainedEpisode] = []
         for i in range(0, len(episodes), batch_size):
             r = self._start(list(episodes[i:i + batch_size]), defer_reports=True)
+            r.progress = progress
             while not r.finished:
                 r.step()
+                if progress is not None:
+                    progress(f"{self.agent.name} step {r.t}")
             out.extend(r.results())
         return out
 
@@ -401,6 +406,7 @@ class ExplanationRun:
         self._results: list[ExplainedEpisode] | None = None
         self.defer_reports = False        # True: queue each step's report, decode all when the run ends
         self._pending: list[_ReportRequest] = []
+        self.progress: Callable[[str], None] | None = None     # hears each batch of reports decoded
 
     @property
     def finished(self) -> bool:
@@ -505,6 +511,8 @@ class ExplanationRun:
         speaker, name = ex.speaker, (None if ex.speaker is ex.agent else ex.speaker.name)
         queue, self._pending = self._pending, []
         for k in range(0, len(queue), REPORT_BATCH):
+            if self.progress is not None and len(queue) > REPORT_BATCH:
+                self.progress(f"{ex.agent.name} reports {k}/{len(queue)}")
             chunk = queue[k:k + REPORT_BATCH]
             states = [q.states for q in chunk]
             with _eval(speaker.model), torch.no_grad():

@@ -18,9 +18,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from ..data.episodes import Episode
+from ..progress import progress_bar
 from .attention import instruction_relevance
 from .attribution import OBJECTIVES, expand_args, objective_values, views_problem
 from .context import candidate_token, step_context
@@ -149,30 +149,34 @@ def faithfulness_table(explainer, episodes: Sequence[Episode], methods: Sequence
     rng = np.random.default_rng(seed)
     acc = {m: {"aopc": [], "aligned_mass": [], "pointing_game": [], "curves": []} for m in methods}
     model = explainer.agent.model
-    for e in tqdm(episodes, desc="faithfulness", disable=not progress, leave=False):
-        ep = explainer.run(e)
-        if on_episode:
-            on_episode(ep)
-        steps = ep.steps[:steps_per_episode] if steps_per_episode else ep.steps
-        for step in steps:
-            if objective == "contrast:reference" and step.chosen == explainer.reference_option(step, e):
-                continue
-            ctx = step_context(model, explainer.agent.vocab, explainer.world, e, ep.trajectory, step.t)
-            target = candidate_token(ctx, step.chosen)
-            other = explainer.contrast_index(step, step.chosen, objective, e)
-            contrast = None if other is None else candidate_token(ctx, other)
-            span = aligned_span(ep, step) if subject == "words" else None
-            for m in methods:
-                scores = np.asarray(_scores(explainer, ep, ctx, step.t, m, subject, rng, objective), np.float64)
-                order = np.argsort(-(np.abs(scores) if m in ("saliency", "attention") else scores), kind="stable")
-                curve = delete(model, ctx, order, target, k_max, objective, contrast)
-                acc[m]["aopc"].append(aopc(curve))
-                if len(curve) == k_max + 1:
-                    acc[m]["curves"].append(curve)
-                if span is not None:
-                    mass, hit = plausibility(scores, span)
-                    acc[m]["aligned_mass"].append(mass)
-                    acc[m]["pointing_game"].append(hit)
+    with progress_bar(total=len(episodes), desc="faithfulness", unit="episode", disable=not progress,
+                      leave=False) as bar:
+        for e in episodes:
+            ep = explainer.run(e)
+            if on_episode:
+                on_episode(ep)
+            steps = ep.steps[:steps_per_episode] if steps_per_episode else ep.steps
+            for step in steps:
+                if objective == "contrast:reference" and step.chosen == explainer.reference_option(step, e):
+                    continue
+                ctx = step_context(model, explainer.agent.vocab, explainer.world, e, ep.trajectory, step.t)
+                target = candidate_token(ctx, step.chosen)
+                other = explainer.contrast_index(step, step.chosen, objective, e)
+                contrast = None if other is None else candidate_token(ctx, other)
+                span = aligned_span(ep, step) if subject == "words" else None
+                for m in methods:
+                    bar.set_postfix_str(f"{e.instr_id} step {step.t}: {m}", refresh=False)
+                    scores = np.asarray(_scores(explainer, ep, ctx, step.t, m, subject, rng, objective), np.float64)
+                    order = np.argsort(-(np.abs(scores) if m in ("saliency", "attention") else scores), kind="stable")
+                    curve = delete(model, ctx, order, target, k_max, objective, contrast)
+                    acc[m]["aopc"].append(aopc(curve))
+                    if len(curve) == k_max + 1:
+                        acc[m]["curves"].append(curve)
+                    if span is not None:
+                        mass, hit = plausibility(scores, span)
+                        acc[m]["aligned_mass"].append(mass)
+                        acc[m]["pointing_game"].append(hit)
+            bar.update(1)
     out = {}
     for m, v in acc.items():
         out[m] = {"aopc": float(np.mean(v["aopc"])) if v["aopc"] else None,

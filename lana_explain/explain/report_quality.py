@@ -15,8 +15,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from tqdm.auto import tqdm
-
+from ..progress import progress_bar, status
 from ..world.world import World
 from .report_truth import _aggregate, is_disfluent, report_truth
 from .reports import describe_routes, judge, prefix_references
@@ -40,9 +39,11 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
     if "follow" in agent.tasks:
         ex = Explainer(agent, world, speaker=speaker, attention=False, report_guard=guard)
         explained = []
-        for i in tqdm(range(0, len(episodes), batch_size), desc="reports: own rollouts", disable=not progress,
-                      leave=False):
-            explained += ex.run_batch(episodes[i:i + batch_size], batch_size=batch_size)
+        with progress_bar(total=len(episodes), desc="reports: own rollouts", unit="episode", disable=not progress,
+                          leave=False) as bar:
+            for i in range(0, len(episodes), batch_size):
+                explained += ex.run_batch(episodes[i:i + batch_size], batch_size=batch_size, progress=status(bar))
+                bar.update(len(episodes[i:i + batch_size]))
         own = report_truth(explained)
         out.update({k: own[k] for k in TRUTH_KEYS})
         out["own"] = own
@@ -58,7 +59,27 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
         jobs.append((scan, path, heading, True))
         keys.append(("full", scan, pid, len(path) - 1))
     rows, prefix_hyp, prefix_refs, full_hyp, full_refs = [], {}, {}, {}, {}
-    for i in tqdm(range(0, len(jobs), batch_size), desc="reports: reference paths", disable=not progress, leave=False):
+    with progress_bar(total=len(jobs), desc="reports: reference paths", unit="route", disable=not progress,
+                      leave=False) as bar:
+        _reference_reports(speaker, world, jobs, keys, by_path, batch_size, bar, rows, prefix_hyp, prefix_refs,
+                           full_hyp, full_refs)
+    ref = _aggregate(rows, len(episodes))
+    ref.pop("stale_rate"), ref.pop("region_entering_steps")
+    out["reference"] = ref
+    kept = ("bleu_4", "cider", "spice") if spice else ("bleu_4", "cider")      # only what the result keeps
+    pre = language_metrics(prefix_hyp, prefix_refs, spice=spice, metrics=kept) if prefix_hyp else {}
+    full = language_metrics(full_hyp, full_refs, spice=spice, metrics=kept) if full_hyp else {}
+    out.update({"prefix_reports_scored": len(prefix_hyp), "prefix_bleu_4": pre.get("bleu_4"),
+                "prefix_cider": pre.get("cider"), "full_routes": len(full_hyp), "full_bleu_4": full.get("bleu_4"),
+                "full_cider": full.get("cider")})
+    return out
+
+
+def _reference_reports(speaker, world, jobs, keys, by_path, batch_size, bar, rows, prefix_hyp, prefix_refs, full_hyp,
+                       full_refs) -> None:
+    """The speaker's description of every reference route and prefix in `jobs`, judged claim by claim, into
+    `rows` and the hypothesis / reference maps of the prefix and whole-route language scores."""
+    for i in range(0, len(jobs), batch_size):
         for (kind, scan, pid, j), d, (_, path, heading, ended) in zip(keys[i:i + batch_size],
                                                                       describe_routes(speaker, world, jobs[i:i + batch_size]),
                                                                       jobs[i:i + batch_size]):
@@ -70,12 +91,4 @@ def report_quality(agent, world: World, episodes: Sequence, *, speaker=None, bat
                 full_hyp[key], full_refs[key] = d.text or ".", [e.instruction for e in by_path[(scan, pid)]]
             elif refs := prefix_references(by_path[(scan, pid)], j):
                 prefix_hyp[key], prefix_refs[key] = d.text or ".", refs
-    ref = _aggregate(rows, len(episodes))
-    ref.pop("stale_rate"), ref.pop("region_entering_steps")
-    out["reference"] = ref
-    pre = language_metrics(prefix_hyp, prefix_refs, spice=spice) if prefix_hyp else {}
-    full = language_metrics(full_hyp, full_refs, spice=spice) if full_hyp else {}
-    out.update({"prefix_reports_scored": len(prefix_hyp), "prefix_bleu_4": pre.get("bleu_4"),
-                "prefix_cider": pre.get("cider"), "full_routes": len(full_hyp), "full_bleu_4": full.get("bleu_4"),
-                "full_cider": full.get("cider")})
-    return out
+        bar.update(len(jobs[i:i + batch_size]))

@@ -1,0 +1,99 @@
+"""The longest silence of each command: every byte a command writes to its terminal (stdout and stderr,
+progress bars' carriage-return updates included) is timestamped, and the longest gap between two writes
+(and before the first) is reported. Target: no gap over 2 s.
+
+    .venv/bin/python benchmarks/silence.py [--out benchmarks/results/silence.json] [--only demo ...]
+
+Each command runs in a fresh process on a pseudo-terminal (so tqdm draws as it does for a user) in a
+scratch directory under /tmp; the results name the date, the commit and the machine.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import pty
+import select
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+CLI = str(REPO / ".venv" / "bin" / "lana-explain")
+
+#: name -> arguments (OUT is replaced by a fresh directory)
+COMMANDS = {
+    "demo": ["demo", "--out", "OUT"],
+    "explain --limit 5 --compare st": ["explain", "--agent", "mt", "--compare", "st", "--split", "val_unseen",
+                                       "--limit", "5", "--out", "OUT"],
+    "reports --sample 10": ["reports", "--agent", "mt", "--split", "val_unseen", "--sample", "10"],
+    "faithfulness --limit 2": ["faithfulness", "--agent", "mt", "--split", "val_unseen", "--limit", "2"],
+    "figures --batch 8 --faith 2": ["figures", "--out", "OUT", "--batch", "8", "--faith", "2"],
+}
+
+
+def longest_silence(argv: list[str], timeout: float = 900) -> dict:
+    """Run `argv` on a pty; the gaps between its writes."""
+    import fcntl
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))   # a 120-column terminal
+    t0 = time.monotonic()
+    p = subprocess.Popen(argv, stdout=slave, stderr=slave, stdin=subprocess.DEVNULL, cwd=tempfile.gettempdir())
+    os.close(slave)
+    writes, last, first = 0, t0, None
+    gap, where, tail = 0.0, 0.0, b""
+    while True:
+        r, _, _ = select.select([master], [], [], 0.2)
+        now = time.monotonic()
+        if r:
+            try:
+                data = os.read(master, 65536)
+            except OSError:
+                data = b""
+            if not data:
+                break
+            writes += 1
+            first = first if first is not None else now - t0
+            if now - last > gap:
+                gap, where = now - last, last - t0
+            last, tail = now, (tail + data)[-300:]
+        elif p.poll() is not None:
+            break
+        if now - t0 > timeout:
+            p.kill()
+            break
+    p.wait()
+    os.close(master)
+    return {"seconds": round(time.monotonic() - t0, 1), "first_output_s": round(first or 0.0, 2),
+            "longest_silence_s": round(gap, 2), "silence_starts_at_s": round(where, 1), "writes": writes,
+            "returncode": p.returncode, "last_output": tail.decode(errors="replace").replace("\r", "\n").strip()[-160:]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "silence.json"))
+    ap.add_argument("--only", action="append", choices=sorted(COMMANDS))
+    a = ap.parse_args(argv)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
+    results = {}
+    for name in a.only or COMMANDS:
+        with tempfile.TemporaryDirectory(prefix="lana_silence_") as tmp:
+            args = [x.replace("OUT", str(Path(tmp) / "out")) for x in COMMANDS[name]]
+            res = longest_silence([CLI, *args])
+        results[name] = res
+        print(f"{name:34s} first output {res['first_output_s']:5.2f} s, longest silence {res['longest_silence_s']:5.2f} s "
+              f"(at {res['silence_starts_at_s']} s), {res['seconds']} s in all, rc {res['returncode']}", flush=True)
+    record = {"date": time.strftime("%Y-%m-%d"), "commit": commit, "machine": f"{platform.processor() or platform.machine()}, "
+              f"{os.cpu_count()} cores", "commands": results}
+    Path(a.out).write_text(json.dumps(record, indent=1) + "\n")
+    return 0 if all(r["longest_silence_s"] <= 2.0 for r in results.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
