@@ -18,7 +18,9 @@ def test_readme_has_exactly_two_setup_commands():
     assert cmds[0].endswith(".venv/bin/lana-explain demo")
     assert cmds[1].endswith(".venv/bin/python -m pytest -q")
     for c in cmds:
-        assert "pip install -q -r environment.txt -e ." in c and "python3 -m venv .venv" in c
+        assert "pip install -q -r environment.txt " in c and "python3 -m venv .venv" in c
+    assert "environment-test.txt" not in cmds[0] and "[test]" not in cmds[0]          # the demo needs no test tools
+    assert '-r environment-test.txt -e ".[test]"' in cmds[1]
 
 
 def test_ci_runs_the_readme_test_command_verbatim():
@@ -26,12 +28,19 @@ def test_ci_runs_the_readme_test_command_verbatim():
     assert _readme_commands()[1] in ci
 
 
-def test_torch_is_pinned_exactly():
+def test_torch_is_pinned_exactly_and_the_test_tools_are_apart():
+    import tomllib
+
     env = (REPO / "environment.txt").read_text().splitlines()
     assert "torch==2.13.0" in env
-    pins = [line for line in env if line and not line.startswith("#")]
+    test_env = (REPO / "environment-test.txt").read_text().splitlines()
+    pins = [line for line in env + test_env if line and not line.startswith("#")]
     assert all("==" in p for p in pins), [p for p in pins if "==" not in p]
-    assert '"torch==2.13.0"' in (REPO / "pyproject.toml").read_text()
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    assert "torch==2.13.0" in project["dependencies"]
+    names = lambda lines: {re.split(r"[=<>]", x)[0].lower() for x in lines if x and not x.startswith("#")}  # noqa: E731
+    assert not names(env) & {"pytest", "hypothesis", "playwright", "nbclient", "nbformat"}   # only in the test pins
+    assert names(test_env) == names(project["optional-dependencies"]["test"])
 
 
 def _pytest_without_shared(tmp_path, **env):
