@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import os
 import shutil
 import socket
@@ -181,12 +182,37 @@ def test_quickstart_in_jupyterlab_and_the_3d_page(playwright_api, lab):
                                    timeout=60_000)
             assert readout.inner_text().strip() == "1"
             assert "report of steps 0–1" in report.inner_text()
+            # every panel shows step 1: the step text and the map's title agree with the slider
+            step_text = explorer.locator(".widget-html").filter(has_text=re.compile(r"^step \d+ at")).first
+            assert step_text.inner_text().startswith("step 1 at"), step_text.inner_text()
             explorer.screenshot(path=str(OUT / "browser_step1.png"))
             page.screenshot(path=str(OUT / "browser_quickstart.png"))
 
             line = summary.inner_text().strip().splitlines()[-1]
             page_3d = Path(json.loads(line)["page_3d"])
             assert page_3d.is_file() and page_3d.resolve().is_relative_to(root.parent.resolve())
+
+            # the 3D scene inside the notebook: meshcat's viewer in an output iframe draws into a WebGL canvas
+            inline = page.locator(".jp-OutputArea-output iframe").first
+            inline.wait_for(timeout=60_000)
+            inline.scroll_into_view_if_needed()
+            frame = inline.element_handle().content_frame()
+            frame.wait_for_selector("canvas", timeout=60_000)
+            frame.wait_for_selector("#lana-legend", timeout=10_000)
+            gl_inline = frame.evaluate("""() => { const c = document.querySelector('canvas');
+                const g = c.getContext('webgl2') || c.getContext('webgl');
+                return g ? {version: g.getParameter(g.VERSION), w: c.width, h: c.height} : null; }""")
+            assert gl_inline is not None and "WebGL" in gl_inline["version"] and gl_inline["w"] > 100, gl_inline
+            assert "reference path" in frame.inner_text("#lana-legend")
+            deadline, colours = time.time() + 30, 0
+            while time.time() < deadline:
+                shot = inline.screenshot()
+                colours = _distinct_colours(shot)
+                if colours > 50:
+                    break
+                time.sleep(1)
+            (OUT / "browser_3d_inline.png").write_bytes(shot)
+            assert colours > 50, f"the notebook's 3D view looks empty ({colours} colours)"
 
             # the standalone 3D page, opened from disk: meshcat draws into a WebGL canvas
             page3 = browser.new_page(viewport={"width": 900, "height": 700})

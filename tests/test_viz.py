@@ -309,7 +309,11 @@ def test_3d_scene_is_one_self_contained_page_with_the_house(explained, graph, sc
     assert rec.count("house/floor") == 2 * len(scene.rooms)                   # a translucent box and a floor slab
     assert rec.count("house/doors") == len(scene.doors) and rec.count("house/objects") == len(scene.objects)
     assert rec.count("graph/viewpoints") == len(graph.viewpoints)
-    assert rec.count("paths") == 3 and rec.count("agent") == 2                # reference, trajectory, goal; body, heading
+    moves = lambda p: sum(a != b for a, b in zip(p, p[1:]))                # noqa: E731  (one tube segment each)
+    assert rec.count("paths/reference") == moves(explained.episode.path) and rec.count("paths/goal") == 1
+    assert rec.count("paths/agent0") == moves(explained.path) and rec.count("agent") == 2    # body, heading
+    assert rec.count("labels/rooms") == len(scene.rooms)                     # each room's name above it
+    assert 'id="lana-legend"' in page and "reference path" in page and f"{explained.agent.name}&#x27;s trajectory" in page
     assert page.count("viewer.handle_command_bytearray(new Uint8Array(b))") == sum(
         (n["object"] is not None) + len(n["properties"]) + (n["transform"] is not None) for n in rec.nodes.values())
     import base64
@@ -323,11 +327,15 @@ def test_3d_scene_is_one_self_contained_page_with_the_house(explained, graph, sc
     box = objects[f"/meshcat/house/floor{room.floor}/rooms/{room.id}"]
     assert box["geometries"][0]["type"] == "BoxGeometry" and box["materials"][0]["transparent"] is True
     assert box["geometries"][0]["width"] == pytest.approx(room.x1 - room.x0)
-    moves = {c["path"]: c["matrix"] for c in cmds if c["type"] == "set_transform"}
-    np.testing.assert_allclose(moves["/meshcat/agent/body"][12:15], graph.position(explained.steps[1].viewpoint), rtol=1e-6)
+    placed = {c["path"]: c["matrix"] for c in cmds if c["type"] == "set_transform"}
+    np.testing.assert_allclose(placed["/meshcat/agent/body"][12:15], graph.position(explained.steps[1].viewpoint), rtol=1e-6)
     assert viz.scene3d(graph, scene, explained, t=1).html() == page          # deterministic ids
     bare = viz.scene3d(graph)                                                 # a scan with no geometry: the graph
     assert bare.recorder.count("house") == 0 and bare.recorder.count("graph/viewpoints") == len(graph.viewpoints)
+    seg = np.array(placed["/meshcat/paths/agent0/segment0"]).reshape(4, 4).T   # column-major: the tube's pose
+    a, b = (np.asarray(graph.position(v), float) for v in explained.path[:2])
+    np.testing.assert_allclose(seg[:3, 3], (a + b) / 2 + [0, 0, 0.12], atol=1e-6)   # centred on the first move
+    np.testing.assert_allclose(seg[:3, 1], (b - a) / np.linalg.norm(b - a), atol=1e-6)   # its axis along it
     assert 'iframe srcdoc="' in s._repr_html_()
 
 

@@ -74,25 +74,37 @@ class SceneRecorder:
             node["animation"] = blob
 
     def _renumber(self, x) -> None:
-        """Replace meshcat's time-based uuids by a counter (deterministic pages)."""
-        if isinstance(x, dict):
-            for k, v in x.items():
-                if isinstance(v, str) and (k in ("uuid", "geometry", "material") or v in self._uuids):
-                    if k == "uuid" and v not in self._uuids:
-                        self._uuids[v] = f"00000000-0000-4000-8000-{len(self._uuids):012d}"
-                    x[k] = self._uuids.get(v, v)
+        """Replace meshcat's time-based uuids by a counter (deterministic pages): every "uuid" is numbered
+        first, in order, then every reference to one (a geometry, a material, a texture map) follows it."""
+        def number(y) -> None:
+            if isinstance(y, dict):
+                for k, v in y.items():
+                    if k == "uuid" and isinstance(v, str):
+                        self._uuids.setdefault(v, f"00000000-0000-4000-8000-{len(self._uuids):012d}")
+                    else:
+                        number(v)
+            elif isinstance(y, list):
+                for v in y:
+                    number(v)
+
+        def replace(y) -> None:
+            items = y.items() if isinstance(y, dict) else enumerate(y) if isinstance(y, list) else ()
+            for k, v in list(items):
+                if isinstance(v, str) and v in self._uuids:
+                    y[k] = self._uuids[v]
                 else:
-                    self._renumber(v)
-        elif isinstance(x, list):
-            for v in x:
-                self._renumber(v)
+                    replace(v)
+
+        number(x)
+        replace(x)
 
     def count(self, prefix: str = "") -> int:
         """Objects in the scene whose path starts with /meshcat/`prefix`."""
         p = "/meshcat/" + prefix.strip("/")
         return sum(1 for k, n in self.nodes.items() if n["object"] is not None and k.startswith(p))
 
-    def get_scene(self, title: str = "lana_explain 3D scene") -> str:
+    def get_scene(self, title: str = "lana_explain 3D scene", legend: Sequence[tuple[str, str]] = ()) -> str:
+        """The static page; `legend`: (label, colour) pairs shown over the scene, top left."""
         import meshcat
 
         js = (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
@@ -104,10 +116,25 @@ class SceneRecorder:
                                 '.then(b => viewer.handle_command_bytearray(new Uint8Array(b)));'
                                 % base64.b64encode(blob).decode("ascii"))
         return ("<!DOCTYPE html>\n<html>\n<head><meta charset=\"utf-8\"><title>" + _html.escape(title)
-                + "</title>\n<style>body{margin:0}#meshcat-pane{width:100vw;height:100vh;overflow:hidden}</style>"
-                "</head>\n<body>\n<div id=\"meshcat-pane\"></div>\n<script>\n" + js + "\n</script>\n<script>\n"
+                + "</title>\n<style>body{margin:0}#meshcat-pane{width:100vw;height:100vh;overflow:hidden}"
+                + _LEGEND_CSS + "</style>"
+                "</head>\n<body>\n<div id=\"meshcat-pane\"></div>\n" + legend_html(title, legend)
+                + "<script>\n" + js + "\n</script>\n<script>\n"
                 "var viewer = new MeshCat.Viewer(document.getElementById(\"meshcat-pane\"));\n"
                 + "\n".join(cmds) + "\n</script>\n</body>\n</html>\n")
+
+
+_LEGEND_CSS = ("#lana-legend{position:absolute;top:8px;left:8px;z-index:10;background:rgba(255,255,255,.88);"
+               "font:12px sans-serif;padding:6px 8px;border-radius:4px;pointer-events:none}"
+               "#lana-legend b{display:block;margin-bottom:3px}#lana-legend span{display:inline-block;width:18px;"
+               "height:6px;margin-right:6px;vertical-align:middle;border-radius:2px}")
+
+
+def legend_html(title: str, legend: Sequence[tuple[str, str]]) -> str:
+    """The page's legend box: its title and one colour swatch per entry."""
+    rows = "".join(f'<div><span style="background:{_html.escape(c)}"></span>{_html.escape(label)}</div>'
+                   for label, c in legend)
+    return f'<div id="lana-legend"><b>{_html.escape(title)}</b>{rows}</div>\n'
 
 
 def external_scripts(page: str) -> list[str]:
@@ -118,9 +145,10 @@ def external_scripts(page: str) -> list[str]:
 class Scene3D:
     """A drawn 3D scene: `vis` (the meshcat Visualizer), `html()`, `save(path)`, notebook display."""
 
-    def __init__(self, vis, title: str) -> None:
+    def __init__(self, vis, title: str, legend: Sequence[tuple[str, str]] = ()) -> None:
         self.vis = vis
         self.title = title
+        self.legend = list(legend)
 
     @property
     def recorder(self) -> SceneRecorder | None:
@@ -130,7 +158,7 @@ class Scene3D:
     def html(self) -> str:
         """The standalone page (meshcat's viewer inlined)."""
         if self.recorder is not None:
-            return self.recorder.get_scene(self.title)
+            return self.recorder.get_scene(self.title, self.legend)
         return self.vis.static_html()
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -154,6 +182,46 @@ def _line(vis, points: np.ndarray, color: str, width: float = 2.0, segments: boo
     vis.set_object((g.LineSegments if segments else g.Line)(geom, mat))
 
 
+#: radius (m) of the reference path's and the trajectories' tubes: a WebGL line is one pixel wide whatever
+#: its linewidth, so a route is drawn as cylinders
+ROUTE_RADIUS = 0.07
+
+
+def _tube(vis, points: np.ndarray, color: str, radius: float = ROUTE_RADIUS) -> None:
+    """A polyline as one cylinder per segment (`vis[i]`), with a sphere at each joint."""
+    import meshcat.geometry as g
+    import meshcat.transformations as tf
+
+    mat = g.MeshLambertMaterial(color=_hex(color))
+    for i, (p, q) in enumerate(zip(points[:-1], points[1:])):
+        d = np.asarray(q, float) - np.asarray(p, float)
+        length = float(np.linalg.norm(d))
+        if length < 1e-9:
+            continue
+        node = vis[f"segment{i}"]
+        node.set_object(g.Cylinder(length, radius), mat)
+        y = np.array([0.0, 1.0, 0.0])             # a meshcat (three.js) cylinder lies along y
+        u = d / length
+        axis, cos = np.cross(y, u), float(np.dot(y, u))
+        if np.linalg.norm(axis) < 1e-9:
+            rot = np.eye(4) if cos > 0 else tf.rotation_matrix(math.pi, [1.0, 0.0, 0.0])
+        else:
+            rot = tf.rotation_matrix(math.acos(max(-1.0, min(1.0, cos))), axis / np.linalg.norm(axis))
+        node.set_transform(tf.translation_matrix([float(v) for v in (np.asarray(p) + d / 2)]) @ rot)
+
+
+def _label(vis, text: str, xyz, size: float = 2.0) -> None:
+    """`text` on a thin square above `xyz`, read from above (the viewer's canvas text texture)."""
+    import meshcat.geometry as g
+
+    import meshcat.transformations as tf
+
+    texture = g.GenericTexture({"type": "_text", "text": text, "font_size": 48, "font_face": "sans-serif"})
+    vis.set_object(g.Box([size, size, 0.01]), g.MeshPhongMaterial(map=texture, transparent=True))
+    mirror = np.diag([-1.0, 1.0, 1.0, 1.0])       # the canvas texture lands mirrored on the box's top face
+    vis.set_transform(tf.translation_matrix([float(v) for v in xyz]) @ mirror)
+
+
 def _at(vis, xyz) -> None:
     import meshcat.transformations as tf
 
@@ -173,6 +241,8 @@ def _draw_house(vis, scene: Scene) -> None:
         slab = vis["house"][f"floor{r.floor}"]["floors"][r.id]
         slab.set_object(g.Box([w, d, 0.04]), g.MeshLambertMaterial(color=_hex(room_color(r.type))))
         _at(slab, ((r.x0 + r.x1) / 2, (r.y0 + r.y1) / 2, z0 - 0.02))
+        _label(vis["labels"]["rooms"][r.id], r.type, ((r.x0 + r.x1) / 2, (r.y0 + r.y1) / 2, z0 + ROOM_HEIGHT + 0.05),
+               size=min(2.4, max(1.2, min(w, d))))
     for d in scene.doors:
         node = vis["house"]["doors"][d.id]
         if d.kind == "stairs":
@@ -232,11 +302,14 @@ def scene3d(graph: NavGraph, scene: Scene | None = None, ep: ExplainedEpisode | 
             if missing:
                 raise DataError(f"{e.instr_id}: viewpoint {missing[0]!r} is not in scan {graph.scan}")
         lift = np.array([0.0, 0.0, 0.05])
-        _line(vis["paths"]["reference"], np.array([pos[v] + lift for v in ep.episode.path]), ROLE["reference"], 4.0)
+        _tube(vis["paths"]["reference"], np.array([pos[v] + lift for v in ep.episode.path]), ROLE["reference"],
+              1.4 * ROUTE_RADIUS)
+        legend = [("reference path", ROLE["reference"])]
         for k, e in enumerate((ep, *others)):
             color = ROLE["agent"] if k == 0 else agent_color(k)
             off = np.array([0.1 * k, 0.1 * k, 0.12 + 0.05 * k])
-            _line(vis["paths"][f"agent{k}"], np.array([pos[v] + off for v in e.path]), color, 3.0)
+            _tube(vis["paths"][f"agent{k}"], np.array([pos[v] + off for v in e.path]), color)
+            legend.append((f"{e.agent.name}'s trajectory", color))
         step = ep.steps[-1 if t is None else t]
         here = pos[step.viewpoint]
         agent = vis["agent"]
@@ -244,10 +317,12 @@ def scene3d(graph: NavGraph, scene: Scene | None = None, ep: ExplainedEpisode | 
         _at(agent["body"], here)
         h = step.heading
         tip = here + 0.9 * np.array([math.sin(h), math.cos(h), 0.0])
-        _line(agent["heading"], np.array([here, tip]), ROLE["agent"], 5.0)
+        _tube(agent["heading"], np.array([here, tip]), ROLE["agent"], 0.05)
         goal = vis["paths"]["goal"]
         goal.set_object(g.Sphere(0.2), g.MeshLambertMaterial(color=_hex(ROLE["reference"])))
         _at(goal, pos[ep.episode.path[-1]])
+        legend += [(f"the agent at step {ep.steps.index(step)} (heading)", ROLE["agent"]),
+                   ("goal (the reference path's end)", ROLE["reference"])]
     xs = np.array(list(pos.values()))
     centre = xs.mean(0) if len(xs) else np.zeros(3)
     span = float(np.ptp(xs[:, :2], axis=0).max()) if len(xs) else 10.0
@@ -255,4 +330,8 @@ def scene3d(graph: NavGraph, scene: Scene | None = None, ep: ExplainedEpisode | 
     vis["/Cameras/default"].set_transform(tf.translation_matrix([float(c) for c in centre]))
     vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 1.1 * span, 0.9 * span])
     name = title or (f"{ep.instr_id} — {ep.agent.name}" if ep is not None else f"scan {graph.scan}")
-    return Scene3D(vis, name)
+    legend = legend if ep is not None else []
+    legend += [("navigable edges, viewpoints", "#9e9e9e")]
+    if scene is not None:
+        legend += [(f"room: {t}", room_color(t)) for t in sorted({r.type for r in scene.rooms})]
+    return Scene3D(vis, name, legend)
