@@ -205,8 +205,7 @@ def cmd_demo(args) -> int:
 
 def cmd_figures(args) -> int:
     """The committed paper-figure set from the shipped agents on the toy world (PDF, SVG, PNG)."""
-    with _loading("the figure code"):
-        from .paper_figures import make_figures
+    from .paper_figures import make_figures
 
     make_figures(args.out, world_spec=args.world, split=args.split, batch=args.batch, faith=args.faith)
     return 0
@@ -359,10 +358,9 @@ def _selection_args(p, limit_default: int | None = None) -> None:
 
 def cmd_explain(args) -> int:
     """Explain a split into DIR/episodes.jsonl + DIR/summary.json (resumable)."""
-    from .explain.batch import explain_split
-    from .world import load_world
-
-    from .explain.batch import explainer_spec
+    with _loading("the explainer", quiet=args.json):
+        from .explain.batch import explain_split, explainer_spec
+        from .world import load_world
 
     _device(args)
     client = cluster = None
@@ -480,11 +478,11 @@ def cmd_tags(args) -> int:
 def cmd_faithfulness(args) -> int:
     """The faithfulness / plausibility table (method x metric) on a split, with the report quality of the
     same episodes beside it (`report_quality`, the code of `lana-explain reports`)."""
-    from .explain.faithfulness import FAITHFULNESS_METHODS, faithfulness_table
-    from .explain.report_quality import report_quality
-    from .world import load_world
-
     with _loading("the world and the agent", quiet=args.json):
+        from .explain.faithfulness import FAITHFULNESS_METHODS, faithfulness_table
+        from .explain.report_quality import report_quality
+        from .world import load_world
+
         world = load_world(args.world, features=args.features)
         ex = _explainer(args.agent, world, args)
     methods = args.methods.split(",") if args.methods else FAITHFULNESS_METHODS
@@ -513,11 +511,11 @@ def cmd_faithfulness(args) -> int:
 
 def cmd_reports(args) -> int:
     """How true the route reports are (the claim checker's verdicts) and prefix / whole-route BLEU-4, CIDEr."""
-    from .agent import load_agent
-    from .explain.report_quality import report_quality
-    from .world import load_world
-
     with _loading("the world and the agents", quiet=args.json):
+        from .agent import load_agent
+        from .explain.report_quality import report_quality
+        from .world import load_world
+
         world = load_world(args.world, features=args.features)
         agent_spec, speaker_spec = _agent_pair(args.agent, args.speaker)
         agent = load_agent(agent_spec)

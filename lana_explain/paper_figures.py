@@ -55,14 +55,7 @@ def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy"
                  batch: int = 30, faith: int = 10, formats=("pdf", "svg", "png"),
                  echo: Callable[[str], None] = print, progress: bool = True) -> dict:
     """Regenerate the figure set into `out_dir`; returns the manifest. `progress`: bars while it works."""
-    from .agent import load_agent
-    from .explain import Explainer, ExplainSettings
-    from .explain.compare import AgentComparison, divergence_step, split_comparison
-    from .data.selection import sample_episodes
-    from .explain.faithfulness import faithfulness_table
-    from . import viz
     from .progress import progress_bar, status
-    from .world import load_world
 
     if batch < 1 or faith < 1:
         raise ConfigError("--batch and --faith must be positive numbers of episodes")
@@ -72,6 +65,14 @@ def make_figures(out_dir: str | os.PathLike = "figures", world_spec: str = "toy"
     out = od.path
     with progress_bar(desc="loading the world and the agents", bar_format="{desc} {elapsed}", leave=False,
                       disable=not progress):
+        from . import viz
+        from .agent import load_agent
+        from .data.selection import sample_episodes
+        from .explain import Explainer, ExplainSettings
+        from .explain.compare import AgentComparison, divergence_step, split_comparison
+        from .explain.faithfulness import faithfulness_table
+        from .world import load_world
+
         world = load_world(world_spec)
         episodes = world.episodes(split)
         mt, st_f, st_s = load_agent("mt"), load_agent("st-follower"), load_agent("st-speaker")

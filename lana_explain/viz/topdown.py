@@ -322,8 +322,8 @@ class EpisodeMapFrames:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         with figure_style():
-            self.fig, self.panels, self.pos = _episode_map(
-                ep, graph, scene, 0, ax=None, floor=None, others=(), failures=failures, step_numbers=True,
+            self.fig, self.panels, self.pos = _episode_map(         # at the last step: the legend's line is solid
+                ep, graph, scene, len(ep.steps) - 1, ax=None, floor=None, others=(), failures=failures, step_numbers=True,
                 others_step_numbers=False, label_objects=False, title=None, legend=True)
         self.ep, self.dpi = ep, dpi
         self.fig.set_dpi(dpi)
