@@ -128,6 +128,24 @@ def _distinct_colours(png: bytes) -> int:
     return len(img.getcolors(maxcolors=img.width * img.height))
 
 
+def _assert_webgl_drawn(frame, element, shot_name: str, what: str) -> None:
+    """The first canvas of `frame` (a page or an iframe) has a WebGL context, and `element`'s screenshot
+    (saved as OUT/shot_name) shows more than 50 colours within 30 s."""
+    gl = frame.evaluate("""() => { const c = document.querySelector('canvas');
+        const g = c.getContext('webgl2') || c.getContext('webgl');
+        return g ? {version: g.getParameter(g.VERSION), w: c.width, h: c.height} : null; }""")
+    assert gl is not None and "WebGL" in gl["version"] and gl["w"] > 100 and gl["h"] > 100, (what, gl)
+    deadline, colours = time.time() + 30, 0
+    while time.time() < deadline:
+        shot = element.screenshot()
+        colours = _distinct_colours(shot)
+        if colours > 50:
+            break
+        time.sleep(1)
+    (OUT / shot_name).write_bytes(shot)
+    assert colours > 50, f"{what} looks empty ({colours} colours)"
+
+
 def test_quickstart_in_jupyterlab_and_the_3d_page(playwright_api, lab):
     url, root = lab
     OUT.mkdir(parents=True, exist_ok=True)
@@ -199,20 +217,8 @@ def test_quickstart_in_jupyterlab_and_the_3d_page(playwright_api, lab):
             frame = inline.element_handle().content_frame()
             frame.wait_for_selector("canvas", timeout=60_000)
             frame.wait_for_selector("#lana-legend", timeout=10_000)
-            gl_inline = frame.evaluate("""() => { const c = document.querySelector('canvas');
-                const g = c.getContext('webgl2') || c.getContext('webgl');
-                return g ? {version: g.getParameter(g.VERSION), w: c.width, h: c.height} : null; }""")
-            assert gl_inline is not None and "WebGL" in gl_inline["version"] and gl_inline["w"] > 100, gl_inline
             assert "reference path" in frame.inner_text("#lana-legend")
-            deadline, colours = time.time() + 30, 0
-            while time.time() < deadline:
-                shot = inline.screenshot()
-                colours = _distinct_colours(shot)
-                if colours > 50:
-                    break
-                time.sleep(1)
-            (OUT / "browser_3d_inline.png").write_bytes(shot)
-            assert colours > 50, f"the notebook's 3D view looks empty ({colours} colours)"
+            _assert_webgl_drawn(frame, inline, "browser_3d_inline.png", "the notebook's 3D view")
 
             # the standalone 3D page, opened from disk: meshcat draws into a WebGL canvas
             page3 = browser.new_page(viewport={"width": 900, "height": 700})
@@ -221,19 +227,7 @@ def test_quickstart_in_jupyterlab_and_the_3d_page(playwright_api, lab):
             page3.goto(page_3d.as_uri())
             canvas = page3.locator("canvas").first
             canvas.wait_for(timeout=60_000)
-            gl = page3.evaluate("""() => { const c = document.querySelector('canvas');
-                const g = c.getContext('webgl2') || c.getContext('webgl');
-                return g ? {version: g.getParameter(g.VERSION), w: c.width, h: c.height} : null; }""")
-            assert gl is not None and "WebGL" in gl["version"] and gl["w"] > 100 and gl["h"] > 100, gl
-            deadline, colours = time.time() + 30, 0
-            while time.time() < deadline:
-                shot = canvas.screenshot()
-                colours = _distinct_colours(shot)
-                if colours > 50:
-                    break
-                time.sleep(1)
-            (OUT / "browser_3d.png").write_bytes(shot)
-            assert colours > 50, f"the 3D canvas looks empty ({colours} colours)"
+            _assert_webgl_drawn(page3, canvas, "browser_3d.png", "the 3D page")
         except BaseException:
             for n, pg in enumerate(browser.contexts[0].pages if browser.contexts else []):
                 pg.screenshot(path=str(OUT / f"browser_failure_{n}.png"))
