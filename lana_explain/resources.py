@@ -160,13 +160,20 @@ def explained_episode_bytes(cfg, max_actions: int, words: int, attention: bool, 
 #: LANA_mt (2026-12-20): at most 0.26 (default views, 16 episodes) and 0.47 (full_attention, 4 episodes);
 #: tests/test_resources.py measures it again
 RECORD_TEXT_FACTOR = 1
+#: what a record holds besides its arrays, as JSON text: per step up to 16 candidates of about 210
+#: characters each and the step's scalars; per episode its instruction, agent, metrics, tags and settings
+#: (measured 2026-12-20: a step's candidates took 1.7 KB for 8 of them, a record without attention or
+#: reports 9.7 KB)
+RECORD_TEXT_BYTES_PER_STEP, RECORD_TEXT_BYTES = 16 * 256 + 512, 8192
 
 
 def record_file_bytes(cfg, max_actions: int, words: int, attention: bool, report_words: int,
                       full_attention: bool = False) -> int:
-    """Upper estimate of one record's bytes on disk (`explained_episode_bytes` x RECORD_TEXT_FACTOR)."""
-    return RECORD_TEXT_FACTOR * explained_episode_bytes(cfg, max_actions, words, attention, report_words,
-                                                        full_attention)
+    """Upper estimate of one record's bytes on disk: its arrays (`explained_episode_bytes` x
+    RECORD_TEXT_FACTOR) and its text (`RECORD_TEXT_BYTES_PER_STEP` a step, `RECORD_TEXT_BYTES`)."""
+    arrays = RECORD_TEXT_FACTOR * explained_episode_bytes(cfg, max_actions, words, attention, report_words,
+                                                          full_attention)
+    return arrays + (max_actions + 1) * RECORD_TEXT_BYTES_PER_STEP + RECORD_TEXT_BYTES
 
 
 def _budget_source() -> str:
