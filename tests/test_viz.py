@@ -391,8 +391,13 @@ def test_map_frames_look_as_the_map_drawn_for_each_step(explained, graph, scene)
     pixels = lambda b: np.asarray(Image.open(io.BytesIO(b)).convert("RGB")).astype(int)  # noqa: E731
     order = list(range(len(explained.steps)))[::-1] + [0]
     seen = {}
+    moves = lambda fig: {a.get_gid(): (a.get_linestyle(), a.get_alpha()) for ax in fig.axes  # noqa: E731
+                         for a in ax.get_lines() if (a.get_gid() or "").startswith("agent0-move-")}
     for t in order:
-        got, want = pixels(frames.png(t)), pixels(png(viz.draw_episode_map(explained, graph, scene, t)))
+        frame = frames.png(t)
+        fresh = viz.draw_episode_map(explained, graph, scene, t)
+        assert moves(frames.fig) == moves(fresh) and len(moves(fresh)) == len(explained.path) - 1   # dashed from t on
+        got, want = pixels(frame), pixels(png(fresh))
         assert got.shape == want.shape
         off = (np.abs(got - want).max(axis=2) > 40).mean()
         assert off < 0.005, (t, off)                       # the same picture up to antialiasing at edges
