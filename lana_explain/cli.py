@@ -509,6 +509,63 @@ def cmd_faithfulness(args) -> int:
     return 0
 
 
+def cmd_diagnose(args) -> int:
+    """Diagnostics over a split: token-class ablations, skill probes, success per phenomenon, cycle
+    consistency, into DIR/diagnostics.json and one figure per section (resumable)."""
+    import re
+
+    from .files import atomic_file, read_text
+
+    pattern = re.compile(r"(<!-- diagnostics-table:begin -->\n).*?(<!-- diagnostics-table:end -->)", re.S)
+    if args.readme and not pattern.search(read_text(args.readme, "README", ConfigError)):
+        raise ConfigError(f"{args.readme}: no <!-- diagnostics-table:begin --> ... <!-- diagnostics-table:end --> block")
+    with _loading("the diagnostics", quiet=args.json):
+        from .agent import load_agent
+        from .diagnose import SECTIONS, diagnose_split, diagnostics_table
+        from .world import load_world
+    sections = tuple(s for s in args.sections.split(",") if s) if args.sections else SECTIONS
+    client = cluster = None
+    if args.scheduler:
+        client = _scheduler_client(args.scheduler)
+    with _loading("the world and the agents", quiet=args.json):
+        world = load_world(args.world, features=args.features)
+        agents, spec = {}, {"world": args.world, "features": args.features, "split": args.split, "agents": {}}
+        for name in [args.agent] + ([c for c in args.compare.split(",") if c] if args.compare else []):
+            follower, speaker = _agent_pair(name)
+            f = load_agent(follower)
+            s = load_agent(speaker) if speaker else f
+            label = "LANA_st" if name == "st" else f.name
+            agents[label] = (f, s)
+            spec["agents"][label] = [follower, speaker or follower]
+        episodes = _episodes(world, args.split, args)
+    if args.workers and not args.scheduler:
+        from dask.distributed import Client, LocalCluster
+
+        cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    try:
+        result = diagnose_split(agents, world, episodes, args.out, sections=sections, seed=args.sample_seed,
+                                batch_size=args.batch_size, progress=not args.json,
+                                run_info={"split": args.split, "sample": args.sample}, client=client, spec=spec)
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    table = diagnostics_table(result)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(table, end="")
+        print(f"wrote {Path(args.out) / 'diagnostics.json'} and its figures (diagnostics_SECTION.pdf/.svg/.png)")
+    if args.readme:
+        old = read_text(args.readme, "README", ConfigError)
+        with atomic_file(args.readme) as tmp:
+            tmp.write_text(pattern.sub(lambda m: m.group(1) + table + m.group(2), old))
+        print(f"updated the diagnostics table in {args.readme}", file=sys.stderr)
+    return 0
+
+
 def cmd_reports(args) -> int:
     """How true the route reports are (the claim checker's verdicts) and prefix / whole-route BLEU-4, CIDEr."""
     with _loading("the world and the agents", quiet=args.json):
@@ -710,6 +767,24 @@ def build_parser() -> argparse.ArgumentParser:
     _device_arg(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_explain)
+
+    p = sub.add_parser("diagnose", help="diagnostics over a split: token ablations, skill probes, success per "
+                                        "phenomenon, cycle consistency (resumable)")
+    _world_arg(p)
+    p.add_argument("--agent", default="mt", help="mt | st (st-follower walking, st-speaker describing) | checkpoint")
+    p.add_argument("--compare", default=None, help="further agents diagnosed on the same episodes, e.g. st")
+    p.add_argument("--split", default="val_unseen", help="the split to diagnose")
+    _selection_args(p)
+    p.add_argument("--sections", default=None, metavar="S[,S...]",
+                   help="token_ablations, skill_probes, skill_success, cycle_consistency (default: all four)")
+    p.add_argument("--batch-size", type=_int_in(1, 1024), default=128, help="rows rolled out together")
+    p.add_argument("--out", required=True, help="output directory (diagnostics.json, its parts and figures)")
+    p.add_argument("--readme", default=None, help="also replace the diagnostics-table block of this file")
+    p.add_argument("--workers", type=_int_in(1, 256), default=None,
+                   help="run the parts on a local Dask cluster of N worker processes")
+    p.add_argument("--scheduler", default=None, help="run the parts on an existing Dask cluster (tcp://HOST:PORT)")
+    p.add_argument("--json", action="store_true", help="print the diagnostics as JSON")
+    p.set_defaults(func=cmd_diagnose)
 
     p = sub.add_parser("bench", help="performance ratios of the explanation engine, measured side by side")
     p.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")

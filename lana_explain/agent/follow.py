@@ -75,11 +75,13 @@ class FollowRollout:
     (STOP); anything else raises RolloutError. The action budget is a hard bound outside the logits:
     an agent at its budget stops whatever the policy returns. NaN or +inf logits raise RolloutError.
     Gradients flow when enabled by the caller (training); `keep_steps` builds per-step records.
+    `instruction_tokens` (B, L) replaces the tokenised instructions (an ablation: PAD masks a word).
     """
 
     def __init__(self, model, vocab, world: World, episodes: Sequence[Episode], max_actions: int | Sequence[int] = 15,
                  policy: str | Callable = "greedy", generator: torch.Generator | None = None,
-                 return_attention: bool = False, keep_steps: bool = True) -> None:
+                 return_attention: bool = False, keep_steps: bool = True,
+                 instruction_tokens: torch.Tensor | None = None) -> None:
         self.model, self.vocab, self.world = model, vocab, world
         self.episodes = list(episodes)
         if not self.episodes:
@@ -105,8 +107,14 @@ class FollowRollout:
         self.route_states: list[list[torch.Tensor]] = [[] for _ in range(b)]   # r_t per agent, (d,)
         cfg = model.config
         self.device = next(model.parameters()).device
-        tokens = instruction_tensors(vocab, [e.instruction for e in self.episodes], cfg.max_words, cfg.pad_id,
-                                     device=self.device)
+        if instruction_tokens is None:
+            tokens = instruction_tensors(vocab, [e.instruction for e in self.episodes], cfg.max_words, cfg.pad_id,
+                                         device=self.device)
+        else:                       # word ids given (B, L), PAD where a word is masked out of x̄
+            tokens = instruction_tokens.to(self.device)
+            if tokens.dim() != 2 or tokens.shape[0] != b or tokens.shape[1] > cfg.max_words:
+                raise DataError(f"instruction_tokens must be ({b}, <= {cfg.max_words}) word ids, "
+                                f"got {tuple(tokens.shape)}")
         self.instruction_tokens = tokens
         enc = model.encode_instruction(tokens, return_attention=return_attention)
         self.instruction = enc.hidden

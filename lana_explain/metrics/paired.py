@@ -20,7 +20,7 @@ from scipy.stats import binomtest
 
 from ..errors import DataError
 
-__all__ = ["BOOTSTRAP_SAMPLES", "paired_bootstrap", "mcnemar_exact"]
+__all__ = ["BOOTSTRAP_SAMPLES", "paired_bootstrap", "bootstrap_mean", "mcnemar_exact"]
 
 BOOTSTRAP_SAMPLES = 2000
 
@@ -50,6 +50,15 @@ def paired_bootstrap(a: Sequence[float], b: Sequence[float], clusters: Sequence[
     lo, hi = np.quantile(boot, [tail, 1 - tail])
     return {"a": float(x.mean()), "b": float(y.mean()), "diff": float(d.mean()), "ci": [float(lo), float(hi)],
             "level": level, "episodes": int(len(x)), "clusters": len(keys), "samples": samples}
+
+
+def bootstrap_mean(values: Sequence[float], clusters: Sequence[Hashable], samples: int = BOOTSTRAP_SAMPLES,
+                   seed: int = 0, level: float = 0.95) -> dict:
+    """mean(values) and its `level` percentile interval over resamples of the clusters (paths), as
+    `paired_bootstrap` with nothing to subtract: {mean, ci, level, episodes, clusters, samples}."""
+    x = np.asarray(values, np.float64)
+    out = paired_bootstrap(x, np.zeros_like(x), clusters, samples=samples, seed=seed, level=level)
+    return {"mean": out["diff"], **{k: out[k] for k in ("ci", "level", "episodes", "clusters", "samples")}}
 
 
 def mcnemar_exact(a_only: int, b_only: int) -> dict:

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import math
 import random
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -36,7 +38,8 @@ from .catalog import CLUTTER, LANDMARK_MIN_SALIENCE, OBJECTS, size_word
 from .houses import CORRIDORS, House
 
 __all__ = ["LegFacts", "RouteFacts", "analyse_route", "describe_route", "sample_paths", "make_episodes",
-           "relative_bearing", "SYNONYMS", "FLOOR_ADJECTIVES"]
+           "relative_bearing", "SYNONYMS", "FLOOR_ADJECTIVES", "PHENOMENA", "PAIRABLE_PHENOMENA",
+           "without_phenomenon"]
 
 _DEG = math.pi / 180
 
@@ -389,6 +392,37 @@ FLOOR_ADJECTIVES = _FLOOR_ADJ = {"wooden": "wood floored", "carpet": "carpeted",
               "stone": "stone floored", "concrete": "concrete floored"}
 
 
+#: what an instruction can carry, as `describe_route(..., phenomena=set())` records it while it writes:
+#: a turn, the stairs, a room entered or left by name, an object as a landmark, an attribute (colour,
+#: material, size, flooring, walls), a side ("on your left"), an ordinal ("the second door"), a count
+#: ("pass two doors", "the room with the two lamps") and "until"
+PHENOMENA = ("direction", "stairs", "room_to_room", "landmark", "attribute", "relative_side", "ordinal", "counting",
+             "until")
+_TAGS: ContextVar[list | None] = ContextVar("toy2_phenomena", default=None)
+
+
+def _tag(*names: str) -> None:
+    """Record phenomena of the phrase being written (no-op unless `describe_route` collects them)."""
+    stack = _TAGS.get()
+    if stack:
+        stack[-1].update(names)
+
+
+@contextmanager
+def _collecting():
+    """Phenomena tagged inside go to a fresh set, for the caller to keep only if the phrase is used."""
+    got: set = set()
+    stack = _TAGS.get()
+    if stack is None:
+        yield got
+        return
+    stack.append(got)
+    try:
+        yield got
+    finally:
+        stack.pop()
+
+
 def _pick(rng: random.Random, options) -> str:
     r = rng.random() * math.fsum(w for _, w in options) if len(options) > 1 else 0.0
     for text, w in options:
@@ -412,6 +446,7 @@ def _np(rng: random.Random, m: Mark, attr_p: float = 0.45) -> str:
             chosen = rng.sample(opts, k)
             order = {"large": 0, "small": 0, m.colour: 1, m.material: 2}
             words = sorted(chosen, key=lambda w: order.get(w, 3))
+    _tag("landmark", *(("attribute",) if words else ()))
     return "the " + " ".join([_name(rng, w) for w in words] + [_name(rng, m.type)])
 
 
@@ -426,13 +461,17 @@ def _room_np(rng: random.Random, leg: LegFacts) -> str:
     head = _pick(rng, (("room", 3), (rt, 2))) if rt not in CORRIDORS else _name(rng, rt)
     if leg.content is not None and rt not in CORRIDORS and r < 0.3:
         c = leg.content
+        _tag("landmark")
         if leg.content_count in _NUM:           # several: always counted
+            _tag("counting")
             return f"the {head} with the {_NUM[leg.content_count]} {_plural(_name(rng, c.type))}"
         return f"the {head} with {_np(rng, c, 0.5)}" + (" in it" if rng.random() < 0.15 else "")
     if r < 0.4 and leg.flooring:
+        _tag("attribute")
         return _pick(rng, ((f"the {_FLOOR_ADJ.get(leg.flooring, leg.flooring)} {_name(rng, rt)}", 2),
                            (f"the {_name(rng, rt)} with the {leg.flooring if leg.flooring != 'carpet' else 'carpeted'} floor", 1)))
     if r < 0.48 and leg.walls:
+        _tag("attribute")
         return _pick(rng, ((f"the {_name(rng, rt)} with {leg.walls} walls", 2), (f"the {leg.walls} {_name(rng, rt)}", 1)))
     return "the " + _name(rng, rt)
 
@@ -457,6 +496,7 @@ def _turn(rng: random.Random, a: float, at_start: bool = False) -> str | None:
 
 
 def _side_phrase(rng: random.Random, m: Mark) -> str:
+    _tag("relative_side")
     on, it = _pick(rng, _ON), _np(rng, m)
     return _pick(rng, ((f"with {it} {on} {m.side}", 4), (f"keeping {it} {on} {m.side}", 1.5),
                        (f"passing {it} {on} {m.side}", 2), (f"past {it} {on} {m.side}", 1),
@@ -464,6 +504,7 @@ def _side_phrase(rng: random.Random, m: Mark) -> str:
 
 
 def _stairs_clause(rng: random.Random, leg: LegFacts) -> str:
+    _tag("stairs")
     d = leg.direction
     two = rng.random() < 0.6
     flights = _pick(rng, (("both flights of", 1), ("the two flights of", 2), ("two flights of", 1))) if two else "the"
@@ -479,15 +520,20 @@ def _door_clause(rng: random.Random, leg: LegFacts) -> str | None:
     what = _pick(rng, (("door", 6), ("doorway", 2), ("room", 1.5)))
     take = _pick(rng, (("take", 4), ("go through", 2), ("enter", 1.5), ("walk through", 1), ("turn into", 1)))
     r = rng.random()
+    _tag("ordinal", "relative_side")
     if k >= 3 and r < 0.35:
+        _tag("counting")
         return f"pass the first {_NUM[k - 1] if k - 1 in _NUM else k - 1} {what}s {on} {side} and {take} the {_ORD.get(k, 'next')}"
     if k == 1 and r < 0.5:
         return f"{take} the first {what} {on} {side}"
     if leg.door_is_last and r < 0.25:
         return f"{take} the last {what} {on} {side}"
     if k in _ORD:
-        return _pick(rng, ((f"{take} the {_ORD[k]} {what} {on} {side}", 4),
+        text = _pick(rng, ((f"{take} the {_ORD[k]} {what} {on} {side}", 4),
                            (f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} the {_ORD[k]} {what} {on} {side}", 1.5)))
+        if any(u in text for u, _ in _UNTIL):
+            _tag("until")
+        return text
     return None
 
 
@@ -498,6 +544,7 @@ def _leg_clauses(rng: random.Random, facts: RouteFacts, j: int) -> list[str]:
     t = _turn(rng, leg.turn, at_start=j == 0)
     if t and (j > 0 or rng.random() < 0.9):
         out.append(t)
+        _tag("direction")
     if leg.kind == "stairs":
         out.append(_stairs_clause(rng, leg))
         if leg.last and rng.random() < 0.6:
@@ -507,6 +554,7 @@ def _leg_clauses(rng: random.Random, facts: RouteFacts, j: int) -> list[str]:
     name = _room_np(rng, leg)
     if corridor and leg.corridor_shape and name.count(" ") == 1 and rng.random() < 0.3:
         name = f"the {leg.corridor_shape} {name[4:]}"          # "the long hallway", "the narrow corridor"
+        _tag("attribute")
     walk = _pick(rng, _WALK) + (" " + _pick(rng, _MANNER) if rng.random() < 0.04 else "")
     if leg.first and not leg.last and not corridor:
         main = _pick(rng, ((f"{_pick(rng, _EXIT)} {name}", 8), (f"starting in {name}, {walk} to the door", 0 if out else 0.6)))
@@ -518,6 +566,8 @@ def _leg_clauses(rng: random.Random, facts: RouteFacts, j: int) -> list[str]:
                            (f"{walk} across {name}", 1)))
     else:
         main = _pick(rng, ((f"{walk} across {name}", 4), (f"{walk} forward in {name}", 1), (f"cross {name}", 1)))
+    if not corridor and main.startswith(tuple(f"{p} " for p, _ in _ENTER + _EXIT)):
+        _tag("room_to_room")
     if leg.passed and rng.random() < 0.6:
         m = leg.passed[0]
         main += " " + (_side_phrase(rng, m) if rng.random() < 0.75 else
@@ -529,9 +579,13 @@ def _leg_clauses(rng: random.Random, facts: RouteFacts, j: int) -> list[str]:
     it = _turn(rng, leg.inner_turn)
     if it and not leg.last:
         out.append(it)
-    door = _door_clause(rng, leg) if leg.door_ordinal is not None and rng.random() < 0.9 else None
+        _tag("direction")
+    with _collecting() as door_tags:
+        door = _door_clause(rng, leg) if leg.door_ordinal is not None and rng.random() < 0.9 else None
     if door:
+        _tag(*door_tags)
         if leg.doors_other_side in _NUM and rng.random() < 0.8:
+            _tag("counting", "relative_side")
             other = "right" if leg.door_side == "left" else "left"
             out.append(f"{_pick(rng, (('pass', 3), ('walk past', 1), ('go past', 1)))} {_NUM[leg.doors_other_side]} "
                        f"doors {_pick(rng, _ON)} {other}")
@@ -540,43 +594,59 @@ def _leg_clauses(rng: random.Random, facts: RouteFacts, j: int) -> list[str]:
         what = (("opening", 3), ("archway", 0.3), ("gap in the wall", 0.2)) if leg.exit_kind == "opening" else \
             (("door", 3), ("doorway", 2), ("doorframe", 0.3), ("threshold", 0.2), ("door frame", 0.2))
         out.append(f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} the {_pick(rng, what)}")
+        _tag("until")
     if j + 1 < len(facts.legs) and facts.legs[j + 1].kind == "stairs" and rng.random() < 0.4:
+        _tag("until", "stairs")
         out.append(f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} the {_pick(rng, (('stairs', 4), ('staircase', 2), ('steps', 1)))}")
     return out
 
 
 def _stop_clause(rng: random.Random, facts: RouteFacts) -> str:
     stop = _pick(rng, _STOP)
-    opts = []
+    opts: list[tuple[str, float]] = []
+    tags: dict[str, set] = {}          # option text -> the phenomena it carries
+
+    def group(options, *kinds: str, found: set = frozenset()) -> None:
+        for text, w in options:
+            opts.append((text, w))
+            tags.setdefault(text, set()).update(kinds, found)
+
     if facts.goal_entered:
         room = _name(rng, facts.goal_entered)
-        opts += [(f"{stop} just inside the {room}", 1), (f"{stop} as soon as you enter the {room}", 1),
-                 (f"{stop} right after you enter the {room}", 0.6), (f"{stop} one step into the {room}", 0.3)]
+        group(((f"{stop} just inside the {room}", 1), (f"{stop} as soon as you enter the {room}", 1),
+               (f"{stop} right after you enter the {room}", 0.6), (f"{stop} one step into the {room}", 0.3)),
+              "room_to_room")
     if facts.goal_door_to:
         room = _name(rng, facts.goal_door_to)
-        opts += [(f"{stop} in the doorway of the {room}", 3), (f"{stop} at the door to the {room}", 2),
-                 (f"{stop} at the entrance to the {room}", 1), (f"{stop} just outside the {room}", 0.5)]
+        group(((f"{stop} in the doorway of the {room}", 3), (f"{stop} at the door to the {room}", 2),
+               (f"{stop} at the entrance to the {room}", 1), (f"{stop} just outside the {room}", 0.5)), "room_to_room")
     if facts.goal_near:
-        it = _np(rng, facts.goal_near)
-        opts += [(f"{stop} next to {it}", 3), (f"{stop} by {it}", 1.5), (f"{stop} beside {it}", 1), (f"{stop} near {it}", 1),
-                 (f"{stop} right next to {it}", 0.4), (f"{stop} close to {it}", 0.4), (f"{stop} just by {it}", 0.2),
-                 (f"{stop} adjacent to {it}", 0.1), (f"{stop} alongside {it}", 0.1),
-                 (f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} {it} and {stop}", 1.5)]
+        with _collecting() as found:
+            it = _np(rng, facts.goal_near)
+        group(((f"{stop} next to {it}", 3), (f"{stop} by {it}", 1.5), (f"{stop} beside {it}", 1), (f"{stop} near {it}", 1),
+               (f"{stop} right next to {it}", 0.4), (f"{stop} close to {it}", 0.4), (f"{stop} just by {it}", 0.2),
+               (f"{stop} adjacent to {it}", 0.1), (f"{stop} alongside {it}", 0.1)), found=found)
+        group(((f"{_pick(rng, _WALK)} {_pick(rng, _UNTIL)} {it} and {stop}", 1.5),), "until", found=found)
     if facts.goal_facing:
-        it = _np(rng, facts.goal_facing)
-        opts += [(f"{stop} facing {it}", 3), (f"{stop} in front of {it}", 1), (f"{stop} when {it} is straight ahead", 0.8),
-                 (f"{stop} directly facing {it}", 0.3), (f"{stop} when you see {it} in front of you", 0.4),
-                 (f"{stop} opposite {it}", 0.2), (f"{stop} looking at {it}", 0.7)]
+        with _collecting() as found:
+            it = _np(rng, facts.goal_facing)
+        group(((f"{stop} facing {it}", 3), (f"{stop} in front of {it}", 1), (f"{stop} when {it} is straight ahead", 0.8),
+               (f"{stop} directly facing {it}", 0.3), (f"{stop} when you see {it} in front of you", 0.4),
+               (f"{stop} opposite {it}", 0.2), (f"{stop} looking at {it}", 0.7)), found=found)
     if facts.goal_side:
         m = facts.goal_side
-        on, it = _pick(rng, _ON), _np(rng, m)
-        opts += [(f"{stop} with {it} {on} {m.side}", 3), (f"{stop} so that {it} is {on} {m.side}", 0.8),
-                 (f"{stop} once {it} is {on} {m.side}", 0.6)]
-    opts.append((_pick(rng, ((f"{stop} there", 2), (stop, 2), (f"{stop} here", 0.5), (f"{stop} right there", 0.3),
-                             ("you have arrived", 0.2), ("that is your goal", 0.1), ("you are done", 0.1),
-                             ("this is your destination", 0.1), ("that's it", 0.05), ("you have reached your goal", 0.05),
-                             ("you made it", 0.03), ("mission complete", 0.01))), 1.0))
-    return _pick(rng, opts)
+        on = _pick(rng, _ON)
+        with _collecting() as found:
+            it = _np(rng, m)
+        group(((f"{stop} with {it} {on} {m.side}", 3), (f"{stop} so that {it} is {on} {m.side}", 0.8),
+               (f"{stop} once {it} is {on} {m.side}", 0.6)), "relative_side", found=found)
+    group(((_pick(rng, ((f"{stop} there", 2), (stop, 2), (f"{stop} here", 0.5), (f"{stop} right there", 0.3),
+                        ("you have arrived", 0.2), ("that is your goal", 0.1), ("you are done", 0.1),
+                        ("this is your destination", 0.1), ("that's it", 0.05), ("you have reached your goal", 0.05),
+                        ("you made it", 0.03), ("mission complete", 0.01))), 1.0),))
+    text = _pick(rng, opts)
+    _tag(*tags[text])
+    return text
 
 
 _DECLARATIVE = ("you ", "that", "this", "mission")
@@ -614,21 +684,35 @@ def _typos(rng: random.Random, text: str, p: float = 0.005) -> str:
     return " ".join(words)
 
 
-def describe_route(facts: RouteFacts, rng: random.Random | int | None = None, stop: bool = True
-                   ) -> tuple[str, list[SubInstruction]]:
+def describe_route(facts: RouteFacts, rng: random.Random | int | None = None, stop: bool = True,
+                   phenomena: set | None = None) -> tuple[str, list[SubInstruction]]:
     """One instruction for the analysed route and its sub-instructions (spans of legs, in order).
 
-    `stop=False` describes a route that has not ended (a route so far): no stop clause, no terse form."""
+    `stop=False` describes a route that has not ended (a route so far): no stop clause, no terse form.
+    `phenomena`: a set that receives the `PHENOMENA` the words carry, as they are written (the same
+    draws of `rng` either way, so the text does not depend on it)."""
     if not isinstance(rng, random.Random):
         rng = random.Random(rng)
+    if phenomena is None:
+        return _describe(facts, rng, stop)
+    token = _TAGS.set([phenomena])
+    try:
+        return _describe(facts, rng, stop)
+    finally:
+        _TAGS.reset(token)
+
+
+def _describe(facts: RouteFacts, rng: random.Random, stop: bool) -> tuple[str, list[SubInstruction]]:
     legs = facts.legs
     n = len(facts.path) - 1
     if stop and rng.random() < 0.07 and legs[-1].kind == "room":         # terse: the goal only
         doorways = facts.kinds[1:n].count("door")
         go = _pick(rng, (("go to", 3), ("find", 1), ("head to", 1), ("get to", 0.5)))
         if doorways in _NUM and rng.random() < 0.5:
+            _tag("counting")
             go = (f"{_pick(rng, _WALK)} through {_NUM[doorways]} {_pick(rng, (('doorways', 2), ('doors', 1)))} "
                   f"{_pick(rng, (('into', 2), ('to', 1)))}")
+        _tag("room_to_room")
         text = _sentence(f"{go} {_room_np(rng, legs[-1])} and {_stop_clause(rng, facts)}")
         return text, [SubInstruction(text, 0, n)]
     groups: list[list[int]] = []
@@ -647,6 +731,7 @@ def describe_route(facts: RouteFacts, rng: random.Random | int | None = None, st
         if len(g) == 2:
             a, b = legs[g[0]], legs[g[1]]
             clauses = [t] if (t := _turn(rng, a.turn, at_start=g[0] == 0)) else []
+            _tag("room_to_room", *(("direction",) if t else ()))
             if a.room_type in CORRIDORS:
                 clauses.append(f"{_pick(rng, _WALK)} to {_room_np(rng, b)}")
             else:
@@ -737,3 +822,48 @@ def make_episodes(house: House, paths: Sequence[tuple[list[str], float]], path_i
             out.append(Episode(instr_id=f"{pid}_{k}", path_id=int(pid), scan=house.scan, path=list(path),
                                heading=float(heading), instruction=text, distance=dist, sub_instructions=subs))
     return out
+
+
+# ---------------------------------------------------------------------------------- phenomena
+#: the phenomena a route's facts can be stripped of (`without_phenomenon`); the others (stairs, rooms
+#: entered, "until") belong to the path or to a wording, not to a fact the generator may drop
+PAIRABLE_PHENOMENA = ("direction", "landmark", "attribute", "relative_side", "ordinal", "counting")
+
+
+def _bare(m: Mark | None) -> Mark | None:
+    return None if m is None else Mark(m.id, m.type, None, None, None, m.side)
+
+
+def without_phenomenon(facts: RouteFacts, phenomenon: str) -> RouteFacts:
+    """The route's facts with those that let a sentence carry `phenomenon` removed (a copy)."""
+    import copy
+
+    if phenomenon not in PAIRABLE_PHENOMENA:
+        raise DataError(f"no facts to strip for phenomenon {phenomenon!r}: one of {', '.join(PAIRABLE_PHENOMENA)}")
+    f = copy.deepcopy(facts)
+    for leg in f.legs:
+        if phenomenon == "direction":
+            leg.turn = leg.inner_turn = 0.0
+        elif phenomenon == "landmark":
+            leg.passed, leg.between, leg.content = [], None, None
+        elif phenomenon == "attribute":
+            leg.passed = [_bare(m) for m in leg.passed]
+            leg.between = (_bare(leg.between[0]), _bare(leg.between[1])) if leg.between else None
+            leg.content = _bare(leg.content)
+            leg.flooring = leg.walls = leg.corridor_shape = None
+        elif phenomenon == "relative_side":
+            leg.passed = []
+            leg.door_ordinal, leg.doors_other_side = None, 0
+        elif phenomenon == "ordinal":
+            leg.door_ordinal = None
+        elif phenomenon == "counting":
+            leg.doors_other_side = 0
+            if leg.content_count > 1:
+                leg.content, leg.content_count = None, 1
+    if phenomenon == "landmark":
+        f.goal_near = f.goal_facing = f.goal_side = None
+    elif phenomenon == "attribute":
+        f.goal_near, f.goal_facing, f.goal_side = _bare(f.goal_near), _bare(f.goal_facing), _bare(f.goal_side)
+    elif phenomenon == "relative_side":
+        f.goal_side = None
+    return f

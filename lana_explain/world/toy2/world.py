@@ -24,14 +24,14 @@ import numpy as np
 
 from ...data.episodes import Episode
 from ...data.r4r import build_r4r
-from ...errors import ConfigError, UnknownScanError
+from ...errors import ConfigError, DataError, UnknownScanError
 from ..features import LazyScanFeatureStore
 from ..world import World
 from .houses import House, generate_house
 from .language import make_episodes, sample_paths
 from .views import CONCEPT_SEED, DEFAULT_FEATURE_DIM, compute_view_features
 
-__all__ = ["toy2_world", "toy2_house", "toy2_augmented_episodes", "SPLITS", "AUG_PATH_ID_BASE"]
+__all__ = ["toy2_world", "toy2_house", "toy2_augmented_episodes", "toy2_phenomena", "SPLITS", "AUG_PATH_ID_BASE"]
 
 SPLITS = ("train", "val_seen", "val_unseen", "test")
 R4R_PATHS = 100
@@ -149,3 +149,39 @@ def toy2_augmented_episodes(world: World, paths_per_house: int) -> list[Episode]
         out += make_episodes(h, paths, [AUG_PATH_ID_BASE + 1000 * i + j for j in range(len(paths))],
                              seed=f"{houses.kind}/{houses.seed}/aug", n_instructions=houses.instructions_per_path)
     return out
+
+
+def _instruction_seed(houses: _Houses, episode: Episode) -> str:
+    k = str(episode.instr_id).rsplit("_", 1)[-1]
+    aug = "/aug" if int(episode.path_id) >= AUG_PATH_ID_BASE else ""
+    return f"{houses.kind}/{houses.seed}{aug}/{episode.scan}/{episode.path_id}/{k}"
+
+
+def toy2_phenomena(world: World, episode: Episode, without: str | None = None
+                   ) -> tuple[frozenset, str]:
+    """(the `PHENOMENA` the toy generator wrote into `episode`'s instruction, that instruction), by
+    writing it again from the same facts and seed; `without` a phenomenon: the same path and seed with
+    that phenomenon's facts stripped (`without_phenomenon`), a paired description. DataError if the
+    episode's instruction is not the generator's (edited, or from another world)."""
+    import random
+
+    from .language import analyse_route, describe_route, without_phenomenon
+
+    houses = _REGISTRY.get(world)
+    if houses is None:
+        raise ConfigError(f"world {world.name} is not a toy2 world: instruction phenomena are known for toy worlds only")
+    try:
+        facts = analyse_route(houses(episode.scan), episode.path, episode.heading)
+        seed = _instruction_seed(houses, episode)
+    except (ValueError, TypeError) as exc:
+        raise DataError(f"episode {episode.instr_id} (scan {episode.scan}): not a toy generator episode ({exc})") from None
+    tags: set = set()
+    text, _ = describe_route(facts, random.Random(seed), phenomena=tags)
+    if text != episode.instruction:
+        raise DataError(f"episode {episode.instr_id} (scan {episode.scan}): its instruction is not the toy generator's "
+                        f"(edited, or another world's): its phenomena are unknown")
+    if without is None:
+        return frozenset(tags), text
+    tags = set()
+    text, _ = describe_route(without_phenomenon(facts, without), random.Random(seed), phenomena=tags)
+    return frozenset(tags), text
