@@ -50,3 +50,29 @@ def test_cli_workers_flag_gives_the_single_process_files(tmp_path, capsys):
     two = json.loads(capsys.readouterr().out)
     assert one == two
     assert (tmp_path / "one" / EPISODES_FILE).read_bytes() == (tmp_path / "two" / EPISODES_FILE).read_bytes()
+
+
+def test_diagnose_parts_on_two_workers_equal_one_process(tmp_path, cluster):
+    """`diagnose_split` with a client: the workers load the agents by name and compute the parts; the
+    parts and diagnostics.json equal a single-process run's."""
+    import json
+
+    from lana_explain.agent import load_agent
+    from lana_explain.diagnose import diagnose_split
+    from lana_explain.world import load_world
+
+    world = load_world("toy")
+    eps = world.episodes("val_unseen")[:3]
+    mt = load_agent("mt")
+    agents = {"LANA_mt": (mt, mt)}
+    spec = {"world": "toy", "features": None, "split": "val_unseen", "agents": {"LANA_mt": ["mt", "mt"]}}
+    sections = ("skill_probes", "skill_success")
+    one = diagnose_split(agents, world, eps, tmp_path / "one", sections=sections, progress=False, figures=False)
+    two = diagnose_split(agents, world, eps, tmp_path / "two", sections=sections, progress=False, figures=False,
+                         client=cluster, spec=spec)
+    assert json.dumps(two, sort_keys=True) == json.dumps(one, sort_keys=True)
+    names = sorted(p.name for p in (tmp_path / "two").glob("part.*.json"))
+    assert names == ["part.skill_probes.LANA_mt.json", "part.skill_probes.random-init.json",
+                     "part.skill_success.LANA_mt.json"]
+    for n in names:
+        assert (tmp_path / "two" / n).read_bytes() == (tmp_path / "one" / n).read_bytes()

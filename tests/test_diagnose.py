@@ -18,7 +18,7 @@ from lana_explain.data.episodes import Episode, SubInstruction
 from lana_explain.data.vocab import Vocabulary, tokenize
 from lana_explain.diagnose.ablations import follow_scores
 from lana_explain.diagnose.cycle import cycle_consistency, walk_scores
-from lana_explain.diagnose.probes import (STOP, Probe, arrival_heading, build_probes, cut_distributions,
+from lana_explain.diagnose.probes import (STOP, arrival_heading, build_probes, cut_distributions,
                                           probe_targets)
 from lana_explain.diagnose.skills import skill_success
 from lana_explain.diagnose.token_classes import ablated_ids, class_pools, random_positions, word_classes

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 from typing import Callable, Mapping, Sequence
 
-import numpy as np
-
 from ..data.episodes import Episode
 from ..metrics.navigation import navigation_metrics
 from ..metrics.paired import bootstrap_mean
