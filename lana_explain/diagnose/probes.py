@@ -74,6 +74,12 @@ class Probe:
     def to_dict(self) -> dict:
         return {**asdict(self), "path": list(self.path), "correct": list(self.correct), "instruction": self.instruction}
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "Probe":
+        """A probe back from `to_dict` (an entry of diagnostics.json's probe list; extra keys ignored)."""
+        return cls(d["instr_id"], d["scan"], tuple(d["path"]), float(d["heading"]), int(d["cut"]), d["prefix"],
+                   d["skill"], d["command"], tuple(d["correct"]), int(d["options"]))
+
 
 def arrival_heading(world, scan: str, path: Sequence[str], start_heading: float, cut: int) -> float:
     """The heading after the first `cut` moves of `path` (each move faces its neighbour, as a rollout does)."""

@@ -30,20 +30,31 @@ def _bars(ax, x: float, width: float, stats: Sequence[tuple[float | None, Sequen
            fill=hatch is None, linewidth=0.6, yerr=err, error_kw={"elinewidth": 0.6, "capsize": 1.5})
 
 
+def _axes(ax):
+    if ax is not None:
+        return ax.figure, ax
+    fig = new_figure(TEXT_WIDTH, 2.2)
+    return fig, fig.add_subplot()
+
+
 def _agents(section: Mapping) -> list[str]:
     return [n for n in section if n != "random-init"]
 
 
 @styled
-def draw_token_ablations(data: Mapping, metrics: Sequence[str] = ("success_rate", "tf_accuracy")) -> Figure:
+def draw_token_ablations(data: Mapping, metrics: Sequence[str] = ("success_rate", "tf_accuracy"), axes=None) -> Figure:
     """Change of each metric against the unmasked run, per word class: masked, replaced, and the random
-    mask of as many words (the control), per agent; one panel per metric."""
+    mask of as many words (the control), per agent; one panel (of `axes`, if given) per metric."""
     names = _agents(data)
     classes = list(next(iter(data.values()))["classes"]) if names else []
-    fig = new_figure(TEXT_WIDTH, 2.0 * len(metrics) + 0.4)
+    if axes is None:
+        fig = new_figure(TEXT_WIDTH, 2.0 * len(metrics) + 0.4)
+        axes = fig.subplots(len(metrics), 1, sharex=True, squeeze=False)[:, 0]
+    else:
+        axes = list(np.ravel(axes))
+        fig = axes[0].figure
     modes = (("mask", None, "masked"), ("replace", "////", "replaced"), ("control", None, "random mask (control)"))
     width = 0.8 / (len(names) * len(modes) or 1)
-    axes = fig.subplots(len(metrics), 1, sharex=True, squeeze=False)[:, 0]
     for ax, metric in zip(axes, metrics):
         for a, n in enumerate(names):
             for m, (mode, hatch, label) in enumerate(modes):
@@ -61,12 +72,11 @@ def draw_token_ablations(data: Mapping, metrics: Sequence[str] = ("success_rate"
 
 
 @styled
-def draw_skill_probes(data: Mapping) -> Figure:
+def draw_skill_probes(data: Mapping, ax=None) -> Figure:
     """Mean shift of probability to the right action per skill, per agent, and the random-init control."""
     names = _agents(data)
     skills = [s for s in next(iter(data.values()))["skills"]] if data else []
-    fig = new_figure(TEXT_WIDTH, 2.2)
-    ax = fig.add_subplot()
+    fig, ax = _axes(ax)
     series = [(n, agent_color(i)) for i, n in enumerate(names)] + ([("random-init", _GREY)] if "random-init" in data else [])
     width = 0.8 / (len(series) or 1)
     for i, (n, color) in enumerate(series):
@@ -84,12 +94,11 @@ def draw_skill_probes(data: Mapping) -> Figure:
 
 
 @styled
-def draw_skill_success(data: Mapping) -> Figure:
+def draw_skill_success(data: Mapping, ax=None) -> Figure:
     """SR of the episodes whose instruction carries each phenomenon (solid) and of those that do not
     (hatched), per agent; the counts under the labels."""
     names = [n for n in data if data[n].get("available")]
-    fig = new_figure(TEXT_WIDTH, 2.2)
-    ax = fig.add_subplot()
+    fig, ax = _axes(ax)
     if not names:
         ax.text(0.5, 0.5, "no phenomenon labels for this world (toy worlds only)", ha="center", transform=ax.transAxes)
         return fig
@@ -109,7 +118,7 @@ def draw_skill_success(data: Mapping) -> Figure:
 
 
 @styled
-def draw_cycle_consistency(data: Mapping) -> Figure:
+def draw_cycle_consistency(data: Mapping, ax=None) -> Figure:
     """SR of every follower walking each speaker's words (whole routes, its own rollouts) and the human
     instructions (the ceiling)."""
     followers = list(data.get("followers", []))
@@ -118,8 +127,7 @@ def draw_cycle_consistency(data: Mapping) -> Figure:
         groups.append((f"{n}'s words,\nwhole routes", row["whole_routes"]["followers"]))
         if row["own_rollouts"].get("rollouts"):
             groups.append((f"{n}'s words,\nits rollouts", row["own_rollouts"]["followers"]))
-    fig = new_figure(TEXT_WIDTH, 2.2)
-    ax = fig.add_subplot()
+    fig, ax = _axes(ax)
     width = 0.8 / (len(followers) or 1)
     for i, f in enumerate(followers):
         stats = [(g[f]["success_rate"], g[f]["success_rate_ci"]) for _, g in groups]
