@@ -30,6 +30,7 @@ def test_every_subcommand_has_a_description_and_every_option_help():
     ("explain", ["--max-actions MAX_ACTIONS", "(default: 15)", "(default: val_unseen)", "(default: cumulative)"]),
     ("figures", ["(default: figures)", "(default: 30)"]),
     ("map", ["(default: 120)"]),
+    ("diagnose", ["(default: val_unseen)", "(default: 128)", "(default: mt)"]),
 ])
 def test_defaults_are_shown(command, shown, capsys):
     _, subs = _subparsers()

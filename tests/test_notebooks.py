@@ -21,14 +21,14 @@ from conftest import REPO, SHARED_R2R
 
 NOTEBOOKS = REPO / "notebooks"
 EXPECTED = ["01_quickstart", "02_attention_and_attribution", "03_failure_modes", "04_mt_vs_st",
-            "05_paper_figures", "06_bring_your_own_r2r", "07_teaching_vln"]
+            "05_paper_figures", "06_bring_your_own_r2r", "07_teaching_vln", "08_diagnostics"]
 WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
 WIDGET_STATE = "application/vnd.jupyter.widget-state+json"
 CELL_TIMEOUT = 600
 
 
 # ---------------------------------------------------------------------------- committed state
-def test_the_notebooks_are_the_seven_of_the_plan():
+def test_the_notebooks_are_the_eight_of_the_plan():
     assert sorted(p.stem for p in NOTEBOOKS.glob("*.ipynb")) == EXPECTED
 
 
@@ -313,3 +313,21 @@ def test_07_teaching_vln(tmp_path, kernel_path, monkeypatch):
     assert f"walk out of the {s['start_room']}" in s["preset"]   # the preset names the room it starts in
     playground = [m for m in run.widget_models() if m["model_name"] == "VBoxModel"]
     assert playground and run.images_with_data(playground[-1]) >= 1    # ... whose map is in the widget
+
+
+def test_08_diagnostics(tmp_path, kernel_path, monkeypatch):
+    out = tmp_path / "diag"
+    run = execute("08_diagnostics", tmp_path, kernel_path, monkeypatch, LANA_DIAGNOSTICS_DIR=out)
+    s = run.summary
+    assert s["episodes"] == 8 and s["agents"] == ["LANA_mt", "LANA_st"]
+    assert s["sections"] == ["token_ablations", "skill_probes", "skill_success", "cycle_consistency"]
+    assert len(run.pngs()) >= 4                                   # one figure per section
+    data = json.loads((out / "diagnostics.json").read_text())
+    assert s["probes"] == data["skill_probes"]["LANA_mt"]["probes"] > 0
+    assert {k: round(v, 6) for k, v in s["unmasked_sr"].items()} == \
+        {n: round(r["unmasked"]["success_rate"], 6) for n, r in data["token_ablations"].items()}
+    listed = [p for p in data["skill_probes"]["LANA_mt"]["list"] if p["instr_id"] == s["probe"]["instr_id"]
+              and p["cut"] == s["probe"]["cut"] and p["skill"] == s["probe"]["skill"]]
+    assert len(listed) == 1                                       # the probe opened is one of the listed ones
+    assert s["probe_steps"] >= 1 and len(run.widget_models()) >= 1
+    assert {f"diagnostics_{sec}.{ext}" for sec in s["sections"] for ext in ("pdf", "svg", "png")} <= set(s["files"])
