@@ -98,6 +98,13 @@ DETOUR_MOVES = 4
 #: with m = STALE_MARGIN_NATS; 0 = off
 STALE_MARGIN = 0.0
 STALE_MARGIN_NATS = 1.0
+#: the other side of that margin, at this share of its weight: given the route one move shorter, the stale
+#: word keeps its lead, max(0, m - (log q(stale word) - log q(fresh word))); the decision is then made to
+#: depend on the newest step (a hinge on the longer route alone moves both routes' words together)
+STALE_MARGIN_SHORTER = 0.0
+#: where no sample beat a stale greedy description, the toy generator's description of the route (true
+#: of it up to its newest step, `generated_description`) is the fresh words, if it earns more
+STALE_MARGIN_GENERATED = False
 
 
 class TrainingPaths:
@@ -407,6 +414,8 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
     `truth_words`, the share of stale samples `truth_stale`, the cross-entropy `truth_xe`."""
     import random
 
+    from ..data.vocab import tokenize
+
     from .train import teacher_forced_loss
 
     with torch.no_grad():
@@ -443,11 +452,17 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
         stats["truth_greedy_stale"] = float(np.mean([list(greedy[i]) == list(previous[i]) for i in entering]))
     if entering and STALE_MARGIN and greedy is not None:
         pairs = []
+        gen_rng = random.Random(f"truth-margin/{seed}")
         for i in entering:
             if list(greedy[i]) != list(previous[i]):
                 continue
             fresh = [(rewards[i, j], words[i * samples + j]) for j in range(samples)
                      if list(words[i * samples + j]) != list(previous[i])]
+            if STALE_MARGIN_GENERATED:
+                text = generated_description(routes.world, batch[i], gen_rng)
+                w = tokenize(text) if text else None
+                if w and w != list(previous[i]):
+                    fresh.append((routes.reward(batch[i], w, previous[i]), w))
             if fresh:
                 r, w = max(fresh, key=lambda c: c[0])
                 if r > routes.reward(batch[i], greedy[i], previous[i]):
@@ -458,6 +473,11 @@ def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], g
                 model, vocab, [states[i] for i, _ in pairs], [previous[i] for i, _ in pairs], [w for _, w in pairs],
                 STALE_MARGIN_NATS)
             loss = loss + STALE_MARGIN * hinge
+            if STALE_MARGIN_SHORTER:       # the shorter route keeps the stale word: the newest step decides
+                keep, stats["truth_margin_gap_shorter"] = _divergence_margin(
+                    model, vocab, [states[i][:-1] for i, _ in pairs], [w for _, w in pairs],
+                    [previous[i] for i, _ in pairs], STALE_MARGIN_NATS)
+                loss = loss + STALE_MARGIN * STALE_MARGIN_SHORTER * keep
     if entering and STALE_UNLIKELIHOOD:
         ul, stats["truth_stale_eos"] = _stale_unlikelihood(model, vocab, [states[i] for i in entering],
                                                            [previous[i] for i in entering])
