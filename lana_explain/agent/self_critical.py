@@ -218,12 +218,14 @@ def _reinforce(model, vocab, states: Sequence[torch.Tensor], reward, generator: 
 
 
 def self_critical_loss(model, vocab, paths: TrainingPaths, keys: Sequence[Hashable], generator: torch.Generator,
-                       samples: int = SAMPLES, temperature: float = TEMPERATURE) -> tuple[torch.Tensor, dict]:
+                       samples: int | None = None, temperature: float | None = None) -> tuple[torch.Tensor, dict]:
     """REINFORCE loss of `samples` descriptions per path in `keys`, mean-of-the-others baseline.
 
     Returns (loss over D^l and F^l only — call inside `speaker_only`, or the graph reaches E^l —, stats:
-    the mean sample reward `scst_reward` and the mean sampled length `scst_words`).
+    the mean sample reward `scst_reward` and the mean sampled length `scst_words`). `samples` and
+    `temperature` default to SAMPLES and TEMPERATURE as they are when called (a pilot may set them).
     """
+    samples, temperature = SAMPLES if samples is None else samples, TEMPERATURE if temperature is None else temperature
     with torch.no_grad():
         states = routes_states(model, [paths.route(k) for k in keys])
     loss, rewards, words = _reinforce(model, vocab, states,
@@ -406,17 +408,20 @@ def generated_description(world: World, route: TruthRoute, rng, generic_rooms: f
 
 
 def truth_loss(model, vocab, routes: TruthRoutes, batch: Sequence[TruthRoute], generator: torch.Generator,
-               samples: int = SAMPLES, temperature: float = TEMPERATURE, label_smoothing: float = 0.0,
+               samples: int | None = None, temperature: float | None = None, label_smoothing: float = 0.0,
                seed=0) -> tuple[torch.Tensor, dict]:
     """The truth stage's loss over `batch` (call inside `speaker_only`): REINFORCE with the claim reward,
     plus XE_WEIGHT x the teacher-forced cross-entropy of each route's target (its reference instruction,
     else its generated description; a target longer than D^l's positions is left out, not cut). Stats: the mean reward `truth_reward`, the mean sampled length
-    `truth_words`, the share of stale samples `truth_stale`, the cross-entropy `truth_xe`."""
+    `truth_words`, the share of stale samples `truth_stale`, the cross-entropy `truth_xe`. `samples` and
+    `temperature` default to SAMPLES and TEMPERATURE as they are when called."""
     import random
 
     from ..data.vocab import tokenize
 
     from .train import teacher_forced_loss
+
+    samples, temperature = SAMPLES if samples is None else samples, TEMPERATURE if temperature is None else temperature
 
     with torch.no_grad():
         scale = None
