@@ -195,3 +195,51 @@ def test_turn_of_the_start_heading_is_measured_against_it(truth):
         assert [(c.kind, c.verdict) for c in cl] == [("turn", "false")], text
     cl = check_words(tokenize("turn sharply right ."), truth, PATH[:2], math.radians(-100), False)
     assert [(c.kind, c.verdict) for c in cl] == [("turn", "true")]
+
+
+@pytest.mark.parametrize("name, plural", [("box", "boxes"), ("bench", "benches"), ("dish", "dishes"),
+                                          ("shelf", "shelves"), ("library", "libraries"), ("tray", "trays"),
+                                          ("glass", "glass"), ("coffee table", "coffee tables"), ("lamp", "lamps")])
+def test_plural_of_object_names(name, plural):
+    from lana_explain.metrics.claims import _plural
+
+    assert _plural(name) == plural
+
+
+@pytest.mark.parametrize("phrase, entry", [
+    ("bed", ("object", "bed")), ("beds", ("object", "bed")), ("couches", ("object", "sofa")),
+    ("commode", ("object", "toilet")), ("tv screen", ("object", "tv")),
+    ("restroom", ("room", "bathroom")), ("hall", ("room", "hallway")), ("toilet room", ("room", "bathroom")),
+    ("mudroom", ("room", "laundry room")), ("laundry", ("room", "laundry room")), ("garage", ("room", "garage")),
+    ("gray", ("colour", "grey")), ("porcelain", ("material", "ceramic")), ("carpeted", ("floor_adj", "carpet")),
+    ("wood floored", ("floor_adj", "wooden")), ("big", ("size", "large")), ("small", ("size", "small")),
+    ("narrow", ("shape", "narrow")), ("area", ("generic_room", "area")), ("floors", ("floor_noun", "floors")),
+    ("wall", ("walls_noun", "wall")), ("flight of stairs", ("stairs_noun", "flight of stairs")),
+    ("steps", ("stairs_noun", "steps")), ("opening", ("door_noun", "opening")), ("three", ("number", "3")),
+    ("five", ("number", "5")), ("last", ("ordinal", "last")), ("right", ("side", "right")),
+    ("stand still", ("stop", "stand still")), ("that's it", ("stop", "that's it")), ("to", ("cue", "enter")),
+    ("out of", ("cue", "exit")), ("past", ("cue", "pass")), ("starting in", ("cue", "start")),
+    ("door to", ("cue", "doorway")), ("one step into", ("cue", "inside")), ("right by", ("cue", "near")),
+    ("opposite", ("cue", "facing")), ("in between", ("cue", "between")), ("keeping", ("cue", "with")),
+    ("a little", ("filler", "a little")), ("all the way", ("filler", "all the way")),
+])
+def test_the_lexicon_built_entry_by_entry(phrase, entry):
+    """`_build_lexicon` run here (the module's LEXICON is built at import), against the entries its tables
+    and override order give by hand: later `overwrite` tables win ("carpeted" is a floor adjective, not the
+    material; "steps" the stairs, not an object; "to" a cue)."""
+    from lana_explain.metrics.claims import _build_lexicon
+
+    lex = _build_lexicon()
+    assert lex[tuple(tokenize(phrase))] == entry
+    assert lex == LEXICON
+
+
+def test_the_lexicon_has_no_empty_or_unknown_entries():
+    from lana_explain.metrics.claims import _build_lexicon
+
+    lex = _build_lexicon()
+    cats = {"object", "cue", "room", "stop", "material", "colour", "door_noun", "stairs_noun", "ordinal", "floor_adj",
+            "number", "filler", "size", "shape", "generic_room", "floor_noun", "walls_noun", "side"}
+    assert () not in lex and {c for c, _ in lex.values()} == cats
+    assert ("stairs",) in lex and lex[("stairs",)][0] == "stairs_noun"      # never a room, never an object
+    assert all(v for _, v in lex.values())
