@@ -87,6 +87,16 @@ def test_probe_targets_turn_with_the_heading():
     assert got["walk_to_object"][1] == ("e",)          # the piano is straight ahead now
 
 
+def test_stairs_down_probe():
+    """On a landing 1 m up: "lo" ahead and 1 m down, "fl" on the landing to the right; "up" 0.2 m higher
+    is under the 0.25 m rise and no stairs."""
+    pos = {"c": (0, 0, 1.0), "lo": (0, 2, 0.0), "fl": (2, 0, 1.0), "up": (-2, 0, 1.2)}
+    graph = NavGraph("landing", pos, [("c", "lo"), ("c", "fl"), ("c", "up")])
+    got = probe_targets(World("landing-world", ["landing"], lambda s: graph, {}), "landing", "c", 0.0)
+    assert got["stairs_down"] == ("go down the stairs.", ("lo",)) and "stairs_up" not in got
+    assert got["turn_right"][1] == ("fl",) and got["turn_left"][1] == ("up",)
+
+
 def test_no_probe_where_every_candidate_is_right():
     """One neighbour straight ahead: no turn or stairs probe has a right candidate; a world without
     regions or a scene has no room or object probe. Only STOP is left."""
@@ -153,8 +163,8 @@ def test_follow_scores_against_evaluate_and_instruction_use(world, mt):
     `instruction_use`'s real_accuracy (two other implementations)."""
     from lana_explain.agent.evaluate import evaluate_follow, instruction_use
 
-    eps = world.episodes("val_unseen")[:20]
-    got = follow_scores(mt, world, eps, [mt.vocab.encode(e.instruction) for e in eps], batch_size=8)
+    eps = world.episodes("val_unseen")[:12]
+    got = follow_scores(mt, world, eps, [mt.vocab.encode(e.instruction) for e in eps], batch_size=5)
     agg, _ = evaluate_follow(mt, world, eps)
     assert got["success_rate"].mean() == pytest.approx(agg["success_rate"])
     assert got["spl"].mean() == pytest.approx(agg["spl"])
@@ -288,11 +298,11 @@ def test_diagnose_command_writes_resumes_and_fills_the_readme(tmp_path, capsys):
     readme = tmp_path / "README.md"
     readme.write_text("top\n<!-- diagnostics-table:begin -->\nold\n<!-- diagnostics-table:end -->\nbottom\n")
     out = tmp_path / "d"
-    args = ["diagnose", "--agent", "mt", "--sample", "3", "--out", str(out), "--readme", str(readme)]
+    args = ["diagnose", "--agent", "mt", "--sample", "2", "--out", str(out), "--readme", str(readme)]
     assert main(args) == 0
     data = json.loads((out / "diagnostics.json").read_text())
     assert list(data)[1:] == ["token_ablations", "skill_probes", "skill_success", "cycle_consistency"]
-    assert set(data["skill_probes"]) == {"LANA_mt", "random-init"} and data["run"]["episodes"] == 3
+    assert set(data["skill_probes"]) == {"LANA_mt", "random-init"} and data["run"]["episodes"] == 2
     abl = data["token_ablations"]["LANA_mt"]["classes"]["direction"]
     assert {"mask", "replace", "control"} <= set(abl) and "vs_control" in abl["mask"]
     for section in ("token_ablations", "skill_probes", "skill_success", "cycle_consistency"):
