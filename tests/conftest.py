@@ -127,7 +127,21 @@ _passed: dict[str, int] = {}
 _outcomes: dict[str, dict[str, int]] = {}
 
 
+def _hypothesis_without_local_constants() -> None:
+    """Hypothesis (6.131+) also draws, 5% of the time, constants it parses out of the source of every
+    "local" module imported so far (lana_explain's and the tests'), so a derandomized test's examples
+    depended on which tests ran before it in the process: the tokenizer fuzz refused 136, 139 or 145 of its
+    cases by test order. With no local constants its examples are a function of the test alone (the global
+    pool of nasty values stays)."""
+    from hypothesis.internal.conjecture import providers
+
+    empty = providers.Constants()
+    providers._get_local_constants = lambda: empty
+    providers.CONSTANTS_CACHE.cache.clear()
+
+
 def pytest_configure(config):
+    _hypothesis_without_local_constants()
     config.addinivalue_line("markers", "outcome(kind): what a robustness test asserts: refused (the package's "
                                        "error, checked), accepted (the correct result) or warned")
 
