@@ -398,11 +398,13 @@ def bench_interactive(world, agent, candidates: int = 16) -> dict:
     (explained as `explain` does: a report at every step, the default attention views):
     ``explain_episode_s`` (Explainer.run of it), ``record_bytes`` (its line of episodes.jsonl),
     ``widget_step_s`` (the median over its steps of a StepExplorer's Python-side update of every panel when
-    the slider moves to a step not shown before, on a warm process) and ``playground_follow_s`` (the
-    Playground's Follow of its instruction, to the live explorer's first step shown)."""
+    the slider moves to a step not shown before, on a warm process), ``compare_step_s`` (the same for a
+    CompareWidget of LANA_mt and a copy of its episode by a second explainer, both columns) and
+    ``playground_follow_s`` (the Playground's Follow of its instruction, to the live explorer's first step
+    shown)."""
     from .explain import Explainer
     from .explain.batch import record_line
-    from .widgets import Playground, StepExplorer
+    from .widgets import CompareWidget, Playground, StepExplorer
 
     ex = Explainer(agent, world)
     episodes = world.episodes("val_unseen")[:candidates]
@@ -418,6 +420,13 @@ def bench_interactive(world, agent, candidates: int = 16) -> dict:
         explorer.slider.value = t                         # the observer redraws every panel
         steps.append(time.perf_counter() - t0)
         assert explorer.t == t
+    other = Explainer(agent, world, speaker=agent, report_mode="segment").run(episode)   # a second column
+    compare = CompareWidget([ep, other], world)
+    compare_steps = []
+    for t in range(1, len(ep.steps)):
+        t0 = time.perf_counter()
+        compare.slider.value = t
+        compare_steps.append(time.perf_counter() - t0)
     play = Playground(ex, world)
     play.scan_select.value = episode.scan
     play.start_select.value = episode.path[0]
@@ -425,7 +434,8 @@ def bench_interactive(world, agent, candidates: int = 16) -> dict:
     follow_s = _timed(play.follow)
     return {"instr_id": ep.instr_id, "steps": len(ep.steps), "explain_episode_s": round(explain_s, 3),
             "record_bytes": len(record_line(ep.to_dict())), "widget_step_s": round(float(np.median(steps)), 3),
-            "widget_step_max_s": round(max(steps), 3), "playground_follow_s": round(follow_s, 3)}
+            "widget_step_max_s": round(max(steps), 3), "compare_step_s": round(float(np.median(compare_steps)), 3),
+            "playground_follow_s": round(follow_s, 3)}
 
 
 def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print, device: str = "cpu") -> dict:
@@ -453,9 +463,9 @@ def run_benchmarks(quick: bool = False, progress: Callable[[str], None] = print,
     if not quick:
         progress("integrated gradients (paper)")
         r["ig_paper"] = bench_ig(world, random_agent("paper", mt.vocab), n_steps=50, repeats=2)
-    progress("notebook: an episode explained, its record, explorer steps, Playground follow")
+    progress("notebook: an episode explained, its record, explorer and compare steps, Playground follow")
     r["interactive"] = bench_interactive(world, mt, candidates=4 if quick else 16)
-    for k in ("widget_step_s", "playground_follow_s", "explain_episode_s", "record_bytes"):
+    for k in ("widget_step_s", "compare_step_s", "playground_follow_s", "explain_episode_s", "record_bytes"):
         r[k] = r["interactive"][k]
     progress("batch explanation")
     r["batch"] = bench_batch(world, mt, n=6 if quick else 100, repeats=1 if quick else 2)
@@ -505,7 +515,8 @@ def format_table(r: dict) -> str:
     x = r.get("interactive")
     if x:
         row(f"notebook, one {x['steps']}-step episode ({x['instr_id']}): explorer step (median) <= 0.5 s",
-            None, None, f"explorer step median {x['widget_step_s']} s (max {x['widget_step_max_s']} s); explained in "
+            None, None, f"explorer step median {x['widget_step_s']} s (max {x['widget_step_max_s']} s); CompareWidget "
+            f"step median {x['compare_step_s']} s; explained in "
             f"{x['explain_episode_s']} s; record {x['record_bytes']:,} bytes (target <= 300,000); Playground follow "
             f"{x['playground_follow_s']} s")
     b = r["batch"]

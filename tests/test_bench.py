@@ -12,7 +12,8 @@ def test_bench_quick_prints_every_key(capsys):
     assert main(["bench", "--quick", "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
     for k in ("report_speedup_paper", "report_tokens_identical", "decode_matmul_fraction_b16", "ig_batched_speedup",
-              "batch_explain_speedup", "dask_speedup", "widget_step_s", "playground_follow_s", "explain_episode_s",
+              "batch_explain_speedup", "dask_speedup", "widget_step_s", "compare_step_s", "playground_follow_s",
+              "explain_episode_s",
               "record_bytes"):
         assert k in r
     x = r["interactive"]

@@ -405,3 +405,10 @@ def test_map_frames_look_as_the_map_drawn_for_each_step(explained, graph, scene)
     assert not np.array_equal(seen[0], seen[len(explained.steps) - 1])   # the step shows
     with pytest.raises(DataError, match="no step 99"):
         frames.png(99)
+    # the CompareWidget's frames: no step numbers, its own title
+    plain = EpisodeMapFrames(explained, graph, scene, failures=False, step_numbers=False, title=lambda t: f"A, step {t}")
+    for t in (len(explained.steps) - 1, 1):
+        fresh = viz.draw_episode_map(explained, graph, scene, t, failures=False, step_numbers=False, title=f"A, step {t}")
+        got, want = pixels(plain.png(t)), pixels(png(fresh))
+        assert got.shape == want.shape and (np.abs(got - want).max(axis=2) > 40).mean() < 0.005, t
+        assert plain.fig.axes[0].get_title() == f"A, step {t}"

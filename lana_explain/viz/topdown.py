@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import weakref
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from matplotlib.collections import LineCollection
@@ -318,14 +318,16 @@ class EpisodeMapFrames:
     DYNAMIC_ZORDER = 4
 
     def __init__(self, ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None = None, *, failures: bool = True,
-                 dpi: int = 90) -> None:
+                 dpi: int = 90, step_numbers: bool = True, title: Callable[[int], str] | None = None) -> None:
+        """`step_numbers` and `title` (step t -> the title, default the map's own) as `draw_episode_map`'s."""
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
+        last = len(ep.steps) - 1
         with figure_style():
             self.fig, self.panels, self.pos = _episode_map(         # at the last step: the legend's line is solid
-                ep, graph, scene, len(ep.steps) - 1, ax=None, floor=None, others=(), failures=failures, step_numbers=True,
-                others_step_numbers=False, label_objects=False, title=None, legend=True)
-        self.ep, self.dpi = ep, dpi
+                ep, graph, scene, last, ax=None, floor=None, others=(), failures=failures, step_numbers=step_numbers,
+                others_step_numbers=False, label_objects=False, title=title(last) if title else None, legend=True)
+        self.ep, self.dpi, self.title = ep, dpi, title
         self.fig.set_dpi(dpi)
         self.canvas = FigureCanvasAgg(self.fig)
         self._background = None
@@ -351,7 +353,7 @@ class EpisodeMapFrames:
                     c.set_linestyle("--" if future else "-")
             if current in on_floor:
                 _heading_arrow(a, self.pos[current][:2], self.ep.steps[t].heading, ROLE["agent"])
-            a.set_title(_map_title(self.ep, t, None, fl, several))
+            a.set_title(_map_title(self.ep, t, self.title(t) if self.title else None, fl, several))
 
     def png(self, t: int) -> bytes:
         """Frame t as PNG bytes (no metadata)."""

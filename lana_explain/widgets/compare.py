@@ -19,7 +19,7 @@ from ..explain.html import claims_html, paired_html, warnings_html
 from ..viz.compare import comparison_episodes, draw_comparison
 from ..viz.step import draw_candidates
 from ..viz.style import agent_color
-from ..viz.topdown import draw_episode_map
+from ..viz.topdown import EpisodeMapFrames, draw_episode_map
 from ._common import ErrorArea, PngCache, esc, image, png, tags_html
 from .explorer import metrics_summary, path_summary
 
@@ -43,6 +43,7 @@ class CompareWidget(W.VBox):
         self.graph, self.scene = world.graph(first.episode.scan), world.scene(first.episode.scan)
         self.errors = ErrorArea()
         self._cache = PngCache()
+        self._frames: dict[int, EpisodeMapFrames] = {}
         g = self.errors.guard
         last = max(len(e.steps) for e in self.episodes) - 1
         self.slider = W.IntSlider(value=0, min=0, max=last, description="step", continuous_update=False)
@@ -86,6 +87,14 @@ class CompareWidget(W.VBox):
                                 title=first.instr_id + (f": diverge at step {self.divergence}"
                                                         if self.divergence is not None else ": same route"))
 
+    def _map_frames(self, k: int) -> EpisodeMapFrames:
+        """Agent k's map of every step (`EpisodeMapFrames`: drawn as `draw_episode_map` draws it, laid out once)."""
+        if k not in self._frames:
+            e = self.episodes[k]
+            self._frames[k] = EpisodeMapFrames(e, self.graph, self.scene, failures=self.goal_known, step_numbers=False,
+                                               title=lambda t, name=e.agent.name: f"{name}, step {t}")
+        return self._frames[k]
+
     def refresh(self) -> None:
         """Every column at step t (an agent that stopped earlier shows its last step)."""
         t, div = self.t, self.divergence
@@ -104,9 +113,7 @@ class CompareWidget(W.VBox):
             te = min(t, len(e.steps) - 1)
             s = e.steps[te]
             self.columns[k].layout.border = _MARK if here else "1px solid #ddd"
-            self.maps[k].value = self._cache(("map", k, te), lambda: draw_episode_map(
-                e, self.graph, self.scene, te, failures=self.goal_known, step_numbers=False,
-                title=f"{e.agent.name}, step {te}"))
+            self.maps[k].value = self._cache.image(("map", k, te), lambda: self._map_frames(k).png(te))
             self.candidate_images[k].value = self._cache(("candidates", k, te), lambda: draw_candidates(s))
             ended = f" (stopped at step {te})" if te < t else ""
             self.step_htmls[k].value = (f"<b>step {te}</b>{ended} at <code>{esc(s.viewpoint)}</code> "
