@@ -60,6 +60,8 @@ class AnnotationEntry(TypedDict):
     distance: NotRequired[Optional[NonNegative]]
     sub_instructions: NotRequired[Optional[list[list[SubInstructionEntry]]]]
     joined_from: NotRequired[Any]
+    new_instructions: NotRequired[Any]          # FGR2R: sub-instructions as word lists, per instruction
+    chunk_view: NotRequired[list[list[Annotated[list[int], Field(min_length=2, max_length=2)]]]]
 
 
 ANNOTATIONS = TypeAdapter(list[AnnotationEntry])

@@ -325,3 +325,26 @@ def test_diagnose_command_writes_resumes_and_fills_the_readme(tmp_path, capsys):
     finally:
         ablations.follow_scores = orig
     assert {p.name: p.read_bytes() for p in out.glob("part.*.json")} == parts
+
+
+def test_fgr2r_chunk_views_become_sub_instructions_and_probes(tmp_path):
+    """An FGR2R entry (sub-instructions as word lists in a literal string, 1-based view ranges) loads as
+    0-based sub-instructions, and its inner boundary is where the probes cut."""
+    from lana_explain.data.episodes import load_r2r_annotations
+    from lana_explain.errors import DataError
+
+    entry = {"scan": "plus", "path_id": 3, "path": ["w", "c", "n"], "heading": math.pi / 2,
+             "instructions": ["Walk east then go north."],
+             "new_instructions": "[[['walk', 'east'], ['then', 'go', 'north']]]", "chunk_view": [[[1, 2], [2, 3]]]}
+    f = tmp_path / "FGR2R_val.json"
+    f.write_text(json.dumps([entry]))
+    (e,) = load_r2r_annotations(f)
+    assert [(s.text, s.start, s.end) for s in e.sub_instructions] == [("walk east", 0, 1), ("then go north", 1, 2)]
+    assert {p.cut for p in build_probes(_plus_world(), [e])} == {1}
+    f.write_text(json.dumps([{**entry, "chunk_view": [[[1, 2], [2, 4]]]}]))
+    with pytest.raises(DataError, match=r"entry 0 \(path_id 3\): field 'chunk_view'\[0\]\[1\] is viewpoints 2..4, "
+                                        r"outside the path's 1..3"):
+        load_r2r_annotations(f)
+    f.write_text(json.dumps([{**entry, "new_instructions": "[[['walk']]]"}]))
+    with pytest.raises(DataError, match="not an FGR2R alignment .*1 sub-instructions and 2 view ranges"):
+        load_r2r_annotations(f)

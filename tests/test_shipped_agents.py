@@ -84,10 +84,10 @@ def truth_runs(world, tmp_path_factory):
 
 
 #: regression floors of the shipped speakers' own words on the issue's sample (docs/reports.md has the
-#: numbers: LANA_mt 0.744 true / 0.453 stale after its three truth stages, 0.563 / 0.328 with one, 0.405 /
-#: 0.344 before; LANA_st 0.603 / 0.585). The truth issue's stale floor (<= 0.20) is NOT met yet, nor quite
-#: its truth floor (>= 0.75) on this sample; these keep what ships.
-TRUTH_FLOORS = {"LANA_mt": (0.70, 0.50), "LANA_st-follower": (0.55, 0.65)}
+#: numbers: LANA_mt 0.781 true / 0.453 stale after its four truth stages, 0.744 / 0.453 with three, 0.563 /
+#: 0.328 with one, 0.405 / 0.344 before; LANA_st 0.603 / 0.585). LANA_mt meets the truth issue's truth floor
+#: (>= 0.75) here; its stale floor (<= 0.20) is NOT met yet; these keep what ships.
+TRUTH_FLOORS = {"LANA_mt": (0.75, 0.50), "LANA_st-follower": (0.55, 0.65)}
 
 
 @pytest.mark.parametrize("name", sorted(TRUTH_FLOORS))
@@ -108,10 +108,11 @@ def test_reports_in_the_models_own_words_hold_their_truth(truth_runs, name):
 
 
 def test_mt_carries_its_truth_stages_and_the_follower_it_continued():
-    """LANA_mt continued the default schedule (6,600 steps) by the truth stage (TRUTH_STAGE, 900 steps), then
-    two more truth stages of 600 steps whose settings its metadata records; the stages update D^l and F^l
-    alone (tests/test_self_critical.py), so the follower is bit for bit the one it continued: the hash of
-    every tensor outside the speaker's modules equals the one stored from the previous weights."""
+    """LANA_mt continued the default schedule (6,600 steps) by the truth stage (TRUTH_STAGE, 900 steps), two
+    more of 600 steps and a fourth of 300 with the divergence margin, whose settings its metadata records;
+    the stages update D^l and F^l alone (tests/test_self_critical.py), so the follower is bit for bit the
+    one it continued: the hash of every tensor outside the speaker's modules equals the one stored from the
+    previous weights."""
     import hashlib
 
     from safetensors.torch import load_file
@@ -121,12 +122,14 @@ def test_mt_carries_its_truth_stages_and_the_follower_it_continued():
 
     meta = load_agent("mt").metadata
     stages = [Stage(**x) for x in meta["train_config"]["stages"]]
-    assert [s.name for s in stages[-3:]] == ["truth", "truth2", "truth3"] and stages[-3] == TRUTH_STAGE
-    assert all(s.objective == "truth" and s.steps == 600 for s in stages[-2:])
-    assert meta["continued_from"]["training_steps"] == 6600 + TRUTH_STAGE.steps
-    assert meta["training_steps"] == 6600 + TRUTH_STAGE.steps + 1200
-    assert set(meta["stage_settings"]) == {"truth2", "truth3"}
+    assert [s.name for s in stages[-4:]] == ["truth", "truth2", "truth3", "truth4"] and stages[-4] == TRUTH_STAGE
+    assert [(s.objective, s.steps) for s in stages[-3:]] == [("truth", 600), ("truth", 600), ("truth", 300)]
+    assert meta["continued_from"]["training_steps"] == 6600 + TRUTH_STAGE.steps + 1200
+    assert meta["training_steps"] == 6600 + TRUTH_STAGE.steps + 1500
+    assert set(meta["stage_settings"]) == {"truth2", "truth3", "truth4"}
     assert meta["stage_settings"]["truth3"]["settings"]["GREEDY_IN_UPDATE"] is True
+    last = meta["stage_settings"]["truth4"]["settings"]
+    assert last["STALE_MARGIN"] == 3.0 and last["STALE_MARGIN_SHORTER"] == 1.0 and last["CIDER_WEIGHT"] == 2.0
     tensors = load_file(str(shipped_agent_dir("mt") / "model.safetensors"))
     h = hashlib.sha256()
     for k in sorted(tensors):

@@ -84,6 +84,34 @@ class Episode:
                    extra=dict(v.get("extra") or {}))
 
 
+def _fgr2r_sub_instructions(entry: dict, where: str, n: int) -> list[list[dict]]:
+    """FGR2R's alignment (Hong et al. 2020) as `sub_instructions`: per instruction, `new_instructions` holds
+    its sub-instructions as word lists (a Python-literal string in the released files) and `chunk_view`
+    the 1-based viewpoint range [first, last] of each; here 0-based path steps."""
+    import ast
+
+    words, views = entry["new_instructions"], entry["chunk_view"]
+    try:
+        if isinstance(words, str):
+            words = ast.literal_eval(words)
+        out = []
+        for k, (ws, vs) in enumerate(zip(words, views, strict=True)):
+            if len(ws) != len(vs):
+                raise ValueError(f"instruction {k} has {len(ws)} sub-instructions and {len(vs)} view ranges")
+            out.append([{"text": " ".join(w) if isinstance(w, list) else str(w), "steps": [int(a) - 1, int(b) - 1]}
+                        for w, (a, b) in zip(ws, vs)])
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError) as exc:
+        raise DataError(f"{where}: fields 'new_instructions' / 'chunk_view' are not an FGR2R alignment "
+                        f"({str(exc)[:120]})") from None
+    for k, subs in enumerate(out):
+        for j, s in enumerate(subs):
+            a, b = s["steps"]
+            if not 0 <= a <= b < n:
+                raise DataError(f"{where}: field 'chunk_view'[{k}][{j}] is viewpoints {a + 1}..{b + 1}, outside the "
+                                f"path's 1..{n}")
+    return out
+
+
 def _entry_episodes(entry: dict, i: int, source: str) -> list[Episode]:
     """Episodes of one validated path entry (see `schema.AnnotationEntry`); cross-field checks here."""
     pid, path, instrs = entry["path_id"], entry["path"], entry["instructions"]
@@ -92,6 +120,8 @@ def _entry_episodes(entry: dict, i: int, source: str) -> list[Episode]:
         if not text.strip():
             raise DataError(f"{where}: instruction {k} (instr_id {pid}_{k}) is empty")
     subs_all = entry.get("sub_instructions")
+    if subs_all is None and "chunk_view" in entry and "new_instructions" in entry:
+        subs_all = _fgr2r_sub_instructions(entry, where, len(path))
     if subs_all is not None and len(subs_all) != len(instrs):
         raise DataError(f"{where}: field 'sub_instructions' has {len(subs_all)} lists for "
                         f"{len(instrs)} instructions")
