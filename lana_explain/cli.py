@@ -546,7 +546,8 @@ def cmd_diagnose(args) -> int:
     try:
         result = diagnose_split(agents, world, episodes, args.out, sections=sections, seed=args.sample_seed,
                                 batch_size=args.batch_size, progress=not args.json,
-                                run_info={"split": args.split, "sample": args.sample}, client=client, spec=spec)
+                                run_info={"split": args.split, "sample": args.sample}, client=client, spec=spec,
+                                references=world.episodes(args.split))
     finally:
         if client is not None:
             client.close()

@@ -8,7 +8,8 @@ et al. 2021), closing the loop between LANA's two tasks.
   it walked; every follower walks that description, scored against the walked route.
 - Human references, the ceiling: every follower on the human instructions of the same paths.
 
-BLEU-4 and CIDEr of the whole-route descriptions against the paths' references stand beside them.
+BLEU-4 and CIDEr of the whole-route descriptions against the paths' references stand beside them (all of a
+path's instructions in the split, as `evaluate` scores them, where the caller gives the split).
 """
 from __future__ import annotations
 
@@ -42,9 +43,12 @@ def _described(speaker, world, routes: Sequence[Episode], batch_size: int) -> li
 
 
 def cycle_consistency(agents: Mapping[str, tuple], world, episodes: Sequence[Episode], batch_size: int = 64,
-                      tick: Callable[[str], None] | None = None) -> dict:
+                      tick: Callable[[str], None] | None = None,
+                      references: Sequence[Episode] | None = None) -> dict:
     """`agents`: name -> (follower, speaker). Per speaker, its descriptions walked by every follower, on
-    whole reference routes and on its own follower's rollouts; and the human references (module docstring)."""
+    whole reference routes and on its own follower's rollouts; and the human references (module docstring).
+    BLEU-4 / CIDEr score each path's description against every instruction of that path in `references`
+    (the whole split: R2R's three), else in `episodes`."""
     from ..metrics.language import language_metrics
 
     tick = tick or (lambda label: None)
@@ -54,9 +58,17 @@ def cycle_consistency(agents: Mapping[str, tuple], world, episodes: Sequence[Epi
         key = f"{e.scan}/{e.path_id}"
         paths.setdefault(key, e)
         refs.setdefault(key, []).append(e.instruction)
+    if references is not None:
+        refs = {k: [] for k in paths}
+        for e in references:
+            key = f"{e.scan}/{e.path_id}"
+            if key in refs:
+                refs[key].append(e.instruction)
+        refs = {k: v or [paths[k].instruction] for k, v in refs.items()}
     routes = list(paths.values())
     followers = {name: f for name, (f, _s) in agents.items()}
     out: dict = {"paths": len(routes), "episodes": len(episodes), "followers": list(followers),
+                 "references_per_path": sum(map(len, refs.values())) / len(refs),
                  "human_references": {n: walk_scores(f, world, episodes, batch_size) for n, f in followers.items()},
                  "agents": {}}
     tick("human references")

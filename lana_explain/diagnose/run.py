@@ -43,14 +43,16 @@ def _task_list(agents: Mapping[str, tuple], sections: Sequence[str]) -> list[tup
 def diagnose_split(agents: Mapping[str, tuple], world, episodes: Sequence[Episode], out_dir: str | None = None,
                    sections: Sequence[str] = SECTIONS, seed: int = 0, batch_size: int = 128, progress: bool = True,
                    run_info: Mapping | None = None, figures: bool = True, client=None,
-                   spec: Mapping | None = None, parts: Sequence[tuple[str, str]] | None = None) -> dict:
+                   spec: Mapping | None = None, parts: Sequence[tuple[str, str]] | None = None,
+                   references: Sequence[Episode] | None = None) -> dict:
     """`agents`: name -> (follower, speaker) (LANA_mt: its own model twice; LANA_st: st-follower, st-speaker).
     Returns the diagnostics (module docstring); with `out_dir`, writes and resumes them there.
 
     With a Dask `client`, the parts still to compute run on its workers, which load the world and the
     agents from `spec` = {"world": NAME, "features": PATH | None, "split": SPLIT, "agents": {name:
     [follower, speaker]}} (names `load_agent` takes); a part is written as soon as it comes back.
-    `parts`: only these (section, agent) parts (default: every part of `sections`)."""
+    `parts`: only these (section, agent) parts (default: every part of `sections`). `references`: the
+    split's episodes, whose instructions BLEU-4 / CIDEr of cycle consistency score against."""
     from ..explain.batch import episodes_fingerprint
     from ..progress import progress_bar, status
     from .ablations import token_ablations
@@ -81,12 +83,14 @@ def diagnose_split(agents: Mapping[str, tuple], world, episodes: Sequence[Episod
                [_identity(agents[name][0]), _identity(agents[name][1])] if name in agents else
                [_identity(next(iter(agents.values()))[0]), name])
         return {"section": section, "agent": who, "world": world.name, "episodes": fingerprint, "seed": seed,
-                "version": DIAGNOSE_VERSION}
+                "version": DIAGNOSE_VERSION,
+                **({"references": episodes_fingerprint(references)} if section == "cycle_consistency" and references
+                   else {})}
 
     def compute(section: str, name: str, say: Callable[[str], None]) -> dict:
         nonlocal control_scores
         if section == "cycle_consistency":
-            return cycle_consistency(agents, world, episodes, batch_size=batch_size, tick=say)
+            return cycle_consistency(agents, world, episodes, batch_size=batch_size, tick=say, references=references)
         if section == "skill_probes" and name == "random-init":
             control = random_init_agent(next(iter(agents.values()))[0], seed=seed)
             return skill_probes(control, world, episodes, probes=probes, seed=seed, batch_size=batch_size, tick=say)
@@ -166,7 +170,7 @@ def _remote_part(spec: dict, section: str, name: str, instr_ids: list, seed: int
     episodes = [by_id[i] for i in instr_ids]
     agents = {n: (load_agent(f), load_agent(s)) for n, (f, s) in spec["agents"].items()}
     out = diagnose_split(agents, world, episodes, None, sections=(section,), seed=seed, batch_size=batch_size,
-                         progress=False, figures=False, parts=[(section, name)])
+                         progress=False, figures=False, parts=[(section, name)], references=world.episodes(spec["split"]))
     return out[section] if section == "cycle_consistency" else out[section][name]
 
 
@@ -210,9 +214,9 @@ def diagnostics_table(result: Mapping) -> str:
     if cc:
         row("SR walking its own whole-route words (own follower)",
             lambda n: _pct(cc["agents"][n]["whole_routes"]["followers"][n]["success_rate"]))
-        row("SR on the human instructions (own follower, the ceiling)",
+        row("SR on the human instructions (own follower)",
             lambda n: _pct(cc["human_references"][n]["success_rate"]))
-        row("BLEU-4 / CIDEr of those words", lambda n: f"{cc['agents'][n]['whole_routes']['bleu_4']:.3f} / "
+        row("BLEU-4 / CIDEr of its whole-route words (all of a path's references)", lambda n: f"{cc['agents'][n]['whole_routes']['bleu_4']:.3f} / "
                                                        f"{cc['agents'][n]['whole_routes']['cider']:.3f}")
     return "\n".join(lines) + "\n"
 

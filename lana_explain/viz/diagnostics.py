@@ -86,7 +86,7 @@ def draw_skill_probes(data: Mapping, ax=None) -> Figure:
         _bars(ax, -0.4 + width * (i + 0.5), width, stats, color, label)
     counts = [data[names[0]]["skills"][s].get("probes", 0) for s in skills] if names else []
     ax.axhline(0, color="black", linewidth=0.5)
-    ax.set_xticks(range(len(skills)), [f"{s.replace('_', ' ')}\n({c})" for s, c in zip(skills, counts)])
+    ax.set_xticks(range(len(skills)), [f"{s.replace('_', chr(10))}\n({c})" for s, c in zip(skills, counts)])
     ax.set_ylabel("shift to the right action (points)")
     ax.set_title("Skill probes: cut at a sub-instruction boundary, a templated command appended (probes)")
     ax.legend(loc="upper left", bbox_to_anchor=(1, 1))
@@ -109,7 +109,7 @@ def draw_skill_success(data: Mapping, ax=None) -> Figure:
             stats = [(p[group]["success_rate"], p[group].get("ci")) for p in (data[n]["phenomena"][k] for k in phen)]
             _bars(ax, -0.4 + width * (2 * a + g + 0.5), width, stats, agent_color(a), f"{n} {group}", hatch)
     counts = [data[names[0]]["phenomena"][k]["with"]["episodes"] for k in phen]
-    ax.set_xticks(range(len(phen)), [f"{k.replace('_', ' ')}\n({c})" for k, c in zip(phen, counts)])
+    ax.set_xticks(range(len(phen)), [f"{k.replace('_', chr(10))}\n({c})" for k, c in zip(phen, counts)])
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 100)
     ax.set_title("Success per phenomenon of the instruction (episodes with it)")
