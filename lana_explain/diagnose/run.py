@@ -207,8 +207,9 @@ def diagnostics_table(result: Mapping) -> str:
             lambda n, s=s: _ci(sp.get(n, {}).get("skills", {}).get(s, {}).get("shift_minus_control", {}), "mean"))
     ss = result.get("skill_success", {})
     for p in ("ordinal", "landmark", "stairs") if ss else ():
-        row(f"SR with / without {p.replace('_', ' ')}", lambda n, p=p: (
-            f"{_pct(ss[n]['phenomena'][p]['with']['success_rate'])} / {_pct(ss[n]['phenomena'][p]['without']['success_rate'])}"
+        row(f"SR with / without {p.replace('_', ' ')} (episodes)", lambda n, p=p: (
+            "{} ({}) / {} ({})".format(*(x for g in ("with", "without") for x in (
+                _pct(ss[n]["phenomena"][p][g]["success_rate"]), ss[n]["phenomena"][p][g]["episodes"])))
             if ss.get(n, {}).get("available") else "n/a"))
     cc = result.get("cycle_consistency", {})
     if cc:
