@@ -186,7 +186,8 @@ def _ci(m: dict, key: str = "diff") -> str:
 
 
 def diagnostics_table(result: Mapping) -> str:
-    """The README's diagnostics table (Markdown) from a `diagnose_split` result: one row per agent."""
+    """The README's short diagnostics table (Markdown) from a `diagnose_split` result, a column per agent:
+    a few rows of each section (diagnostics.json and the figures hold every class, skill and phenomenon)."""
     names = list(result["run"]["agents"])
     lines = [f"Toy {result['run'].get('split', '')} ({result['run']['episodes']} episodes, "
              f"{result['run']['scans']} houses, seed {result['run']['seed']}); points, 95% bootstrap intervals by path.",
@@ -197,16 +198,16 @@ def diagnostics_table(result: Mapping) -> str:
         lines.append(f"| {label} | " + " | ".join(cell(n) for n in names) + " |")
 
     ab = result.get("token_ablations", {})
-    for c in ("direction", "landmark", "number", "stop_word") if ab else ():
+    for c in ("direction", "landmark") if ab else ():
         row(f"SR change, {c.replace('_', ' ')}s masked, vs random mask",
             lambda n, c=c: _ci(ab.get(n, {}).get("classes", {}).get(c, {}).get("mask", {}).get("vs_control", {})
                                .get("success_rate", {})))
     sp = result.get("skill_probes", {})
-    for s in ("turn_left", "turn_around", "stop", "enter_room", "walk_to_object") if sp else ():
+    for s in ("turn_left", "stop", "enter_room", "walk_to_object") if sp else ():
         row(f"probe shift to the right action, {s.replace('_', ' ')}, minus random-init",
             lambda n, s=s: _ci(sp.get(n, {}).get("skills", {}).get(s, {}).get("shift_minus_control", {}), "mean"))
     ss = result.get("skill_success", {})
-    for p in ("ordinal", "landmark", "stairs") if ss else ():
+    for p in ("ordinal", "stairs") if ss else ():
         row(f"SR with / without {p.replace('_', ' ')} (episodes)", lambda n, p=p: (
             "{} ({}) / {} ({})".format(*(x for g in ("with", "without") for x in (
                 _pct(ss[n]["phenomena"][p][g]["success_rate"]), ss[n]["phenomena"][p][g]["episodes"])))
