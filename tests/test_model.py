@@ -464,3 +464,59 @@ def test_attention_gives_masked_keys_exactly_zero_and_a_keyless_query_a_zero_row
     torch.testing.assert_close(out[1, 3], bias)
     torch.testing.assert_close(w2[0], w[0])
     torch.testing.assert_close(w2[1, :, :3], w[1, :, :3])
+
+
+# --------------------------------------------------------------------------------- D^l's route-end embedding ε
+
+def _copy(model: LanaModel) -> LanaModel:
+    other = LanaModel(model.config).eval()
+    other.load_state_dict(model.state_dict())
+    return other
+
+
+def test_route_end_embedding_marks_each_state_by_its_distance_from_the_newest(model):
+    m = _copy(model)
+    m.add_route_end_embedding(2)
+    d = m.config.d_model
+    with torch.no_grad():          # ε_0 = 1 on feature 0, ε_1 = 1 on feature 1
+        m.language_decoder.route_end_embedding.weight.copy_(torch.eye(2, d))
+    route = torch.zeros(2, 4, d)
+    mask = torch.tensor([[True, True, True, False], [True, False, False, False]])
+    marked = m.language_decoder.mark_route_ends(route, mask)
+    # row 0 (3 states): distances 2, 1, 0 (the last, a pad, clamps to 0) -> ε_1, ε_1, ε_0, ε_0
+    assert marked[0, :, :2].tolist() == [[0, 1], [0, 1], [1, 0], [1, 0]]
+    # row 1 (1 state): its only state is the newest -> ε_0; pads (distance < 0) clamp to 0
+    assert marked[1, :, :2].tolist() == [[1, 0], [1, 0], [1, 0], [1, 0]]
+    assert not marked[:, :, 2:].any()
+
+
+def test_a_zero_route_end_embedding_decodes_as_before_and_a_trained_one_reads_the_route_length(model):
+    tokens, _ = _instruction()
+    route, route_mask = _route(model)
+    rbar = model.encode_route(route, route_mask)
+    ref = model.decode_words(tokens, rbar.hidden, rbar.mask).logits
+    m = _copy(model)
+    emb = m.add_route_end_embedding(3)
+    assert m.config.route_end_positions == 3 and m.language_decoder.route_end_embedding is emb
+    assert torch.equal(m.decode_words(tokens, rbar.hidden, rbar.mask).logits, ref)
+    with torch.no_grad():
+        emb.weight.normal_(0, 1.0, generator=torch.Generator().manual_seed(0))
+    out = m.decode_words(tokens, rbar.hidden, rbar.mask).logits
+    assert not torch.allclose(out, ref)
+    # the cached path projects the marked route once: step by step equals the whole sequence
+    step, cache = [], None
+    for j in range(tokens.shape[1]):
+        o = m.decode_words(tokens[:, j:j + 1], rbar.hidden, rbar.mask, cache=cache)
+        cache = o.cache
+        step.append(o.logits)
+    assert torch.allclose(torch.cat(step, 1), out, atol=1e-5)
+    with pytest.raises(ConfigError, match="already has a route-end embedding of 3"):
+        m.add_route_end_embedding(2)
+    # the config records it: a model built from it has ε, and the state dict loads strictly
+    again = LanaModel(LanaConfig.from_dict(m.config.to_dict())).eval()
+    again.load_state_dict(m.state_dict(), strict=True)
+    assert torch.equal(again.decode_words(tokens, rbar.hidden, rbar.mask).logits, out)
+    assert LanaConfig.from_dict({k: v for k, v in m.config.to_dict().items()
+                                 if k != "route_end_positions"}).route_end_positions == 0
+    with pytest.raises(ConfigError, match="route_end_positions"):
+        LanaConfig.tiny(V, route_end_positions=-1)

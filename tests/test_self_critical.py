@@ -201,6 +201,30 @@ def test_a_truth_stage_moves_only_the_speaker(world, tmp_path):
         Stage("t", 10, (1, 1), 1.0, "constant", "truth")
 
 
+def test_a_truth_stage_grows_a_route_end_embedding_with_its_own_learning_rate(world, tmp_path, monkeypatch):
+    import lana_explain.agent.self_critical as sc
+
+    train(_cfg(BASE), tmp_path / "base", world=world, progress=False, eval_splits=())
+    first = LanaAgent.load(tmp_path / "base" / "final")
+    monkeypatch.setattr(sc, "ROUTE_END_POSITIONS", 3)
+    monkeypatch.setattr(sc, "ROUTE_END_LR_SCALE", 40.0)
+    one = Stage("truth", 1, (1, 0), 1.0, "constant", "truth", 1e-4)
+    cfg = _cfg([*BASE, one])
+    seed_continuation(cfg, tmp_path / "base" / "final", tmp_path / "truth")
+    after = train(cfg, tmp_path / "truth", world=world, progress=False, eval_splits=())
+    assert after.model.config.route_end_positions == 3
+    assert LanaAgent.load(tmp_path / "truth" / "final").model.config.route_end_positions == 3
+    w0, w1 = _weights(first), _weights(after)
+    assert set(w1) - set(w0) == {"language_decoder.route_end_embedding.weight"}
+    assert all(torch.equal(w0[k], w1[k]) for k in w0 if not k.startswith(SPEAKER_MODULES))
+    # Adam's first step moves every coordinate with a gradient by the lr: ε's is the stage's lr x 40, with no decay
+    lr = _lr_at(cfg, 5)
+    eps = w1["language_decoder.route_end_embedding.weight"].abs()
+    assert eps.max().item() == pytest.approx(40 * lr, rel=1e-3)
+    other = (w1["word_head.0.weight"] - w0["word_head.0.weight"]).abs().max().item()
+    assert other == pytest.approx(lr, rel=0.02)
+
+
 def test_truth_routes_hold_whole_routes_prefixes_rollouts_and_detours(world):
     from lana_explain.agent.self_critical import TruthRoutes
 

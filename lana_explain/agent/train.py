@@ -49,6 +49,7 @@ from .agent import RECIPES, SHIPPED_AGENTS, LanaAgent
 from .describe import _pad_routes, path_observations, routes_states
 from .follow import FollowRollout, action_targets, instruction_tensors, teacher_actions
 from .observation import Observation
+from . import self_critical as sc
 from .self_critical import TrainingPaths, TruthRoutes, self_critical_loss, speaker_only, truth_loss
 
 __all__ = ["Stage", "parse_stages", "DEFAULT_STAGES", "TRUTH_STAGE", "DEFAULT_AUGMENT_PATHS", "FINETUNED", "recipe_stages",
@@ -266,6 +267,15 @@ class TrainConfig:
         s = self.stages[-1]
         return s, n - s.steps, n
 
+    def stages_from(self, step: int) -> list[Stage]:
+        """The stages that run at `step` or later."""
+        n, out = 0, []
+        for s in self.stages:
+            if step < n + s.steps:
+                out.append(s)
+            n += s.steps
+        return out
+
     def stage_at(self, step: int) -> Stage:
         return self.stage_bounds(step)[0]
 
@@ -467,9 +477,25 @@ def _build_model(cfg: TrainConfig, vocab: Vocabulary, view_dim: int):
     return LanaModel(mcfg)
 
 
-def _load_optimizer(opt, path: Path, device) -> None:
-    if path.is_file():
-        opt.load_state_dict(torch.load(path, map_location=device, weights_only=True))
+def _optimizer(model, cfg: TrainConfig, opt_file: Path | None, device) -> torch.optim.AdamW:
+    """AdamW over the model with its saved state; D^l's route-end embedding ε (if any) in a group of its own at
+    `self_critical.ROUTE_END_LR_SCALE` times the lr (a state saved before ε existed has one group: ε joins it
+    after the load, with fresh moments)."""
+    route_end = model.language_decoder.route_end_embedding
+    own = [] if route_end is None else list(route_end.parameters())
+    rest = [p for p in model.parameters() if all(p is not q for q in own)]
+    opt = torch.optim.AdamW(rest, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    group = {"params": own, "lr_scale": sc.ROUTE_END_LR_SCALE, "weight_decay": 0.0}
+    state = torch.load(opt_file, map_location=device, weights_only=True) \
+        if opt_file is not None and opt_file.is_file() else None
+    if own and (state is None or len(state["param_groups"]) == 2):
+        opt.add_param_group(group)
+        own = []
+    if state is not None:
+        opt.load_state_dict(state)
+    if own:
+        opt.add_param_group(group)
+    return opt
 
 
 def _pretrained_start(cfg: TrainConfig, device):
@@ -553,9 +579,10 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     if model.config.view_dim != world.features.dim:
         raise ConfigError(f"world {world.name}: features have view_dim {world.features.dim}, the model "
                           f"{model.config.view_dim}")
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    if opt_file is not None:
-        _load_optimizer(opt, opt_file, device)
+    if (sc.ROUTE_END_POSITIONS and not model.config.route_end_positions
+            and any(s.objective == "truth" for s in cfg.stages_from(start))):
+        model.add_route_end_embedding(sc.ROUTE_END_POSITIONS)
+    opt = _optimizer(model, cfg, opt_file, device)
     agent = LanaAgent(model, vocab, name=f"LANA_{cfg.recipe}", recipe=cfg.recipe, metadata=carried or None)
     tasks = RECIPES[cfg.recipe]
     log_path = out_dir.file("train_log.jsonl")       # never appended through a symlink
@@ -575,7 +602,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         task = cfg.task_at(step)
         stage, stage_start, _ = cfg.stage_bounds(step)
         for g in opt.param_groups:
-            g["lr"] = _lr_at(cfg, step)
+            g["lr"] = _lr_at(cfg, step) * g.get("lr_scale", 1.0)
         if task == "follow":
             tf = bool(rng.random() < stage.teacher_forcing)
             gen = torch.Generator(device=device).manual_seed(int(rng.integers(2**31)))

@@ -12,7 +12,7 @@ CONFIG_FORMAT = "lana_explain.config/1"
 
 # Upper bounds, checked before anything is built (a config.json asking for 20,000 layers is refused at once).
 _CONFIG_MAX = {"vocab_size": 1_000_000, "view_dim": 65_536, "angle_dim": 64, "d_model": 8_192, "n_heads": 256,
-               "n_layers": 64, "d_ff": 65_536, "max_words": 4_096, "max_steps": 4_096}
+               "n_layers": 64, "d_ff": 65_536, "max_words": 4_096, "max_steps": 4_096, "route_end_positions": 64}
 _MAX_PARAMETERS = 2_000_000_000
 
 @dataclass
@@ -31,6 +31,7 @@ class LanaConfig:
     d_ff: int = 3072
     max_words: int = 80          # positions of the word embedding (instruction length incl. BOS/EOS)
     max_steps: int = 16          # step embedding τ^t covers t = 0..max_steps-1 (later steps saturate)
+    route_end_positions: int = 0  # D^l's embedding of a route state's distance from the newest (0 = none)
     dropout: float = 0.1         # on embeddings and residual branches
     attention_dropout: float = 0.0   # on attention weights (off by default: costly on CPU, little gain)
     pad_id: int = 0
@@ -46,7 +47,7 @@ class LanaConfig:
                 continue
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ConfigError(f"LanaConfig field {f.name!r} must be an integer, got {value!r}")
-            minimum = 0 if f.name.endswith("_id") else 1
+            minimum = 0 if f.name.endswith("_id") or f.name == "route_end_positions" else 1
             if value < minimum:
                 raise ConfigError(f"LanaConfig field {f.name!r} must be >= {minimum}, got {value}")
             maximum = _CONFIG_MAX.get(f.name, _CONFIG_MAX["n_layers"] if f.name.endswith("_layers") else None)

@@ -29,6 +29,7 @@ Conventions:
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Optional
 
@@ -263,12 +264,33 @@ class RouteDecoder(nn.Module):
 
 
 class LanguageDecoder(nn.Module):
-    """D^l: blocks of cross_att(x̄ → r̄_{1:T}), causal self_att, FFN."""
+    """D^l: blocks of cross_att(x̄ → r̄_{1:T}), causal self_att, FFN. With ``cfg.route_end_positions`` = n > 0,
+    D^l's memory is r̄_i + ε_{min(T-i, n-1)}: a learned embedding of each state's distance from the newest
+    (``route_end_embedding``; the route's length is the speaker's own input), so that what the newest
+    state adds can be told from the rest."""
 
     def __init__(self, cfg: LanaConfig) -> None:
         super().__init__()
         self.layers = nn.ModuleList(DecoderLayer(cfg) for _ in range(cfg.n_language_decoder_layers))
         self.norm = nn.LayerNorm(cfg.d_model)
+        self.route_end_embedding = self.new_route_end_embedding(cfg) if cfg.route_end_positions else None
+
+    @staticmethod
+    def new_route_end_embedding(cfg: LanaConfig) -> nn.Embedding:
+        """ε, zero at first: a D^l given it decodes as it did without it until training moves it."""
+        emb = nn.Embedding(cfg.route_end_positions, cfg.d_model)
+        nn.init.zeros_(emb.weight)
+        return emb
+
+    def mark_route_ends(self, route: Tensor, route_mask: Tensor) -> Tensor:
+        """r̄ (B, T, d) with ε of each state's distance from the row's newest state (route_mask (B, T), states
+        first); r̄ itself without ``route_end_embedding``."""
+        if self.route_end_embedding is None:
+            return route
+        n = self.route_end_embedding.num_embeddings
+        newest = route_mask.long().sum(1, keepdim=True) - 1
+        back = (newest - torch.arange(route.shape[1], device=route.device)[None]).clamp(0, n - 1)
+        return route + self.route_end_embedding(back)
 
     def forward(self, x: Tensor, route: Optional[Tensor], route_mask: Tensor, mask: Tensor,
                 past: Optional[list[KV]] = None, route_kv: Optional[list[KV]] = None,
@@ -349,6 +371,18 @@ class LanaModel(nn.Module):
         for emb in (self.step_embedding, self.type_embedding, self.navigable_embedding):
             nn.init.normal_(emb.weight, std=1.0)
         nn.init.normal_(self.stop_token, std=1.0)
+        if self.language_decoder.route_end_embedding is not None:
+            nn.init.zeros_(self.language_decoder.route_end_embedding.weight)
+
+    def add_route_end_embedding(self, positions: int) -> nn.Embedding:
+        """Give D^l a route-end embedding ε of `positions` rows (zero: the words decoded do not change until
+        it is trained); the config records it, so the checkpoint saved after loads with it."""
+        if self.config.route_end_positions:
+            raise ConfigError(f"D^l already has a route-end embedding of {self.config.route_end_positions} positions")
+        self.config = dataclasses.replace(self.config, route_end_positions=positions)
+        emb = LanguageDecoder.new_route_end_embedding(self.config).to(self.stop_token.device)
+        self.language_decoder.route_end_embedding = emb
+        return emb
 
     @staticmethod
     def _init_weights(module: nn.Module) -> None:
@@ -527,6 +561,7 @@ class LanaModel(nn.Module):
             if route is None or route_mask is None:
                 raise ValueError("route and route_mask are required without a cache")
             route_mask = route_mask.bool()
+            route = self.language_decoder.mark_route_ends(route, route_mask)
             route_kv = None
         else:
             route, route_mask, route_kv = None, cache.route_mask, cache.decoder_cross
