@@ -223,6 +223,15 @@ def test_a_truth_stage_grows_a_route_end_embedding_with_its_own_learning_rate(wo
     assert eps.max().item() == pytest.approx(40 * lr, rel=1e-3)
     other = (w1["word_head.0.weight"] - w0["word_head.0.weight"]).abs().max().item()
     assert other == pytest.approx(lr, rel=0.02)
+    # continued by another truth stage, the grown agent keeps ε in its own group (its moments start afresh)
+    two = Stage("truth2", 1, (1, 0), 1.0, "constant", "truth", 2e-4)
+    cfg2 = _cfg([*BASE, one, two])
+    seed_continuation(cfg2, tmp_path / "truth" / "final", tmp_path / "truth2")
+    again = train(cfg2, tmp_path / "truth2", world=world, progress=False, eval_splits=())
+    w2 = _weights(again)
+    moved = (w2["language_decoder.route_end_embedding.weight"] - w1["language_decoder.route_end_embedding.weight"]).abs()
+    assert moved.max().item() == pytest.approx(40 * _lr_at(cfg2, 6), rel=1e-3)
+    assert all(torch.equal(w0[k], w2[k]) for k in w0 if not k.startswith(SPEAKER_MODULES))
 
 
 def test_truth_routes_hold_whole_routes_prefixes_rollouts_and_detours(world):

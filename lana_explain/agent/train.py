@@ -899,7 +899,7 @@ def seed_continuation(cfg: TrainConfig, source: Path, out: Path) -> Path | None:
     if steps != saved_cfg.total_steps:
         raise CheckpointError(f"{source}: field 'training_steps' is {steps}, its stages have {saved_cfg.total_steps}")
     agent.metadata["continued_from"] = {"path": str(source), "digest": agent.digest, "training_steps": steps}
-    opt = torch.optim.AdamW(agent.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = _optimizer(agent.model, cfg, None, "cpu")
     path = out / f"checkpoint-{steps}"
     _save_training_checkpoint(path, agent, opt, cfg, steps)
     return path

@@ -1,0 +1,81 @@
+"""Ship a truth-stage pilot (`benchmarks/truth_stage_pilot.py --out DIR`) as the packaged LANA_mt.
+
+    .venv/bin/python benchmarks/ship_pilot.py DIR/mt/final --label "LANA_mt as shipped at COMMIT"
+
+A truth stage updates D^l and F^l alone, so the pilot's follower must be bit for bit the shipped one: the
+sha256 of every tensor outside `SPEAKER_MODULES` is computed on both and the script refuses to ship where they
+differ. The shipped agent's metadata keeps, from the agent it replaces:
+- ``hesitation`` (the follower's thresholds, measured on all of val_seen; the pilot re-measures them on its
+  200-episode evaluation subset only, and the follower has not changed);
+- ``stage_settings`` of the earlier stages (the pilot records only its own);
+and ``continued_from`` names the replaced agent by label with the follower's hash. Then run
+`bash benchmarks/shipped_agents.sh` to re-measure everything that depends on the agent.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shutil
+import sys
+from pathlib import Path
+
+from safetensors.torch import load_file
+
+ROOT = Path(__file__).resolve().parents[1]
+FILES = ("config.json", "metadata.json", "model.safetensors", "vocab.json")
+
+
+def follower_sha256(agent_dir: Path) -> str:
+    """sha256 over every tensor outside the speaker's modules (name, dtype, shape, bytes; sorted by name)."""
+    from lana_explain.agent.self_critical import SPEAKER_MODULES
+
+    tensors = load_file(str(agent_dir / "model.safetensors"))
+    h = hashlib.sha256()
+    for k in sorted(tensors):
+        if k.split(".")[0] in SPEAKER_MODULES:
+            continue
+        t = tensors[k]
+        h.update(k.encode()); h.update(str(t.dtype).encode()); h.update(str(tuple(t.shape)).encode())
+        h.update(t.contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("pilot", type=Path, help="the pilot's final agent directory (DIR/mt/final)")
+    p.add_argument("--label", required=True, help="how continued_from names the agent replaced")
+    a = p.parse_args(argv)
+    shipped = ROOT / "lana_explain" / "agents" / "mt"
+    missing = [f for f in FILES if not (a.pilot / f).is_file()]
+    if missing:
+        raise SystemExit(f"{a.pilot}: missing file {missing[0]}")
+    old, new = json.loads((shipped / "metadata.json").read_text()), json.loads((a.pilot / "metadata.json").read_text())
+    before, after = follower_sha256(shipped), follower_sha256(a.pilot)
+    if before != after:
+        raise SystemExit(f"{a.pilot}: its follower differs from the shipped one (sha256 {after} != {before})")
+    if new["continued_from"]["digest"] != __import__("lana_explain.agent", fromlist=["load_agent"]).load_agent("mt").digest:
+        raise SystemExit(f"{a.pilot}: field 'continued_from.digest' is not the shipped LANA_mt's")
+    new["hesitation"] = old["hesitation"]
+    new["stage_settings"] = {**old.get("stage_settings", {}), **new.get("stage_settings", {})}
+    new["continued_from"] = {**new["continued_from"], "path": f"lana_explain/agents/mt ({a.label})",
+                             "follower_sha256": after}
+    tmp = shipped.with_name("mt.tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    for f in FILES[:1] + FILES[2:]:
+        shutil.copy2(a.pilot / f, tmp / f)
+    (tmp / "metadata.json").write_text(json.dumps(new, indent=2) + "\n")
+    backup = shipped.with_name("mt.old")
+    if backup.exists():
+        shutil.rmtree(backup)
+    shipped.rename(backup)
+    tmp.rename(shipped)
+    shutil.rmtree(backup)
+    print(f"shipped {a.pilot} as {shipped} (follower sha256 {after[:12]}, {new['training_steps']} steps)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
