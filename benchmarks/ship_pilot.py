@@ -54,24 +54,35 @@ def main(argv=None) -> int:
     before, after = follower_sha256(shipped), follower_sha256(a.pilot)
     if before != after:
         raise SystemExit(f"{a.pilot}: its follower differs from the shipped one (sha256 {after} != {before})")
-    if new["continued_from"]["digest"] != __import__("lana_explain.agent", fromlist=["load_agent"]).load_agent("mt").digest:
+    from lana_explain.agent import load_agent
+    from lana_explain.model.checkpoint import load_checkpoint
+
+    if (new.get("continued_from") or {}).get("digest") != load_agent("mt").digest:
         raise SystemExit(f"{a.pilot}: field 'continued_from.digest' is not the shipped LANA_mt's")
     new["hesitation"] = old["hesitation"]
     new["stage_settings"] = {**old.get("stage_settings", {}), **new.get("stage_settings", {})}
     new["continued_from"] = {**new["continued_from"], "path": f"lana_explain/agents/mt ({a.label})",
                              "follower_sha256": after}
-    tmp = shipped.with_name("mt.tmp")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    for f in FILES[:1] + FILES[2:]:
-        shutil.copy2(a.pilot / f, tmp / f)
-    (tmp / "metadata.json").write_text(json.dumps(new, indent=2) + "\n")
-    backup = shipped.with_name("mt.old")
-    if backup.exists():
-        shutil.rmtree(backup)
-    shipped.rename(backup)
-    tmp.rename(shipped)
+    tmp, backup = shipped.with_name("mt.tmp"), shipped.with_name("mt.old")
+    for d in (tmp, backup):
+        if d.exists():
+            shutil.rmtree(d)
+    try:
+        tmp.mkdir()
+        for f in FILES:
+            if f != "metadata.json":
+                shutil.copy2(a.pilot / f, tmp / f)
+        (tmp / "metadata.json").write_text(json.dumps(new, indent=2) + "\n")
+        load_checkpoint(tmp)                 # refuses what would not load, before anything is replaced
+        shipped.rename(backup)
+        try:
+            tmp.rename(shipped)
+        except BaseException:
+            backup.rename(shipped)
+            raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
     shutil.rmtree(backup)
     print(f"shipped {a.pilot} as {shipped} (follower sha256 {after[:12]}, {new['training_steps']} steps)")
     return 0

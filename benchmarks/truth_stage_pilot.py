@@ -6,7 +6,7 @@ reward weights given, then measure what docs/reports.md tabulates.
     .venv/bin/python benchmarks/truth_stage_pilot.py --evaluate DIR [--follower st-follower]
 
 Training: `lana-explain train --recipe R --continue-from shipped|DIR` with the source's schedule and one more
-stage `truth:STEPS:1:0:1.0:constant:truth:LR`, the `agent.self_critical` constants set as given (the
+stage `truth:STEPS:1:0:1.0:constant:truth:LR` (or, with `--objective cider`, a polish stage of CIDEr-D alone), the `agent.self_critical` constants set as given (the
 stage's weights live there). Evaluation (one JSON line): the report truth of 30 toy val_unseen episodes
 drawn across the 10 houses (`--sample 30 --seed 0`, the Explainer's own words, `report_truth`) and the
 whole-route BLEU-4 / CIDEr of all 1,200 val_unseen instructions (`evaluate_describe`, as the README table).
@@ -20,7 +20,7 @@ import time
 
 
 def train_pilot(out: str, steps: int, lr: str, threads: int, recipe: str, settings: list[str],
-                continue_from: str = "shipped") -> int:
+                continue_from: str = "shipped", objective: str = "truth") -> int:
     import lana_explain.agent.self_critical as sc
     from lana_explain.agent.train import DEFAULT_STAGES
     from lana_explain.cli import main
@@ -45,8 +45,9 @@ def train_pilot(out: str, steps: int, lr: str, threads: int, recipe: str, settin
     for s in stages:
         args += ["--stage", s]
     names = {s.split(":")[0] for s in stages}
-    name = next(n for n in ("truth", *(f"truth{i}" for i in range(2, 99))) if n not in names)
-    args += ["--stage", f"{name}:{steps}:1:0:1.0:constant:truth:{lr}"]
+    base = "truth" if objective == "truth" else "polish"
+    name = next(n for n in (base, *(f"{base}{i}" for i in range(2, 99))) if n not in names)
+    args += ["--stage", f"{name}:{steps}:1:0:1.0:constant:{objective}:{lr}"]
     code = main(args)
     if code == 0:
         record_stage_settings(f"{out}/{recipe}/final", name, settings)
@@ -111,6 +112,8 @@ def main(argv=None) -> int:
     p.add_argument("--continue-from", default="shipped",
                    help="the finished agents to continue (shipped, or DIR with DIR/RECIPE/final); the new truth stage follows "
                         "all of the source's stages (the shipped LANA_mt already holds one)")
+    p.add_argument("--objective", default="truth", choices=("truth", "cider"),
+                   help="the new stage's objective: the truth stage, or self-critical CIDEr-D on whole routes (a polish)")
     p.add_argument("--evaluate", metavar="AGENT_DIR", help="measure an agent instead of training one")
     p.add_argument("--follower", default=None, help="with --evaluate: the follower whose rollouts it reports on")
     a = p.parse_args(argv)
@@ -119,7 +122,7 @@ def main(argv=None) -> int:
         return 0
     if not a.out:
         p.error("--out DIR (or --evaluate AGENT_DIR)")
-    code = train_pilot(a.out, a.steps, a.lr, a.threads, a.recipe, a.set, a.continue_from)
+    code = train_pilot(a.out, a.steps, a.lr, a.threads, a.recipe, a.set, a.continue_from, a.objective)
     if code == 0:
         print(json.dumps(evaluate(f"{a.out}/{a.recipe}/final", "st-follower" if a.recipe == "st-speaker" else None)))
     return code

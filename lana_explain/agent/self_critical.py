@@ -102,10 +102,11 @@ STALE_MARGIN_NATS = 1.0
 #: word keeps its lead, max(0, m - (log q(stale word) - log q(fresh word))); the decision is then made to
 #: depend on the newest step (a hinge on the longer route alone moves both routes' words together)
 STALE_MARGIN_SHORTER = 0.0
-#: a truth stage gives D^l a route-end embedding of this many positions (`LanaModel.add_route_end_embedding`:
-#: each route state's distance from the newest, the newest, the one before, ..., the rest sharing the last)
-#: where it has none; 0 = none. It starts at zero, so its learning rate is the stage's times
-#: ROUTE_END_LR_SCALE (at the stage's 5e-5 alone a zero embedding stays negligible for thousands of steps)
+#: a truth stage's first step gives D^l a route-end embedding ε of this many positions where it has none
+#: (`LanaModel.add_route_end_embedding`: each route state's distance from the newest: the newest, the one
+#: before, ..., the rest sharing the last); 0 = none. ε starts at zero, so in every stage after it exists its
+#: learning rate is the stage's times ROUTE_END_LR_SCALE (at 5e-5 alone a zero embedding stays negligible
+#: for thousands of steps)
 ROUTE_END_POSITIONS = 0
 ROUTE_END_LR_SCALE = 100.0
 #: where no sample beat a stale greedy description, the toy generator's description of the route (true

@@ -267,15 +267,6 @@ class TrainConfig:
         s = self.stages[-1]
         return s, n - s.steps, n
 
-    def stages_from(self, step: int) -> list[Stage]:
-        """The stages that run at `step` or later."""
-        n, out = 0, []
-        for s in self.stages:
-            if step < n + s.steps:
-                out.append(s)
-            n += s.steps
-        return out
-
     def stage_at(self, step: int) -> Stage:
         return self.stage_bounds(step)[0]
 
@@ -485,17 +476,23 @@ def _optimizer(model, cfg: TrainConfig, opt_file: Path | None, device) -> torch.
     own = [] if route_end is None else list(route_end.parameters())
     rest = [p for p in model.parameters() if all(p is not q for q in own)]
     opt = torch.optim.AdamW(rest, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    group = {"params": own, "lr_scale": sc.ROUTE_END_LR_SCALE, "weight_decay": 0.0}
     state = torch.load(opt_file, map_location=device, weights_only=True) \
         if opt_file is not None and opt_file.is_file() else None
     if own and (state is None or len(state["param_groups"]) == 2):
-        opt.add_param_group(group)
+        _add_route_end_group(opt, route_end)
         own = []
     if state is not None:
         opt.load_state_dict(state)
     if own:
-        opt.add_param_group(group)
+        _add_route_end_group(opt, route_end)
     return opt
+
+
+def _add_route_end_group(opt, route_end) -> None:
+    """ε's own group: the lr of every step after it exists times `self_critical.ROUTE_END_LR_SCALE` (it
+    starts at zero), no weight decay."""
+    opt.add_param_group({"params": list(route_end.parameters()), "lr_scale": sc.ROUTE_END_LR_SCALE,
+                         "lr": opt.param_groups[0]["lr"] * sc.ROUTE_END_LR_SCALE, "weight_decay": 0.0})
 
 
 def _pretrained_start(cfg: TrainConfig, device):
@@ -579,9 +576,6 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     if model.config.view_dim != world.features.dim:
         raise ConfigError(f"world {world.name}: features have view_dim {world.features.dim}, the model "
                           f"{model.config.view_dim}")
-    if (sc.ROUTE_END_POSITIONS and not model.config.route_end_positions
-            and any(s.objective == "truth" for s in cfg.stages_from(start))):
-        model.add_route_end_embedding(sc.ROUTE_END_POSITIONS)
     opt = _optimizer(model, cfg, opt_file, device)
     agent = LanaAgent(model, vocab, name=f"LANA_{cfg.recipe}", recipe=cfg.recipe, metadata=carried or None)
     tasks = RECIPES[cfg.recipe]
@@ -620,6 +614,8 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         elif stage.objective == "truth":
             if step == stage_start:
                 opt.state.clear()
+                if sc.ROUTE_END_POSITIONS and not model.config.route_end_positions:
+                    _add_route_end_group(opt, model.add_route_end_embedding(sc.ROUTE_END_POSITIONS))
             if truth_routes is None:
                 truth_routes = TruthRoutes(world, world.episodes(cfg.split),
                                            follower=model if "follow" in tasks else None, vocab=vocab, seed=cfg.seed)
