@@ -1,14 +1,14 @@
 """Ship a truth-stage pilot (`benchmarks/truth_stage_pilot.py --out DIR`) as the packaged LANA_mt.
 
-    .venv/bin/python benchmarks/ship_pilot.py DIR/mt/final --label "LANA_mt as shipped at COMMIT"
+    .venv/bin/python benchmarks/ship_pilot.py DIR/mt/final --label "LANA_mt as shipped at COMMIT" [--via EARLIER/mt/final]
 
 A truth stage updates D^l and F^l alone, so the pilot's follower must be bit for bit the shipped one: the
 sha256 of every tensor outside `SPEAKER_MODULES` is computed on both and the script refuses to ship where they
 differ. The shipped agent's metadata keeps, from the agent it replaces:
 - ``hesitation`` (the follower's thresholds, measured on all of val_seen; the pilot re-measures them on its
   200-episode evaluation subset only, and the follower has not changed);
-- ``stage_settings`` of the earlier stages (the pilot records only its own);
-and ``continued_from`` names the replaced agent by label with the follower's hash. Then run
+- ``stage_settings`` of the earlier stages (a pilot records only its own; `--via` names the pilots between);
+and ``continued_from`` names the replaced agent (its digest, steps and a label) with the follower's hash. Then run
 `bash benchmarks/shipped_agents.sh` to re-measure everything that depends on the agent.
 """
 from __future__ import annotations
@@ -45,6 +45,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pilot", type=Path, help="the pilot's final agent directory (DIR/mt/final)")
     p.add_argument("--label", required=True, help="how continued_from names the agent replaced")
+    p.add_argument("--via", type=Path, action="append", default=[],
+                   help="a pilot the pilot continued (its final agent directory), in order: its stage settings are kept")
     a = p.parse_args(argv)
     shipped = ROOT / "lana_explain" / "agents" / "mt"
     missing = [f for f in FILES if not (a.pilot / f).is_file()]
@@ -57,12 +59,17 @@ def main(argv=None) -> int:
     from lana_explain.agent import load_agent
     from lana_explain.model.checkpoint import load_checkpoint
 
-    if (new.get("continued_from") or {}).get("digest") != load_agent("mt").digest:
-        raise SystemExit(f"{a.pilot}: field 'continued_from.digest' is not the shipped LANA_mt's")
+    current = load_agent("mt")
+    n = len(old["train_config"]["stages"])
+    if new["train_config"]["stages"][:n] != old["train_config"]["stages"]:
+        raise SystemExit(f"{a.pilot}: its stages do not extend the shipped LANA_mt's")
+    settings = dict(old.get("stage_settings", {}))
+    for d in (*a.via, a.pilot):
+        settings.update(json.loads((d / "metadata.json").read_text()).get("stage_settings", {}))
     new["hesitation"] = old["hesitation"]
-    new["stage_settings"] = {**old.get("stage_settings", {}), **new.get("stage_settings", {})}
-    new["continued_from"] = {**new["continued_from"], "path": f"lana_explain/agents/mt ({a.label})",
-                             "follower_sha256": after}
+    new["stage_settings"] = settings
+    new["continued_from"] = {"digest": current.digest, "path": f"lana_explain/agents/mt ({a.label})",
+                             "training_steps": old["training_steps"], "follower_sha256": after}
     tmp, backup = shipped.with_name("mt.tmp"), shipped.with_name("mt.old")
     for d in (tmp, backup):
         if d.exists():
