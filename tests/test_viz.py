@@ -397,7 +397,7 @@ def test_map_frames_look_as_the_map_drawn_for_each_step(explained, graph, scene)
         frame = frames.png(t)
         fresh = viz.draw_episode_map(explained, graph, scene, t)
         assert moves(frames.fig) == moves(fresh) and len(moves(fresh)) == len(explained.path) - 1   # dashed from t on
-        got, want = pixels(frame), pixels(png(fresh))
+        got, want = pixels(frame), pixels(png(fresh, dpi=frames.dpi))
         assert got.shape == want.shape
         off = (np.abs(got - want).max(axis=2) > 40).mean()
         assert off < 0.005, (t, off)                       # the same picture up to antialiasing at edges
@@ -409,6 +409,82 @@ def test_map_frames_look_as_the_map_drawn_for_each_step(explained, graph, scene)
     plain = EpisodeMapFrames(explained, graph, scene, failures=False, step_numbers=False, title=lambda t: f"A, step {t}")
     for t in (len(explained.steps) - 1, 1):
         fresh = viz.draw_episode_map(explained, graph, scene, t, failures=False, step_numbers=False, title=f"A, step {t}")
-        got, want = pixels(plain.png(t)), pixels(png(fresh))
+        got, want = pixels(plain.png(t)), pixels(png(fresh, dpi=plain.dpi))
         assert got.shape == want.shape and (np.abs(got - want).max(axis=2) > 40).mean() < 0.005, t
         assert plain.fig.axes[0].get_title() == f"A, step {t}"
+
+
+# ------------------------------------------------------------------ map labels and loops
+@pytest.fixture(scope="module")
+def looping(explained, graph):
+    """The explained episode with a constructed timed-out trajectory that goes p_1 -> p_2 -> p_1 three times
+    over (five crossings of one edge, both ways)."""
+    ref = explained.episode.path
+    assert len(ref) >= 3 and ref[2] in graph.neighbors(ref[1])
+    traj = [ref[0], ref[1], ref[2], ref[1], ref[2], ref[1], ref[2]]
+    last = len(explained.steps) - 1
+    steps = [replace(explained.steps[min(i, last)], viewpoint=v) for i, v in enumerate(traj)]
+    return replace(explained, trajectory=[[v, 0.0, 0.0] for v in traj], steps=steps, stopped=False,
+                   failure_tags=tag_trajectory(traj, ref, graph, stopped=False),
+                   agent=AgentInfo(name="constructed", recipe="-"))
+
+
+def _drawn(fig):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return canvas.get_renderer()
+
+
+def test_map_labels_do_not_overlap_in_a_crowded_house(world, looping, graph, scene):
+    """Room names, object names and step numbers of a drawn map: no two boxes overlap (as the renderer
+    measures them after the figure is drawn), on a house with 14 more objects packed into 1.2 m, and
+    the labels are shown, not dropped: every step number, and most object names."""
+    from lana_explain.viz.topdown import floor_of
+    from lana_explain.world.scene import FLOOR_HEIGHT, SceneObject
+
+    room = next(r for r in scene.rooms if r.x1 - r.x0 > 3 and r.y1 - r.y0 > 3)
+    cx, cy = (room.x0 + room.x1) / 2, (room.y0 + room.y1) / 2
+    extra = [SceneObject(f"crowd{i}", kind, room.id, (cx + 0.3 * (i % 4), cy + 0.3 * (i // 4), room.floor * FLOOR_HEIGHT))
+             for i, kind in enumerate(["lamp", "chair", "table", "plant", "vase", "sofa", "rug", "clock", "mirror",
+                                       "shelf", "books", "bench", "stool", "radio"])]
+    crowded = replace(scene, objects=list(scene.objects) + extra)
+    for fig in (viz.draw_topdown(graph, crowded, floor=room.floor, trajectory=looping.path),
+                viz.draw_episode_map(looping, graph, crowded, 3, label_objects=True)):
+        renderer = _drawn(fig)
+        texts = [t for ax in fig.axes for t in ax.texts if t.get_visible() and t.get_text()
+                 and t.get_gid() in ("room-label", "object-label", "step-label")]
+        boxes = [t.get_window_extent(renderer) for t in texts]
+        clashes = [(texts[i].get_text(), texts[j].get_text()) for i in range(len(boxes))
+                   for j in range(i + 1, len(boxes)) if boxes[i].overlaps(boxes[j])]
+        assert not clashes, clashes
+        names = [t for ax in fig.axes for t in ax.texts if t.get_gid() == "object-label"]
+        assert len(names) >= len([o for o in crowded.objects if floor_of(o.position[2]) == room.floor]) > 40
+        assert sum(t.get_visible() for t in names) >= 0.75 * len(names)
+    steps = [t.get_text() for ax in fig.axes for t in ax.texts if t.get_gid() == "step-label" and t.get_visible()]
+    assert sorted(steps) == sorted(["0", "1,3,5", "2,4,6"])          # every step numbered, revisits together
+
+
+def test_map_draws_the_laps_of_a_loop_side_by_side(looping, graph, scene):
+    """Five crossings of one edge: five lines, none on top of another (their centre lines, across the
+    edge, further apart than their half widths added, in pixels as drawn)."""
+    fig = viz.draw_episode_map(looping, graph, scene)
+    _drawn(fig)
+    ax = fig.axes[0]
+    lines = {int(a.get_gid().rsplit("-", 1)[1]): a for a in _gids(fig, "agent0-move-")}
+    assert sorted(lines) == list(range(6))
+    p, q = (ax.transData.transform(_xy(graph, v)) for v in looping.episode.path[1:3])
+    normal = np.array([-(q - p)[1], (q - p)[0]]) / np.linalg.norm(q - p)
+    across, half = [], []
+    for k in range(1, 6):                                            # moves 1..5: p_1 <-> p_2
+        xy = ax.transData.transform(np.column_stack(lines[k].get_data()))
+        np.testing.assert_allclose((xy[1] - xy[0]) @ normal, 0.0, atol=1e-6)   # parallel to the edge
+        across.append(float((xy.mean(0) - (p + q) / 2) @ normal))
+        half.append(lines[k].get_linewidth() * fig.dpi / 72 / 2)
+    order = np.argsort(across)
+    gaps = np.diff(np.array(across)[order])
+    need = np.array(half)[order][:-1] + np.array(half)[order][1:]
+    assert np.all(gaps > need + 0.5), (gaps, need)
+    assert lines[1].get_linewidth() > lines[3].get_linewidth()      # the first lap drawn widest
+    assert looping.tags("loop")                                      # the constructed episode is a loop

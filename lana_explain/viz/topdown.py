@@ -10,7 +10,8 @@ import weakref
 from typing import Callable, Sequence
 
 import numpy as np
-from matplotlib.collections import LineCollection
+from matplotlib import patheffects
+from matplotlib.collections import LineCollection, PathCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
@@ -100,7 +101,7 @@ def _draw_base(a, fl: int, graph: NavGraph, scene: Scene | None, pos, vp_floor, 
             a.plot(o.position[0], o.position[1], marker="o", ms=3, color="#6a51a3", zorder=2)
             if label_objects:
                 a.annotate(o.type, (o.position[0], o.position[1]), fontsize=5, color="#54278f",
-                           xytext=(2, 2), textcoords="offset points")
+                           xytext=(2, 2), textcoords="offset points", gid="object-label")
     on_floor = {vp for vp in pos if vp_floor[vp] == fl}
     edges = [[pos[u][:2], pos[v][:2]] for u, v in graph.edges() if u in on_floor or v in on_floor]
     if edges:                  # one artist for every edge: drawing (and placing a legend) stays fast
@@ -111,22 +112,46 @@ def _draw_base(a, fl: int, graph: NavGraph, scene: Scene | None, pos, vp_floor, 
     return on_floor
 
 
+#: sideways shift (m) of a move over an edge the route has already crossed: the k-th repeat lies at
+#: +1, -1, +2, -2, ... times this from the first crossing, so a loop's laps are drawn side by side
+REPEAT_OFFSET = 0.22
+
+
+def _repeat_shift(k: int) -> float:
+    """The shift, in units of REPEAT_OFFSET, of the k-th repeat of an edge (k = 0: the first crossing)."""
+    return 0.0 if k == 0 else (1 + (k - 1) // 2) * (1.0 if k % 2 else -1.0)
+
+
+def _normal(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    d = q - p
+    return np.array([-d[1], d[0]]) / (np.hypot(*d) or 1.0)
+
+
 def _draw_route(a, seq: Sequence[str], on_floor: set[str], pos, color: str, lw: float, label: str,
-                gid: str | None = None, offset: float = 0.0, upto: int | None = None) -> None:
+                gid: str | None = None, offset: float = 0.0, upto: int | None = None, repeats: bool = False) -> None:
     """A viewpoint sequence as one line per move (gid `{gid}-move-{i}`), start dot and end star; moves
-    after `upto` (exclusive) are drawn faint and dashed. `offset` shifts the line sideways (metres)."""
+    after `upto` (exclusive) are drawn faint and dashed. `offset` shifts the line sideways (metres);
+    with `repeats`, a move over an edge crossed before is shifted further (`REPEAT_OFFSET`) and drawn
+    thinner, so the laps of a loop can be told apart."""
     labelled = False
+    crossed: dict[tuple[str, str], int] = {}
     for i, (u, v) in enumerate(zip(seq[:-1], seq[1:])):
+        edge = (u, v) if u <= v else (v, u)
+        k = crossed.get(edge, 0) if repeats else 0
+        crossed[edge] = k + 1
         if u not in on_floor and v not in on_floor:
             continue
         p, q = np.asarray(pos[u][:2], float), np.asarray(pos[v][:2], float)
         if offset:
-            d = q - p
-            n = np.array([-d[1], d[0]]) / (np.hypot(*d) or 1.0)
+            n = _normal(p, q)
             p, q = p + offset * n, q + offset * n
+        if k:                                  # the same side for either direction of the edge
+            n = _normal(*(np.asarray(pos[w][:2], float) for w in edge))
+            p, q = p + REPEAT_OFFSET * _repeat_shift(k) * n, q + REPEAT_OFFSET * _repeat_shift(k) * n
         future = upto is not None and i >= upto
-        (line,) = a.plot([p[0], q[0]], [p[1], q[1]], color=color, lw=lw, zorder=4, alpha=0.35 if future else 0.9,
-                         ls="--" if future else "-", label=None if labelled else label, solid_capstyle="round")
+        (line,) = a.plot([p[0], q[0]], [p[1], q[1]], color=color, lw=lw * (0.7 if k else 1.0), zorder=4,
+                         alpha=0.35 if future else 0.9, ls="--" if future else "-", label=None if labelled else label,
+                         solid_capstyle="round")
         if gid:
             line.set_gid(f"{gid}-move-{i}")
         labelled = True
@@ -165,7 +190,77 @@ def _finish(a, title: str, fl: int, several: bool, legend: bool = True) -> None:
     if legend and a.get_legend_handles_labels()[0]:
         # below the map, never over it (and no "best" search over every artist at each draw)
         a.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=6, frameon=False)
-    _fit_room_labels(a)
+
+
+#: where a point label may go, in points from its point, tried in this order: the eight compass
+#: directions (north-east first) at each radius
+_SPOTS = [(r * math.cos(math.radians(d)), r * math.sin(math.radians(d)))
+          for r in (4.0, 8.0, 13.0, 19.0) for d in (45, 135, -45, -135, 0, 180, 90, -90)]
+
+
+def _boxes_overlap(box, boxes: np.ndarray, pad: float) -> bool:
+    return bool(len(boxes)) and bool(np.any((box[0] < boxes[:, 2] + pad) & (boxes[:, 0] < box[2] + pad)
+                                            & (box[1] < boxes[:, 3] + pad) & (boxes[:, 1] < box[3] + pad)))
+
+
+#: gids of marks drawn where the agent is at step t (labels are placed once for every t: not around these)
+_MOVING = ("current", "heading-arrow")
+
+
+def _place_labels(fig, axes) -> None:
+    """Lay the figure out now (its layout engine), fit the room names in their rooms, then put each
+    point label (step numbers, then object names) at the first of `_SPOTS` around its point where it
+    overlaps no label placed before it (room names included) nor a mark of the route's ends and failures,
+    and stays inside the axes. A step number
+    with no free spot keeps the spot of least overlap; an object name with none is hidden."""
+    engine = fig.get_layout_engine()
+    renderer = fig._get_renderer()
+    for a in axes:
+        for t in a.texts:                         # labels stay inside the axes: the layout need not see them
+            if t in _ROOM_WIDTH or t.get_gid() in ("step-label", "object-label"):
+                t.set_in_layout(False)
+    if engine is not None and hasattr(engine, "execute"):
+        engine.execute(fig)
+    for a in axes:
+        a.autoscale_view()
+        _fit_room_labels(a)
+        pad = 1.0 * fig.dpi / 72                      # a point of air between labels
+        frame = a.bbox
+        placed = [t.get_window_extent(renderer).extents for t in a.texts if t in _ROOM_WIDTH]
+        for c in a.collections:                   # the marks that do not move with t: route ends, failures
+            if isinstance(c, PathCollection) and c.get_zorder() >= 5 and c.get_gid() not in _MOVING:
+                r = np.sqrt(np.asarray(c.get_sizes(), float)).max(initial=0.0) / 2 * fig.dpi / 72
+                for x, y in a.transData.transform(c.get_offsets()):
+                    placed.append((x - r, y - r, x + r, y + r))
+        steps = [t for t in a.texts if t.get_gid() == "step-label"]
+        objects = [t for t in a.texts if t.get_gid() == "object-label"]
+        for t in steps + objects:
+            best = None
+            for dx, dy in _SPOTS:
+                t.set_position((dx, dy))
+                t.set_horizontalalignment("left" if dx > 1e-6 else "right" if dx < -1e-6 else "center")
+                t.set_verticalalignment("bottom" if dy > 1e-6 else "top" if dy < -1e-6 else "center_baseline")
+                box = t.get_window_extent(renderer).extents
+                inside = frame.x0 <= box[0] and box[2] <= frame.x1 and frame.y0 <= box[1] and box[3] <= frame.y1
+                arr = np.array(placed).reshape(-1, 4)
+                if inside and not _boxes_overlap(box, arr, pad):
+                    best = None
+                    break
+                if inside:
+                    ix = np.clip(np.minimum(box[2], arr[:, 2]) - np.maximum(box[0], arr[:, 0]), 0, None)
+                    iy = np.clip(np.minimum(box[3], arr[:, 3]) - np.maximum(box[1], arr[:, 1]), 0, None)
+                    cost = float((ix * iy).sum())
+                    if best is None or cost < best[0]:
+                        best = (cost, dx, dy, t.get_horizontalalignment(), t.get_verticalalignment())
+            else:
+                if t.get_gid() == "object-label" or best is None:
+                    t.set_visible(t.get_gid() != "object-label")
+                    continue
+                _, dx, dy, ha, va = best
+                t.set_position((dx, dy))
+                t.set_horizontalalignment(ha)
+                t.set_verticalalignment(va)
+            placed.append(t.get_window_extent(renderer).extents)
 
 
 @styled
@@ -185,11 +280,12 @@ def draw_topdown(graph: NavGraph, scene: Scene | None = None, path: Sequence[str
         drawn.append((a, fl, on_floor))
         for seq, color, lw, lab in ((path, ROLE["reference"], 3.0, "reference"), (trajectory, ROLE["agent"], 2.0, "agent")):
             if seq:
-                _draw_route(a, seq, on_floor, pos, color, lw, lab)
+                _draw_route(a, seq, on_floor, pos, color, lw, lab, repeats=lab == "agent")
         if highlight is not None and highlight in on_floor:
             a.scatter([pos[highlight][0]], [pos[highlight][1]], s=140, facecolor="none", edgecolor="red",
                       lw=2, zorder=6)
         _finish(a, title or graph.scan, fl, len(panels) > 1)
+    _place_labels(fig, [a for a, _, _ in drawn])
     return fig
 
 
@@ -201,7 +297,8 @@ def _step_labels(a, traj: Sequence[str], on_floor: set[str], pos, color: str, dy
     for vp, idx in at.items():
         if vp in on_floor:
             txt = a.annotate(",".join(str(i) for i in idx), (pos[vp][0], pos[vp][1]), xytext=(4, 4 + dy),
-                             textcoords="offset points", fontsize=6, color=color, fontweight="bold", zorder=7)
+                             textcoords="offset points", fontsize=6, color=color, fontweight="bold", zorder=7,
+                             path_effects=[patheffects.withStroke(linewidth=1.8, foreground="white")])
             txt.set_gid("step-label")
 
 
@@ -296,7 +393,7 @@ def _episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None, t: 
         for k, e in enumerate(agents):
             color = ROLE["agent"] if k == 0 else agent_color(k)
             _draw_route(a, e.path, on_floor, pos, color, 1.6, e.agent.name, gid=f"agent{k}",
-                        offset=0.12 * k, upto=t if k == 0 else None)
+                        offset=0.12 * k, upto=t if k == 0 else None, repeats=True)
             if step_numbers and (k == 0 or others_step_numbers):
                 _step_labels(a, e.path, on_floor, pos, color, dy=-10 * k)
         if failures:
@@ -304,6 +401,7 @@ def _episode_map(ep: ExplainedEpisode, graph: NavGraph, scene: Scene | None, t: 
         if t is not None and current in on_floor:
             _heading_arrow(a, pos[current][:2], ep.steps[t].heading, ROLE["agent"])
         _finish(a, _map_title(ep, t, title, fl, False), fl, len(panels) > 1, legend)
+    _place_labels(fig, [a for a, _, _ in drawn])
     return fig, drawn, pos
 
 
@@ -380,6 +478,6 @@ class EpisodeMapFrames:
             for a, _, _ in self.panels:
                 for c in self._dynamic(a):
                     c.draw(renderer)
-        buf = io.BytesIO()
-        Image.fromarray(np.asarray(self.canvas.buffer_rgba())).save(buf, format="png")
+        buf = io.BytesIO()                       # RGB at zlib level 1: a third of the time of level 6 on RGBA
+        Image.fromarray(np.asarray(self.canvas.buffer_rgba())[..., :3]).save(buf, format="png", compress_level=1)
         return buf.getvalue()
