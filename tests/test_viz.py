@@ -311,7 +311,7 @@ def test_3d_scene_is_one_self_contained_page_with_the_house(explained, graph, sc
     assert rec.count("graph/viewpoints") == len(graph.viewpoints)
     moves = lambda p: sum(a != b for a, b in zip(p, p[1:]))                # noqa: E731  (one tube segment each)
     assert rec.count("paths/reference") == moves(explained.episode.path) and rec.count("paths/goal") == 1
-    assert rec.count("paths/agent0") == moves(explained.path) and rec.count("agent") == 2    # body, heading
+    assert rec.count("paths/agent0") == moves(explained.path) and rec.count("steps") == 2 * len(explained.steps)   # body, heading
     assert rec.count("labels/rooms") == len(scene.rooms)                     # each room's name above it
     assert 'id="lana-legend"' in page and "reference path" in page and f"{explained.agent.name}&#x27;s trajectory" in page
     assert page.count("viewer.handle_command_bytearray(new Uint8Array(b))") == sum(
@@ -328,7 +328,7 @@ def test_3d_scene_is_one_self_contained_page_with_the_house(explained, graph, sc
     assert box["geometries"][0]["type"] == "BoxGeometry" and box["materials"][0]["transparent"] is True
     assert box["geometries"][0]["width"] == pytest.approx(room.x1 - room.x0)
     placed = {c["path"]: c["matrix"] for c in cmds if c["type"] == "set_transform"}
-    np.testing.assert_allclose(placed["/meshcat/agent/body"][12:15], graph.position(explained.steps[1].viewpoint), rtol=1e-6)
+    np.testing.assert_allclose(placed["/meshcat/steps/1/body"][12:15], graph.position(explained.steps[1].viewpoint), rtol=1e-6)
     assert viz.scene3d(graph, scene, explained, t=1).html() == page          # deterministic ids
     bare = viz.scene3d(graph)                                                 # a scan with no geometry: the graph
     assert bare.recorder.count("house") == 0 and bare.recorder.count("graph/viewpoints") == len(graph.viewpoints)
@@ -488,3 +488,25 @@ def test_map_draws_the_laps_of_a_loop_side_by_side(looping, graph, scene):
     assert np.all(gaps > need + 0.5), (gaps, need)
     assert lines[1].get_linewidth() > lines[3].get_linewidth()      # the first lap drawn widest
     assert looping.tags("loop")                                      # the constructed episode is a loop
+
+
+def test_3d_scene_draws_every_step_once_and_shows_step_t(explained, graph, scene):
+    """The 3D page holds one group per step (the agent and its heading there); the group of step t is the
+    only one visible (meshcat's `visible` property), and the page's script switches that property."""
+    import umsgpack
+
+    for t in (0, 2):
+        s = viz.scene3d(graph, scene, explained, t=t)
+        visible = {}
+        for k, step in enumerate(explained.steps):
+            (prop,) = [umsgpack.unpackb(b) for b in s.recorder.nodes[f"/meshcat/steps/{k}"]["properties"]]
+            assert prop["property"] == "visible"
+            visible[k] = prop["value"]
+            body = umsgpack.unpackb(s.recorder.nodes[f"/meshcat/steps/{k}/body"]["transform"])["matrix"]
+            np.testing.assert_allclose(body[12:15], graph.position(step.viewpoint), rtol=1e-6)
+        assert [k for k, v in visible.items() if v] == [t]
+        page = s.html()
+        assert f"var n = {len(explained.steps)}, shown = {t}, follow = null;" in page
+        assert f'the agent at step <span id="lana-step">{t}</span>' in page
+        assert 'path: "/meshcat/steps/" + t, property: "visible", value: true' in page
+    assert viz.scene3d(graph, scene, explained).step == len(explained.steps) - 1     # default: the last step

@@ -354,3 +354,64 @@ def test_an_explanation_with_warnings_says_so_in_every_widget(world, episodes, e
     ep.provenance = {**ep.provenance, "warnings": ["the view features are synthetic (x.hdf5)"]}
     assert "read with care" in StepExplorer(ep, world).header_html.value
     assert "synthetic" in "".join(t.value for t in CompareWidget([ep, ep], world).titles)
+
+
+def _images(widget) -> list:
+    """Every Image widget in a widget tree that shows something."""
+    out, todo = [], [widget]
+    while todo:
+        w = todo.pop(0)
+        if isinstance(w, W.Image) and w.value:
+            out.append(w)
+        todo.extend(getattr(w, "children", ()))
+    return out
+
+
+def test_widget_images_are_rendered_at_their_display_size_times_the_device_pixel_ratio(ep, world, explainer,
+                                                                                       diverging):
+    """Each image's PNG is (its CSS width) x DPR pixels wide, its CSS width is its figure's inches x 96
+    whatever the DPR, so a screen of that ratio shows every pixel once and none is upscaled."""
+    from lana_explain.viz.step import draw_candidates
+    from lana_explain.widgets import _common
+
+    css = {}
+    try:
+        for dpr in (1.0, 3.0, 2.0):
+            _common.set_device_pixel_ratio(dpr)
+            x = StepExplorer(copy.deepcopy(ep), world, explainer)
+            x.slider.value = 2
+            c = CompareWidget(diverging, world)
+            c.slider.value = 1
+            images = _images(x) + _images(c)
+            assert len(images) == 5 + 1 + 2 * 2            # explorer: map, candidates, instruction, report, detail
+            for i, img in enumerate(images):
+                width, height = _common.png_size(img.value)
+                shown = float(img.layout.width.removesuffix("px"))
+                assert width == pytest.approx(shown * dpr, abs=0.5) and img.layout.max_width == "100%"
+                assert img.layout.height == "auto"          # the height follows the PNG's own aspect
+                css.setdefault(i, shown)
+                assert shown == pytest.approx(css[i], abs=0.5)     # the same CSS size at every DPR
+            inches = x._map_frames(True).fig.get_size_inches()
+            assert _common.png_size(x.map_image.value) == tuple(int(round(v * 96 * dpr)) for v in inches)
+            cand = draw_candidates(x.step).get_size_inches()
+            assert float(x.candidates_image.layout.width[:-2]) == pytest.approx(cand[0] * 96, abs=0.5)
+    finally:
+        _common.set_device_pixel_ratio(2.0)
+    assert x.map_image.layout.width == "384px" and _common.png_size(x.map_image.value)[0] == 768   # 4 in at DPR 2
+    with pytest.raises(ConfigError):
+        _common.set_device_pixel_ratio(0)
+
+
+def test_the_explorer_3d_panel_is_built_once_and_follows_the_slider_in_the_browser(ep, world):
+    """Off by default; on, the page is made once and names the slider it follows (a CSS class the slider
+    carries); moving the slider leaves the page as it is (the browser switches the step's visibility)."""
+    x = StepExplorer(ep, world)
+    assert x.scene_html not in x.children and x.scene_html.value == ""
+    x = StepExplorer(ep, world, show_3d=True)
+    assert x.scene_html in x.children and 'iframe srcdoc="' in x.scene_html.value
+    (cls,) = [c for c in x.slider._dom_classes if c.startswith("lana-step-")]
+    page = x.scene3d.html()
+    assert f'follow = ".{cls}"' in page and f"var n = {len(ep.steps)}, shown = 0" in page
+    before = x.scene_html.value
+    x.slider.value = 2
+    assert x.scene_html.value == before and x.t == 2 and "step 2" in x.step_html.value

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import base64
 import html as _html
+import json
 import math
 import os
 import re
@@ -145,10 +146,32 @@ def external_scripts(page: str) -> list[str]:
 class Scene3D:
     """A drawn 3D scene: `vis` (the meshcat Visualizer), `html()`, `save(path)`, notebook display."""
 
-    def __init__(self, vis, title: str, legend: Sequence[tuple[str, str]] = ()) -> None:
+    def __init__(self, vis, title: str, legend: Sequence[tuple[str, str]] = (), steps: int = 0,
+                 step: int | None = None) -> None:
         self.vis = vis
         self.title = title
         self.legend = list(legend)
+        self.steps, self.step = steps, step
+        #: a CSS selector of an ipywidgets slider in the page that holds this scene's iframe: the shown
+        #: step follows its value (`follow_slider`)
+        self.follow: str | None = None
+
+    def follow_slider(self, slider) -> "Scene3D":
+        """Make the page's current step follow `slider` (an ipywidgets IntSlider shown in the same
+        notebook): the slider gets a CSS class, and the page, in its iframe, reads the slider's readout
+        and switches the `visible` property of the step groups (meshcat's set_property), with no kernel
+        round trip and no page rebuilt."""
+        cls = f"lana-step-{slider.model_id}"
+        slider.add_class(cls)
+        self.follow = f".{cls}"
+        return self
+
+    def step_script(self) -> str:
+        """The page's JavaScript that shows step t: `lanaShowStep(t)`, and the slider follower."""
+        if not self.steps:
+            return ""
+        follow = json.dumps(self.follow)
+        return _STEP_JS % (self.steps, self.step, follow)
 
     @property
     def recorder(self) -> SceneRecorder | None:
@@ -157,9 +180,10 @@ class Scene3D:
 
     def html(self) -> str:
         """The standalone page (meshcat's viewer inlined)."""
-        if self.recorder is not None:
-            return self.recorder.get_scene(self.title, self.legend)
-        return self.vis.static_html()
+        page = self.recorder.get_scene(self.title, self.legend) if self.recorder is not None else self.vis.static_html()
+        if self.step is not None:
+            page = page.replace("&lt;t&gt;", f'<span id="lana-step">{self.step}</span>', 1)
+        return page.replace("</body>", f"<script>\n{self.step_script()}</script>\n</body>", 1) if self.steps else page
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the standalone HTML page atomically."""
@@ -172,6 +196,34 @@ class Scene3D:
         doc = self.html().replace("&", "&amp;").replace('"', "&quot;")
         return (f'<div style="height:480px;width:100%;resize:both;overflow:hidden">'
                 f'<iframe srcdoc="{doc}" style="width:100%;height:100%;border:none"></iframe></div>')
+
+
+#: shows step t of the page (`lanaShowStep`), and where the page sits in an iframe of a notebook beside a
+#: slider (selector `follow`), shows the slider's value: the step groups' `visible` switched by meshcat's
+#: own set_property command. Polls the readout 6 times a second (a readout's text changes fire no event).
+_STEP_JS = """(function () {
+  var n = %d, shown = %d, follow = %s;
+  function show(t) {
+    if (!(t >= 0 && t < n) || t === shown) return;
+    viewer.handle_command({type: "set_property", path: "/meshcat/steps/" + shown, property: "visible", value: false});
+    viewer.handle_command({type: "set_property", path: "/meshcat/steps/" + t, property: "visible", value: true});
+    shown = t;
+    var label = document.getElementById("lana-step");
+    if (label) label.textContent = String(t);
+  }
+  window.lanaShowStep = show;
+  if (follow && window.parent !== window) {
+    setInterval(function () {
+      try {
+        var el = window.parent.document.querySelector(follow);
+        var readout = el && el.querySelector(".widget-readout");
+        var v = readout ? parseInt(readout.textContent, 10) : NaN;
+        if (!isNaN(v)) show(v);
+      } catch (e) { /* a parent of another origin: the page stays at its step */ }
+    }, 160);
+  }
+})();
+"""
 
 
 def _line(vis, points: np.ndarray, color: str, width: float = 2.0, segments: bool = False) -> None:
@@ -310,18 +362,21 @@ def scene3d(graph: NavGraph, scene: Scene | None = None, ep: ExplainedEpisode | 
             off = np.array([0.1 * k, 0.1 * k, 0.12 + 0.05 * k])
             _tube(vis["paths"][f"agent{k}"], np.array([pos[v] + off for v in e.path]), color)
             legend.append((f"{e.agent.name}'s trajectory", color))
-        step = ep.steps[-1 if t is None else t]
-        here = pos[step.viewpoint]
-        agent = vis["agent"]
-        agent["body"].set_object(g.Sphere(0.25), g.MeshLambertMaterial(color=_hex(ROLE["agent"])))
-        _at(agent["body"], here)
-        h = step.heading
-        tip = here + 0.9 * np.array([math.sin(h), math.cos(h), 0.0])
-        _tube(agent["heading"], np.array([here, tip]), ROLE["agent"], 0.05)
+        current = len(ep.steps) - 1 if t is None else t
+        body = g.Sphere(0.25)
+        for k, step in enumerate(ep.steps):        # every step drawn once; only the current one visible
+            here = pos[step.viewpoint]
+            node = vis["steps"][str(k)]
+            node["body"].set_object(body, g.MeshLambertMaterial(color=_hex(ROLE["agent"])))
+            _at(node["body"], here)
+            h = step.heading
+            _tube(node["heading"], np.array([here, here + 0.9 * np.array([math.sin(h), math.cos(h), 0.0])]),
+                  ROLE["agent"], 0.05)
+            node.set_property("visible", k == current)
         goal = vis["paths"]["goal"]
         goal.set_object(g.Sphere(0.2), g.MeshLambertMaterial(color=_hex(ROLE["reference"])))
         _at(goal, pos[ep.episode.path[-1]])
-        legend += [(f"the agent at step {ep.steps.index(step)} (heading)", ROLE["agent"]),
+        legend += [("the agent at step <t> (heading)", ROLE["agent"]),
                    ("goal (the reference path's end)", ROLE["reference"])]
     xs = np.array(list(pos.values()))
     centre = xs.mean(0) if len(xs) else np.zeros(3)
@@ -334,4 +389,5 @@ def scene3d(graph: NavGraph, scene: Scene | None = None, ep: ExplainedEpisode | 
     legend += [("navigable edges, viewpoints", "#9e9e9e")]
     if scene is not None:
         legend += [(f"room: {t}", room_color(t)) for t in sorted({r.type for r in scene.rooms})]
-    return Scene3D(vis, name, legend)
+    return Scene3D(vis, name, legend, steps=len(ep.steps) if ep is not None else 0,
+                   step=(len(ep.steps) - 1 if t is None else t) if ep is not None else None)

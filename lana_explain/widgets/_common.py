@@ -4,28 +4,69 @@ from __future__ import annotations
 import functools
 import html
 import io
+import struct
 import traceback
 from typing import Callable
 
 import ipywidgets as W
 from matplotlib.figure import Figure
 
+from ..errors import ConfigError, DataError
 from ..viz.style import figure_style
 
-__all__ = ["DPI", "png", "PngCache", "image", "ErrorArea", "tags_html", "esc"]
+__all__ = ["CSS_DPI", "device_pixel_ratio", "set_device_pixel_ratio", "render_dpi", "png", "png_size", "show_png",
+           "PngCache", "image", "ErrorArea", "tags_html", "esc"]
 
-#: PNG resolution of widget figures (screen, not print)
-DPI = 90
+#: CSS pixels per inch of figure: a widget shows a w x h inch figure at (w x CSS_DPI) x (h x CSS_DPI) CSS
+#: pixels (the CSS inch; 8 pt text reads as 10.7 px)
+CSS_DPI = 96
+_DPR = [2.0]
 
 esc = html.escape
 
 
-def png(fig: Figure, dpi: int = DPI) -> bytes:
-    """`fig` as PNG bytes (no metadata: the same figure gives the same bytes)."""
+def device_pixel_ratio() -> float:
+    """Device pixels per CSS pixel that widget images are rendered for (default 2, a HiDPI screen)."""
+    return _DPR[0]
+
+
+def set_device_pixel_ratio(ratio: float) -> None:
+    """Render the images of widgets drawn from now on for `ratio` device pixels per CSS pixel (1: a
+    plain screen, half the pixels per side and faster; 2: HiDPI)."""
+    if not 0.5 <= float(ratio) <= 4:
+        raise ConfigError(f"device pixel ratio {ratio!r}: pick one between 0.5 and 4")
+    _DPR[0] = float(ratio)
+
+
+def render_dpi() -> float:
+    """The dpi widget figures are rendered at: CSS_DPI x the device pixel ratio."""
+    return CSS_DPI * device_pixel_ratio()
+
+
+def png(fig: Figure, dpi: float | None = None) -> bytes:
+    """`fig` as PNG bytes at `dpi` (default `render_dpi()`), no metadata: the same figure gives the same
+    bytes. Fast zlib (level 1): a widget's image is made while the user waits."""
     buf = io.BytesIO()
     with figure_style():
-        fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+        fig.savefig(buf, format="png", dpi=render_dpi() if dpi is None else dpi, metadata={"Software": None},
+                    pil_kwargs={"compress_level": 1})
     return buf.getvalue()
+
+
+def png_size(data: bytes) -> tuple[int, int]:
+    """(width, height) in pixels of PNG bytes, from the IHDR chunk."""
+    if not bytes(data[:8]) == b"\x89PNG\r\n\x1a\n":
+        raise DataError("not PNG bytes")
+    return struct.unpack(">II", bytes(data[16:24]))
+
+
+def show_png(widget: W.Image, data: bytes, dpr: float | None = None) -> None:
+    """Show PNG bytes rendered for `dpr` (default `device_pixel_ratio()`) in an Image widget at their
+    CSS size, pixels / dpr: a screen of that ratio draws them pixel for pixel, never upscaled (the
+    widget's max-width of 100% may only scale them down)."""
+    dpr = device_pixel_ratio() if dpr is None else dpr
+    widget.value = data
+    widget.layout.width = f"{png_size(data)[0] / dpr:g}px" if data else None
 
 
 class PngCache:
@@ -40,7 +81,8 @@ class PngCache:
         return self.image(key, lambda: png(draw()))
 
     def image(self, key: tuple, make: Callable[[], bytes]) -> bytes:
-        """PNG bytes by key, made by `make()` on a miss."""
+        """PNG bytes by key (and the device pixel ratio they are rendered for), made by `make()` on a miss."""
+        key = (*key, device_pixel_ratio())
         if key not in self._png:
             if len(self._png) >= self.size:
                 self._png.pop(next(iter(self._png)))
@@ -51,10 +93,9 @@ class PngCache:
         self._png.clear()
 
 
-def image(width: str | None = None) -> W.Image:
-    """An empty PNG Image widget that scales down to its box."""
-    return W.Image(format="png", layout=W.Layout(width=width, max_width="100%", height="auto",
-                                                 object_fit="contain"))
+def image() -> W.Image:
+    """An empty PNG Image widget that scales down to its box; `show_png` gives it its width."""
+    return W.Image(format="png", layout=W.Layout(max_width="100%", height="auto", object_fit="contain"))
 
 
 class ErrorArea(W.HTML):

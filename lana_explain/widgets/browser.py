@@ -23,7 +23,7 @@ from ..explain.episode import ExplainedEpisode
 from ..explain.failures import TAG_KINDS, histogram
 from ..explain.html import warnings_html
 from ..viz.charts import draw_failure_histogram
-from ._common import ErrorArea, esc, image, png
+from ._common import ErrorArea, esc, image, png, show_png
 from .explorer import StepExplorer
 
 __all__ = ["FailureBrowser", "SORT_METRICS"]
@@ -65,7 +65,7 @@ class FailureBrowser(W.VBox):
                                       description="sort by")
         self.descending = W.Checkbox(value=True, description="descending", indent=False)
         self.count_html = W.HTML()
-        self.histogram_image = image("420px")
+        self.histogram_image = image()
         self.summary_html = W.HTML(self._summary())
         self.episode_select = W.Select(options=[], rows=10, layout=W.Layout(width="100%"))
         self.explorer_box = W.VBox()
@@ -129,8 +129,8 @@ class FailureBrowser(W.VBox):
             by_agent.setdefault(r["agent"]["name"], []).append(r["failure_tags"])
         if by_agent:
             hist = {a: histogram(tags) for a, tags in by_agent.items()}
-            self.histogram_image.value = png(draw_failure_histogram(hist, episodes={a: len(t) for a, t in
-                                                                                     by_agent.items()}))
+            show_png(self.histogram_image, png(draw_failure_histogram(hist, episodes={a: len(t) for a, t in
+                                                                                     by_agent.items()})))
         self.histogram_image.layout.display = None if by_agent else "none"
 
     # ------------------------------------------------------------------ opening one

@@ -20,7 +20,7 @@ from ..viz.compare import comparison_episodes, draw_comparison
 from ..viz.step import draw_candidates
 from ..viz.style import agent_color
 from ..viz.topdown import EpisodeMapFrames, draw_episode_map
-from ._common import ErrorArea, PngCache, esc, image, png, tags_html
+from ._common import ErrorArea, PngCache, esc, image, png, render_dpi, show_png, tags_html
 from .explorer import metrics_summary, path_summary
 
 __all__ = ["CompareWidget"]
@@ -43,7 +43,7 @@ class CompareWidget(W.VBox):
         self.graph, self.scene = world.graph(first.episode.scan), world.scene(first.episode.scan)
         self.errors = ErrorArea()
         self._cache = PngCache()
-        self._frames: dict[int, EpisodeMapFrames] = {}
+        self._frames: dict[tuple, EpisodeMapFrames] = {}
         g = self.errors.guard
         last = max(len(e.steps) for e in self.episodes) - 1
         self.slider = W.IntSlider(value=0, min=0, max=last, description="step", continuous_update=False)
@@ -55,10 +55,10 @@ class CompareWidget(W.VBox):
         self.divergence_html = W.HTML()
         paired = (split or {}).get("paired", split or {})
         self.split_html = W.HTML("".join(paired_html(k, v) for k, v in paired.items()))
-        self.overview_image = image("720px")
-        self.overview_image.value = png(self._overview())
+        self.overview_image = image()
+        show_png(self.overview_image, png(self._overview()))
         same_words = len({e.episode.instruction for e in self.episodes}) == 1
-        parts = [(W.HTML(self._title(k, e, same_words)), image("380px"), image("220px"), W.HTML(), W.HTML())
+        parts = [(W.HTML(self._title(k, e, same_words)), image(), image(), W.HTML(), W.HTML())
                  for k, e in enumerate(self.episodes)]
         self.titles, self.maps, self.candidate_images, self.step_htmls, self.report_htmls = map(list, zip(*parts))
         width = f"{100 // len(parts)}%"
@@ -89,11 +89,12 @@ class CompareWidget(W.VBox):
 
     def _map_frames(self, k: int) -> EpisodeMapFrames:
         """Agent k's map of every step (`EpisodeMapFrames`: drawn as `draw_episode_map` draws it, laid out once)."""
-        if k not in self._frames:
+        key = (k, render_dpi())
+        if key not in self._frames:
             e = self.episodes[k]
-            self._frames[k] = EpisodeMapFrames(e, self.graph, self.scene, failures=self.goal_known, step_numbers=False,
-                                               title=lambda t, name=e.agent.name: f"{name}, step {t}")
-        return self._frames[k]
+            self._frames[key] = EpisodeMapFrames(e, self.graph, self.scene, failures=self.goal_known, step_numbers=False,
+                                                 title=lambda t, name=e.agent.name: f"{name}, step {t}", dpi=render_dpi())
+        return self._frames[key]
 
     def refresh(self) -> None:
         """Every column at step t (an agent that stopped earlier shows its last step)."""
@@ -113,8 +114,8 @@ class CompareWidget(W.VBox):
             te = min(t, len(e.steps) - 1)
             s = e.steps[te]
             self.columns[k].layout.border = _MARK if here else "1px solid #ddd"
-            self.maps[k].value = self._cache.image(("map", k, te), lambda: self._map_frames(k).png(te))
-            self.candidate_images[k].value = self._cache(("candidates", k, te), lambda: draw_candidates(s))
+            show_png(self.maps[k], self._cache.image(("map", k, te), lambda: self._map_frames(k).png(te)))
+            show_png(self.candidate_images[k], self._cache(("candidates", k, te), lambda: draw_candidates(s)))
             ended = f" (stopped at step {te})" if te < t else ""
             self.step_htmls[k].value = (f"<b>step {te}</b>{ended} at <code>{esc(s.viewpoint)}</code> "
                                         f"({esc(s.region or '?')}) → <b>{esc(s.action_label)}</b> "

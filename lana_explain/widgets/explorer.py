@@ -30,7 +30,7 @@ from ..viz.matrices import draw_attention, draw_attribution
 from ..viz.step import draw_candidates, draw_instruction, draw_report, shaded_words
 from ..viz.style import TEXT_WIDTH, new_figure
 from ..viz.topdown import EpisodeMapFrames
-from ._common import ErrorArea, PngCache, esc, image, tags_html
+from ._common import ErrorArea, PngCache, esc, image, render_dpi, show_png, tags_html
 
 __all__ = ["StepExplorer", "ATTENTION", "SUBJECTS", "path_summary", "metrics_summary"]
 
@@ -71,10 +71,12 @@ class StepExplorer(W.VBox):
     `explainer` computes attributions the steps lack, on demand (stored in the step); without one the
     method selector lists only what the episode stores. `goal_known=False` (an instruction typed for
     a start viewpoint only) shows the path so far instead of metrics and tags. `run`: the unfinished
-    ExplanationRun that `ep` comes from (what `live` passes)."""
+    ExplanationRun that `ep` comes from (what `live` passes). `show_3d`: the house in 3D below the map
+    (`scene_html`, meshcat in an iframe), built once; its current step follows the slider in the
+    browser, the kernel sends nothing per step."""
 
     def __init__(self, ep: ExplainedEpisode, world, explainer=None, *, goal_known: bool = True,
-                 run=None) -> None:
+                 run=None, show_3d: bool = False) -> None:
         if not isinstance(ep, ExplainedEpisode):
             raise ConfigError(f"StepExplorer takes an ExplainedEpisode, not {type(ep).__name__}")
         if not ep.steps:
@@ -83,7 +85,7 @@ class StepExplorer(W.VBox):
         self.run = run                                     # the ExplanationRun of a live explorer
         self.graph, self.scene = world.graph(ep.episode.scan), world.scene(ep.episode.scan)
         self._cache = PngCache()
-        self._frames: dict[bool, EpisodeMapFrames] = {}     # the map of this episode, laid out once
+        self._frames: dict[tuple, EpisodeMapFrames] = {}     # the map of this episode, laid out once
         self._quiet = False
         self.errors = ErrorArea()
         last = len(ep.steps) - 1
@@ -116,7 +118,10 @@ class StepExplorer(W.VBox):
                                                layout=W.Layout(display="none"))
         self.header_html, self.step_html, self.report_html = W.HTML(), W.HTML(), W.HTML()
         self.detail_html, self.tags_html = W.HTML(), W.HTML()
-        self.map_image, self.candidates_image = image("480px"), image("260px")
+        self.map_image, self.candidates_image = image(), image()
+        self.show_3d, self.scene_html = show_3d, W.HTML()
+        if show_3d:
+            self._draw_3d()
         self.instruction_image, self.report_image, self.detail_image = image(), image(), image()
         self._set_heads()
 
@@ -139,6 +144,7 @@ class StepExplorer(W.VBox):
                            layout=W.Layout(flex_flow="row wrap"))
         side = W.VBox([self.candidates_image, self.step_html], layout=W.Layout(width="280px"))
         super().__init__([self.header_html, controls, selectors, W.HBox([self.map_image, side]),
+                          *([self.scene_html] if show_3d else []),
                           self.instruction_image, self.constrained_checkbox, self.report_html, self.report_image,
                           self.detail_html,
                           self.detail_image, self.tags_html, self.errors])
@@ -169,6 +175,8 @@ class StepExplorer(W.VBox):
         last = len(self.ep.steps) - 1
         self.play.max = self.slider.max = last
         self._live_state()
+        if self.show_3d:
+            self._draw_3d()                                # the page holds one group per step: more steps now
         self.show(last)
 
     def _live_state(self) -> None:
@@ -296,8 +304,8 @@ class StepExplorer(W.VBox):
         self._set_heads()
         self.header_html.value = self._header()
         marks = self.goal_known and self.finished
-        self.map_image.value = self._cache.image(("map", t, marks), lambda: self._map_frames(marks).png(t))
-        self.candidates_image.value = self._cache(("candidates", t), lambda: draw_candidates(step))
+        show_png(self.map_image, self._cache.image(("map", t, marks), lambda: self._map_frames(marks).png(t)))
+        show_png(self.candidates_image, self._cache(("candidates", t), lambda: draw_candidates(step)))
         p = step.probs[step.chosen]
         self.step_html.value = (f"<b>step {t}</b> at <code>{esc(step.viewpoint)}</code> ({esc(step.region or '?')})"
                                 f"<br>→ <b>{esc(step.action_label)}</b> (p {p:.2f}, STOP {step.stop_prob:.2f})"
@@ -314,14 +322,22 @@ class StepExplorer(W.VBox):
                 self.compute([t])
         finally:
             wk = self._word_key()
-            self.instruction_image.value = self._cache(("instruction", t, wk), lambda: self._draw_instruction(wk))
+            show_png(self.instruction_image, self._cache(("instruction", t, wk), lambda: self._draw_instruction(wk)))
             self._show_detail()
 
     def _map_frames(self, marks: bool) -> EpisodeMapFrames:
         """The map of every step t (`viz.topdown.EpisodeMapFrames`: drawn as `draw_episode_map` draws it)."""
-        if marks not in self._frames:
-            self._frames[marks] = EpisodeMapFrames(self.ep, self.graph, self.scene, failures=marks)
-        return self._frames[marks]
+        key = (marks, render_dpi())
+        if key not in self._frames:
+            self._frames[key] = EpisodeMapFrames(self.ep, self.graph, self.scene, failures=marks, dpi=render_dpi())
+        return self._frames[key]
+
+    def _draw_3d(self) -> None:
+        """The 3D page of this episode, every step drawn once, the shown one following the slider."""
+        from ..viz.scene3d import scene3d
+
+        self.scene3d = scene3d(self.graph, self.scene, self.ep, t=self.t).follow_slider(self.slider)
+        self.scene_html.value = self.scene3d._repr_html_()
 
     def _header(self) -> str:
         ep = self.ep
@@ -344,7 +360,7 @@ class StepExplorer(W.VBox):
         r, t = self.step.report, self.t
         if r is None:
             self.report_html.value = "<i>no report at this step</i>"
-            self.report_image.value = b""
+            show_png(self.report_image, b"")
             return
         who = f" by {esc(r.speaker)}" if r.speaker else ""
         self.constrained_checkbox.layout.display = None if r.constrained is not None else "none"
@@ -361,8 +377,8 @@ class StepExplorer(W.VBox):
                      f"words, changed words framed): <q>{claims_html(c['words'], c.get('claims') or [], c['changed_words'])}"
                      "</q>")
         self.report_html.value = text
-        self.report_image.value = self._cache(("report", t, constrained),
-                                              lambda: draw_report(r, constrained=constrained))
+        show_png(self.report_image, self._cache(("report", t, constrained),
+                                                lambda: draw_report(r, constrained=constrained)))
 
     def _show_detail(self) -> None:
         step, t, m = self.step, self.t, self.method_select.value
@@ -372,15 +388,15 @@ class StepExplorer(W.VBox):
                 return self._no_detail(f"no attention view {self.view_select.value!r} at step {t}")
             layer, head, rows = self.layer_select.value, self.head_select.value, self._rows(view)
             key = ("attention", t, view.name, layer, head, rows)
-            self.detail_image.value = self._cache(key, lambda: draw_attention(view, layer, head,
-                                                                            rows=None if rows is None else list(rows)))
+            show_png(self.detail_image, self._cache(key, lambda: draw_attention(view, layer, head,
+                                                                              rows=None if rows is None else list(rows))))
         else:
             k = self._key(self.subject_select.value)
             a = step.attributions.get(k)
             if a is None:
                 return self._no_detail(f"{k} is not stored at step {t}" +
                                        ("" if self.explainer else "; pass an explainer to compute it"))
-            self.detail_image.value = self._cache(("attribution", t, k), lambda: draw_attribution(a))
+            show_png(self.detail_image, self._cache(("attribution", t, k), lambda: draw_attribution(a)))
         self.detail_html.value = ""
         self.detail_image.layout.display = None
 

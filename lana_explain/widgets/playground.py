@@ -27,7 +27,7 @@ from ..explain.failures import LANDMARK_WORDS
 from ..explain.reports import describe_routes
 from ..metrics.claims import ROOM_NAMES, room_type
 from ..viz.topdown import draw_topdown
-from ._common import ErrorArea, esc, image, png
+from ._common import ErrorArea, esc, image, png, show_png
 from .compare import CompareWidget
 from .explorer import StepExplorer
 
@@ -89,7 +89,7 @@ class Playground(W.VBox):
         self.edit_select = W.Dropdown(options=[(label, k) for k, (label, _) in EDITS.items()], description="what if")
         self.whatif_button = W.Button(description="Re-run edited")
         self.edited_html, self.description_html = W.HTML(), W.HTML()
-        self.route_image = image("420px")
+        self.route_image = image()
         self.route_image.layout.display = "none"
         self.output_box = W.VBox()
         self.scan_select.observe(g(lambda _: self._set_viewpoints()), names="value")
@@ -148,8 +148,8 @@ class Playground(W.VBox):
         self.description_html.value = (f"<b>{esc(ex.speaker.name)}</b> describes {esc(start)} → {esc(goal)} "
                                        f"({len(path) - 1} moves, {graph.path_length(path):.1f} m): "
                                        f"<q>{esc(d.text)}</q>")
-        self.route_image.value = png(draw_topdown(graph, self.world.scene(scan), path=path, highlight=start,
-                                                  title=f"{scan}: route {start} → {goal}"))
+        show_png(self.route_image, png(draw_topdown(graph, self.world.scene(scan), path=path, highlight=start,
+                                                  title=f"{scan}: route {start} → {goal}")))
         self.route_image.layout.display = None
         return d.text
 
