@@ -507,6 +507,6 @@ def test_3d_scene_draws_every_step_once_and_shows_step_t(explained, graph, scene
         assert [k for k, v in visible.items() if v] == [t]
         page = s.html()
         assert f"var n = {len(explained.steps)}, shown = {t}, follow = null;" in page
-        assert f'the agent at step <span id="lana-step">{t}</span>' in page
+        assert f'the agent at step <em id="lana-step" style="font-style:normal">{t}</em>' in page
         assert 'path: "/meshcat/steps/" + t, property: "visible", value: true' in page
     assert viz.scene3d(graph, scene, explained).step == len(explained.steps) - 1     # default: the last step

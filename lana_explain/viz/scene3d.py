@@ -182,7 +182,7 @@ class Scene3D:
         """The standalone page (meshcat's viewer inlined)."""
         page = self.recorder.get_scene(self.title, self.legend) if self.recorder is not None else self.vis.static_html()
         if self.step is not None:
-            page = page.replace("&lt;t&gt;", f'<span id="lana-step">{self.step}</span>', 1)
+            page = page.replace("&lt;t&gt;", f'<em id="lana-step" style="font-style:normal">{self.step}</em>', 1)
         return page.replace("</body>", f"<script>\n{self.step_script()}</script>\n</body>", 1) if self.steps else page
 
     def save(self, path: str | os.PathLike) -> Path:
