@@ -84,10 +84,10 @@ def truth_runs(world, tmp_path_factory):
 
 
 #: regression floors of the shipped speakers' own words on the issue's sample (docs/reports.md has the
-#: numbers: LANA_mt 0.781 true / 0.453 stale after its four truth stages, 0.744 / 0.453 with three, 0.563 /
-#: 0.328 with one, 0.405 / 0.344 before; LANA_st 0.603 / 0.585). LANA_mt meets the truth issue's truth floor
-#: (>= 0.75) here; its stale floor (<= 0.20) is NOT met yet; these keep what ships.
-TRUTH_FLOORS = {"LANA_mt": (0.75, 0.50), "LANA_st-follower": (0.55, 0.65)}
+#: numbers: LANA_mt 0.763 true / 0.141 stale after its five truth stages and a 22-step polish, 0.781 / 0.453
+#: with four truth stages, 0.563 / 0.328 with one, 0.405 / 0.344 before; LANA_st 0.603 / 0.585). LANA_mt's are
+#: the truth issue's floors (>= 0.75 with no false claim, <= 0.20 stale); LANA_st's keep what ships.
+TRUTH_FLOORS = {"LANA_mt": (0.75, 0.20), "LANA_st-follower": (0.55, 0.65)}
 
 
 @pytest.mark.parametrize("name", sorted(TRUTH_FLOORS))
@@ -109,7 +109,8 @@ def test_reports_in_the_models_own_words_hold_their_truth(truth_runs, name):
 
 def test_mt_carries_its_truth_stages_and_the_follower_it_continued():
     """LANA_mt continued the default schedule (6,600 steps) by the truth stage (TRUTH_STAGE, 900 steps), two
-    more of 600 steps and a fourth of 300 with the divergence margin, whose settings its metadata records;
+    more of 600 steps, a fourth of 300 with the divergence margin, a fifth of 300 that gave D^l its route-end
+    embedding ε (4 positions), and a polish of 22 steps with ε frozen, whose settings its metadata records;
     the stages update D^l and F^l alone (tests/test_self_critical.py), so the follower is bit for bit the
     one it continued: the hash of every tensor outside the speaker's modules equals the one stored from the
     previous weights."""
@@ -120,16 +121,24 @@ def test_mt_carries_its_truth_stages_and_the_follower_it_continued():
     from lana_explain.agent.self_critical import SPEAKER_MODULES
     from lana_explain.agent.train import TRUTH_STAGE, Stage
 
-    meta = load_agent("mt").metadata
+    agent = load_agent("mt")
+    meta = agent.metadata
     stages = [Stage(**x) for x in meta["train_config"]["stages"]]
-    assert [s.name for s in stages[-4:]] == ["truth", "truth2", "truth3", "truth4"] and stages[-4] == TRUTH_STAGE
-    assert [(s.objective, s.steps) for s in stages[-3:]] == [("truth", 600), ("truth", 600), ("truth", 300)]
-    assert meta["continued_from"]["training_steps"] == 6600 + TRUTH_STAGE.steps + 1200
-    assert meta["training_steps"] == 6600 + TRUTH_STAGE.steps + 1500
-    assert set(meta["stage_settings"]) == {"truth2", "truth3", "truth4"}
+    assert [s.name for s in stages[-6:]] == ["truth", "truth2", "truth3", "truth4", "truth5", "polish2"]
+    assert stages[-6] == TRUTH_STAGE
+    assert [(s.objective, s.steps) for s in stages[-5:]] == [("truth", 600), ("truth", 600), ("truth", 300),
+                                                            ("truth", 300), ("cider", 22)]
+    assert meta["continued_from"]["training_steps"] == 6600 + TRUTH_STAGE.steps + 1500
+    assert meta["training_steps"] == 6600 + TRUTH_STAGE.steps + 1500 + 300 + 22
+    assert set(meta["stage_settings"]) == {"truth2", "truth3", "truth4", "truth5", "polish2"}
     assert meta["stage_settings"]["truth3"]["settings"]["GREEDY_IN_UPDATE"] is True
-    last = meta["stage_settings"]["truth4"]["settings"]
-    assert last["STALE_MARGIN"] == 3.0 and last["STALE_MARGIN_SHORTER"] == 1.0 and last["CIDER_WEIGHT"] == 2.0
+    fourth = meta["stage_settings"]["truth4"]["settings"]
+    assert fourth["STALE_MARGIN"] == 3.0 and fourth["STALE_MARGIN_SHORTER"] == 1.0 and fourth["CIDER_WEIGHT"] == 2.0
+    fifth = meta["stage_settings"]["truth5"]["settings"]
+    assert fifth["ROUTE_END_POSITIONS"] == 4 and fifth["ROUTE_END_LR_SCALE"] == 1000.0 and fifth["CIDER_WEIGHT"] == 2.5
+    assert meta["stage_settings"]["polish2"]["settings"] == {"ROUTE_END_LR_SCALE": 0.0}
+    assert agent.model.config.route_end_positions == 4
+    assert agent.model.language_decoder.route_end_embedding.weight.abs().max() > 0.1     # trained, not the zero start
     tensors = load_file(str(shipped_agent_dir("mt") / "model.safetensors"))
     h = hashlib.sha256()
     for k in sorted(tensors):
