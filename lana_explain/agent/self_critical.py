@@ -10,7 +10,7 @@ the speaker's own modules (`SPEAKER_MODULES`: D^l and F^l) are updated, so the f
 F^r) and every route state r_t are untouched: SR cannot move. It is the decoding-time objective itself:
 greedy decoding of the shipped LANA_mt had CIDEr 0.334 on the first 900 toy val_unseen episodes, and
 neither beam search, n-gram blocking, MBR nor re-ranking by the agent's own follower lifted it by more
-than 1.5 points (notes/reship_plan.md).
+than 1.5 points (docs/history/reship.md).
 
 A stage with ``objective="truth"`` (`TruthRoutes`, `truth_loss`) rewards what a description claims about
 the route it describes, on the routes the Explainer reports on: whole reference routes (ended, with their

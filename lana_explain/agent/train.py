@@ -164,7 +164,7 @@ def parse_stages(specs: Sequence[str]) -> list[Stage]:
 DEFAULT_AUGMENT_PATHS = 250
 
 #: the multi-task schedule: stage 0 is the shared pre-training, the rest mt's fine-tuning: IF-heavy, then two
-#: 1:1 stages (each restarts the cosine lr; they lift CIDEr with SR kept, notes/reship_plan.md "Session 9"), the
+#: 1:1 stages (each restarts the cosine lr; they lift CIDEr with SR kept, docs/history/reship.md, 2026-12-18 15:33), the
 #: last self-critical training of the speaker alone (D^l, F^l; lr 5e-5: 1e-4 was no better at 450 steps, unstable
 #: by 500). 6,600 steps: about 74 minutes of `train --recipe all --jobs 2` by benchmarks/bench_train.py on AMD EPYC
 DEFAULT_STAGES = (Stage("pretrain", 600, (4, 1), 1.0, "constant"), Stage("finetune", 3000, (1, 4), 0.75),

@@ -345,7 +345,7 @@ class LanaModel(nn.Module):
         self.apply(self._init_weights)
         # τ^t, τ^{O,A}, τ^N and STOP sit beside the LayerNorm'd F^v(v), F^θ(θ) (unit scale per feature):
         # at std 0.02 they are invisible until Adam has grown them (~1/lr steps), and words at 0.02 beside
-        # the layers' biases collapse E^l's output to one vector (measured on toy2: notes/agents_v2.md)
+        # the layers' biases collapse E^l's output to one vector (measured on toy2: docs/history/agents_v2.md)
         for emb in (self.step_embedding, self.type_embedding, self.navigable_embedding):
             nn.init.normal_(emb.weight, std=1.0)
         nn.init.normal_(self.stop_token, std=1.0)
