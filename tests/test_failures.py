@@ -11,7 +11,8 @@ import pytest
 
 from lana_explain.explain.episode import (AgentInfo, AttentionView, Attribution, Candidate, EpisodeInfo, ExplainedEpisode,
                                           Report, StepRecord)
-from lana_explain.explain.failures import (NEAR_MISS_DISTANCE, SUCCESS_DISTANCE, WRONG_TURN_TOLERANCE, failure_tags,
+from lana_explain.explain.failures import (NEAR_MISS_DISTANCE, SUCCESS_DISTANCE, WRONG_TURN_TOLERANCE, decisive_steps,
+                                          failure_tags, tag_results,
                                           histogram, hops_to_success, move_costs, tag_steps, tag_trajectory)
 from lana_explain.agent.calibration import step_uncertainty
 from lana_explain.world.graph import NavGraph
@@ -371,3 +372,216 @@ def test_loop_names_every_revisit_and_its_first_visit(graph):
     ok = [t for t in tag_trajectory(["a0", "a1", "a0", "a1", "a2", "a3", "a4"], REF, graph, stopped=True)
           if t.kind == "loop"]
     assert ok[0].severity == "minor" and ok[0].steps == [2, 3]               # a success's loop is minor
+
+
+# ------------------------------------------------------------------ every rule's full output, worked by hand
+# The corridor plus three viewpoints whose distances are not round, so that rounding is seen:
+#     d4 (9, 1) between a4 and a5 (|a4 d4| = sqrt 2 = 1.41421 m: within 3 m of the goal a4),
+#     f5 (11, 1) off a5 (d(f5, a4) = 2 + sqrt 2 = 3.41421 m), x4 (8, 3) off a4 (exactly 3 m: no success).
+# d(., a4): a0 8, a1 6, a2 4, a3 2, a5 2, a6 4, b1 8, b3 4, c3 6, s1 4 + sqrt 1.25 = 5.11803, d4 1.41421,
+# f5 3.41421, x4 3.
+POS2 = {**POS, "d4": (9.0, 1.0, 0.0), "f5": (11.0, 1.0, 0.0), "x4": (8.0, 3.0, 0.0)}
+EDGES2 = EDGES + [("a4", "d4"), ("d4", "a5"), ("a5", "f5"), ("a4", "x4")]
+
+
+@pytest.fixture(scope="module")
+def g2():
+    return NavGraph("corridor2", POS2, EDGES2)
+
+
+def plain(tags):
+    return [{"kind": t.kind, "steps": t.steps, "severity": t.severity, "message": t.message, "evidence": t.evidence}
+            for t in tags]
+
+
+def test_hops_to_success_leaves_out_a_viewpoint_exactly_at_the_radius(g2):
+    # within 3 m: a3 (2), a4, a5 (2), d4 (1.414); x4 at exactly 3.0 m is one move out, as a2, b3, a6, f5
+    assert hops_to_success(g2, "a4") == {"a3": 0, "a4": 0, "a5": 0, "d4": 0, "a2": 1, "b3": 1, "x4": 1, "a6": 1,
+                                          "f5": 1, "a1": 2, "s1": 2, "c3": 2, "a0": 3, "b1": 3}
+
+
+def test_success_in_full_with_a_distance_that_rounds(g2):
+    assert plain(tag_trajectory(["a0", "a1", "a2", "a3", "a4", "d4"], REF, g2, stopped=True)) == [
+        {"kind": "success", "steps": [5], "severity": "info", "message": "stopped 1.41 m from the goal",
+         "evidence": {"nav_error": 1.414}}]
+
+
+def test_ending_exactly_at_the_success_radius_is_an_overshoot_and_a_near_miss(g2):
+    """x4 is 3.0 m from the goal: d < 3 fails, so the passed a3 (2 m) is the overshoot's step."""
+    assert plain(tag_trajectory(["a0", "a1", "a2", "a3", "a4", "x4"], REF, g2, stopped=True)) == [
+        {"kind": "overshoot", "steps": [3], "severity": "major",
+         "message": "within 2.00 m of the goal at step 3, stopped 3.00 m away",
+         "evidence": {"closest": 0.0, "nav_error": 3.0, "reached_at": 3}},
+        {"kind": "near_miss", "steps": [5], "severity": "minor", "message": "ended 3.00 m from the goal",
+         "evidence": {"nav_error": 3.0, "short_by": 0.0, "same_region": False}}]
+
+
+def test_overshoot_and_near_miss_in_full_and_in_the_goals_room(g2):
+    traj = ["a0", "a1", "a2", "a3", "a4", "a5", "f5"]          # f5: 3.41421 m from a4
+    overshoot = {"kind": "overshoot", "steps": [3], "severity": "major",
+                 "message": "within 2.00 m of the goal at step 3, stopped 3.41 m away",
+                 "evidence": {"closest": 0.0, "nav_error": 3.414, "reached_at": 3}}
+    assert plain(tag_trajectory(traj, REF, g2, stopped=True)) == [overshoot, {
+        "kind": "near_miss", "steps": [6], "severity": "minor", "message": "ended 3.41 m from the goal",
+        "evidence": {"nav_error": 3.414, "short_by": 0.414, "same_region": False}}]
+    # f5's room as a name, the goal's as the list of rooms a doorway stands in
+    got = plain(tag_trajectory(traj, REF, g2, stopped=True, regions={"f5": "hall", "a4": ["kitchen", "hall"]}))
+    assert got[1] == {"kind": "near_miss", "steps": [6], "severity": "minor",
+                      "message": "ended 3.41 m from the goal, in its room (hall)",
+                      "evidence": {"nav_error": 3.414, "short_by": 0.414, "same_region": True}}
+
+
+def test_a_far_stop_in_the_goals_room_is_a_near_miss_by_the_room_alone(g2):
+    got = plain(tag_trajectory(["a0", "a1", "b1"], REF, g2, stopped=True, regions={"b1": ["bedroom"], "a4": "bedroom"}))
+    (near,) = [t for t in got if t["kind"] == "near_miss"]
+    assert near == {"kind": "near_miss", "steps": [2], "severity": "minor",
+                    "message": "ended 8.00 m from the goal, in its room (bedroom)",
+                    "evidence": {"nav_error": 8.0, "short_by": 5.0, "same_region": True}}
+
+
+def test_wrong_turn_and_off_reference_in_full(g2):
+    """a0 a1 a2 then off to s1: c = |a2 s1| + d(s1) - d(a2) = 1.11803 + 5.11803 - 4 = 2.23607 > 1 m. From a2 the
+    other moves cost a1: 2 + 6 - 4 = 4, a3: 2 + 2 - 4 = 0; with 12 moves left both keep it winnable (h 2, 0).
+    s1 is 1.11803 m from a1 and a2, its nearest reference viewpoints."""
+    assert plain(tag_trajectory(["a0", "a1", "a2", "s1"], REF, g2, stopped=True)) == [
+        {"kind": "wrong_turn", "steps": [2], "severity": "major",
+         "message": "step 2: the move a2 -> s1 cost 2.24 m of progress (goal 4.00 -> 5.12 m); a3 kept it",
+         "evidence": {"viewpoint": "a2", "chosen": "s1", "cost_m": 2.236, "goal_distance_before": 4.0,
+                      "goal_distance_after": 5.118, "winnable_after": True, "last_winnable_step": 3,
+                      "keeps_progress": ["a3"], "keeps_winnable": ["a1", "a3"],
+                      "costly_moves": [{"step": 2, "cost_m": 2.236}], "reference_next": "a3"}},
+        {"kind": "off_reference", "steps": [2], "severity": "minor",
+         "message": "step 2: moved to s1 off the reference path (the path goes to a3)",
+         "evidence": {"viewpoint": "a2", "chosen": "s1", "reference_next": "a3", "off_route": 1.118}}]
+
+
+def test_a_lost_wrong_turn_says_so_and_without_a_winnable_step_the_costliest_decides(g2):
+    """Budget 3 from a0 (3 moves from success): a0 -> a1 -> b1 leaves b1 (3 moves out) with 1 move: lost.
+    a0 was winnable (3 <= 3), a1 (2 <= 2) too, b1 not (3 > 1): the move at step 1 decided it."""
+    (tag,) = [t for t in plain(tag_trajectory(["a0", "a1", "b1", "a1"], REF, g2, stopped=False, max_actions=3))
+              if t["kind"] == "wrong_turn"]
+    assert tag["message"] == ("step 1: the move a1 -> b1 cost 4.00 m of progress (goal 6.00 -> 8.00 m); "
+                              "the episode could not be won after it; a2, s1 kept it")
+    assert tag["evidence"]["winnable_after"] is False and tag["evidence"]["last_winnable_step"] == 1
+    assert tag["evidence"]["keeps_winnable"] == ["a2"]          # a0 (h 3), s1 (h 2) need more than the 1 move left
+    assert tag["evidence"]["costly_moves"] == [{"step": 1, "cost_m": 4.0}]
+    # budget 2: a0 needs 3 moves, so no step is winnable; the costlier of b1 -> a1 (c = 2 + 6 - 8 = 0) and
+    # a1 -> b1 (4) ... only a1 -> b1 costs: the costliest costly move, step 1, with no winnable step at all
+    (tag,) = [t for t in plain(tag_trajectory(["a0", "a1", "b1", "a1", "b1"], REF, g2, stopped=False, max_actions=2))
+              if t["kind"] == "wrong_turn"]
+    assert tag["evidence"]["last_winnable_step"] is None and tag["evidence"]["keeps_winnable"] == []
+    assert [m["step"] for m in tag["evidence"]["costly_moves"]] == [1, 3] and tag["steps"] == [1]
+
+
+def test_the_costliest_move_decides_when_none_was_made_while_winnable():
+    """The line s(0) - m(5) - t(8) - g(10) with spurs p off s (1.5 m: c = 3) and q off m (2.5 m: c = 5).
+    Within 3 m of g: t, g; h(m) = 1, h(s) = h(q) = 2, h(p) = 3. The walk s p s m q makes costly moves at
+    steps 0 (3 m) and 3 (5 m). Step k is winnable when h(p_k) <= B - k."""
+    pos = {"s": (0, 0, 0), "p": (0, 1.5, 0), "m": (5, 0, 0), "q": (5, 2.5, 0), "t": (8, 0, 0), "g": (10, 0, 0)}
+    g = NavGraph("spurs", pos, [("s", "p"), ("s", "m"), ("m", "q"), ("m", "t"), ("t", "g")])
+    walk, ref = ["s", "p", "s", "m", "q"], ["s", "m", "t", "g"]
+    assert move_costs(walk, "g", g) == pytest.approx([3.0, 0.0, 0.0, 5.0])
+
+    def wrong(budget):
+        (tag,) = [t for t in tag_trajectory(walk, ref, g, stopped=False, max_actions=budget) if t.kind == "wrong_turn"]
+        return tag.step, tag.evidence["last_winnable_step"], tag.evidence["cost_m"]
+
+    assert wrong(1) == (3, None, 5.0)     # s at k = 0 needs 2 > 1: no step winnable, the costliest move decides
+    assert wrong(3) == (0, 0, 3.0)        # k = 0: 2 <= 3, k = 1: 3 > 2, ..., m at k = 3: 1 > 0: the last from a winnable step
+    assert wrong(4) == (3, 3, 5.0)        # m at k = 3: 1 <= 1, q at k = 4: 2 > 0
+
+
+def test_early_stop_in_full(g2):
+    """a0 -> a1 -> s1 (the 0.236 m sidestep) and STOP: no costly move; 5.118 m from the goal, 1.118 m from
+    reference viewpoints 1 and 2 (the first is named)."""
+    assert plain(tag_trajectory(["a0", "a1", "s1"], REF, g2, stopped=True)) == [
+        {"kind": "early_stop", "steps": [2], "severity": "major",
+         "message": "stopped 5.12 m from the goal with every move on a shortest way to it; "
+                    "1.12 m from reference viewpoint 1 of 4",
+         "evidence": {"nav_error": 5.118, "nearest_reference_index": 1, "distance_to_route": 1.118}},
+        {"kind": "off_reference", "steps": [1], "severity": "minor",
+         "message": "step 1: moved to s1 off the reference path (the path goes to a2)",
+         "evidence": {"viewpoint": "a1", "chosen": "s1", "reference_next": "a2", "off_route": 1.118}}]
+
+
+def test_timeout_in_full_from_the_rollout_and_from_the_default_budget(g2):
+    assert plain(tag_trajectory(["a0", "a1", "s1"], REF, g2, stopped=False))[0] == {
+        "kind": "timeout", "steps": [2], "severity": "major", "message": "no STOP within 15 actions",
+        "evidence": {"actions": 2, "nav_error": 5.118}}
+    back_and_forth = ["a0", "a1"] * 8                               # 15 moves: the default budget, no STOP known
+    assert "timeout" in kinds(back_and_forth, g2) and "timeout" not in kinds(back_and_forth[:-1], g2)
+    assert plain(tag_trajectory(back_and_forth, REF, g2))[0]["message"] == "no STOP within 15 actions"
+
+
+def test_reference_next_after_the_references_last_viewpoint_is_none():
+    """Where the agent stands on the reference's last viewpoint the reference goes nowhere (the goal, so no
+    tag reaches it; the helper says None rather than failing), and off the reference it has no next either."""
+    from lana_explain.explain.failures import _reference_next
+
+    assert _reference_next(["a2", "a1"], "a1", 1) is None and _reference_next(["a2", "a1"], "a1", 0) is None
+    assert _reference_next(["a2", "a1"], "b1", 1) is None and _reference_next(["a2", "a1"], "a2", 5) == "a1"
+
+
+def test_reference_next_takes_the_visit_nearest_in_time(g2):
+    """A reference to a6 that passes a1 twice (a0 a1 s1 a1 a2 ... a6): the agent leaving a1 for b1 at step 3 is
+    at the reference's second visit (next a2); at step 1 at its first (next s1)."""
+    ref = ["a0", "a1", "s1", "a1", "a2", "a3", "a4", "a5", "a6"]
+
+    def next_of(traj):
+        (off,) = [t for t in tag_trajectory(traj, ref, g2, stopped=True) if t.kind == "off_reference"]
+        return off.step, off.evidence["reference_next"]
+
+    assert next_of(["a0", "a1", "s1", "a1", "b1"]) == (3, "a2")
+    assert next_of(["a0", "a1", "b1"]) == (1, "s1")
+
+
+@pytest.mark.parametrize("traj, message", [
+    (["a0", "a1", "a0"], "revisits a0 (first seen at step 0) at step 2"),
+    (["a0", "a1", "a0", "a1"], "revisits a0 (first seen at step 0) at step 2 and 1 more"),
+    (["a0", "a1", "b1", "a1", "b1"], "revisits a1 (first seen at step 1) at step 3 and 1 more"),
+])
+def test_loop_message_counts_the_other_revisits(g2, traj, message):
+    (loop,) = [t for t in tag_trajectory(traj, REF, g2, stopped=True) if t.kind == "loop"]
+    assert loop.message == message and loop.severity == "major"
+
+
+def test_tags_of_a_results_file_and_their_histogram(g2):
+    """tag_results: any agent's R2R results file, validated, tagged per instr_id; the model's tags are None."""
+    from lana_explain.data.episodes import Episode
+
+    eps = [Episode("1_0", 1, "corridor2", REF, 0.0, "walk to a4"), Episode("2_0", 2, "corridor2", REF, 0.0, "walk"),
+           Episode("3_0", 3, "corridor2", ["a0", "a1", "b1"], 0.0, "walk into b1")]
+    results = [{"instr_id": "1_0", "trajectory": [[v, 0.0, 0.0] for v in REF]},
+               {"instr_id": "2_0", "trajectory": [[v, 0.0, 0.0] for v in ["a0", "a1", "s1"]]},
+               {"instr_id": "3_0", "trajectory": [[v, 0.0, 0.0] for v in ["a0", "a1", "a2", "a3", "b3"]]}]
+    got = tag_results(results, eps, {"corridor2": g2}, rooms_for_scan=lambda scan: {"b3": "r", "b1": "r"})
+    assert got["episodes"]["1_0"] == [{"kind": "success", "step": 4, "steps": [4], "severity": "info",
+                                        "message": "stopped 0.00 m from the goal", "evidence": {"nav_error": 0.0}}]
+    assert [t["kind"] for t in got["episodes"]["2_0"]] == ["early_stop", "off_reference"]
+    # 3_0: goal b1, passed at a1 (2 m: step 1, the overshoot); b3 is d(b3, b1) = 2 + 2 + 2 + 2 = 8 m away but in
+    # b1's room r: a near miss by the room; nothing is tagged after step 1, where the goal was first in reach
+    assert [t["kind"] for t in got["episodes"]["3_0"]] == ["overshoot", "near_miss"]
+    assert got["episodes"]["3_0"][1]["evidence"] == {"nav_error": 8.0, "short_by": 5.0, "same_region": True}
+    h = got["histogram"]
+    assert h["success"] == 1 and h["early_stop"] == 1 and h["near_miss"] == 1 and h["off_reference"] == 1
+    assert h["overshoot"] == 1 and h["wrong_turn"] == 0 and h["loop"] == 0
+    assert h["timeout"] == 0 and all(h[k] is None for k in ("forced_stop", "hesitation", "room_confusion",
+                                                            "landmark_neglect"))
+    # a graph function instead of a mapping; 15 moves with the default budget is a timeout
+    loop = ["a0", "a1"] * 8
+    got = tag_results([{"instr_id": "1_0", "trajectory": [[v, 0.0, 0.0] for v in loop]}], eps[:1], lambda scan: g2)
+    assert "timeout" in [t["kind"] for t in got["episodes"]["1_0"]]
+    from lana_explain.errors import LanaExplainError as LanaError
+
+    with pytest.raises(LanaError, match="4_0"):
+        tag_results([{"instr_id": "4_0", "trajectory": [["a0", 0.0, 0.0]]}], eps, {"corridor2": g2})
+    with pytest.raises(LanaError):                                 # a jump between unconnected viewpoints
+        tag_results([{"instr_id": "1_0", "trajectory": [["a0", 0, 0], ["a4", 0, 0]]}], eps[:1], {"corridor2": g2})
+    with pytest.raises(LanaError, match="2_0"):                    # every episode must be answered when asked
+        tag_results(results[:1], eps[:2], {"corridor2": g2}, allow_missing=False)
+
+
+def test_histogram_of_plain_tag_dicts():
+    assert histogram([[{"kind": "loop"}, {"kind": "loop"}], [{"kind": "loop"}, {"kind": "timeout"}], []]) == \
+        {**{k: 0 for k in ("success", "overshoot", "near_miss", "early_stop", "wrong_turn", "off_reference",
+                           "forced_stop", "hesitation", "room_confusion", "landmark_neglect")}, "loop": 2, "timeout": 1}
