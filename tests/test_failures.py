@@ -585,3 +585,210 @@ def test_histogram_of_plain_tag_dicts():
     assert histogram([[{"kind": "loop"}, {"kind": "loop"}], [{"kind": "loop"}, {"kind": "timeout"}], []]) == \
         {**{k: 0 for k in ("success", "overshoot", "near_miss", "early_stop", "wrong_turn", "off_reference",
                            "forced_stop", "hesitation", "room_confusion", "landmark_neglect")}, "loop": 2, "timeout": 1}
+
+
+# ------------------------------------------------------------------ step-level rules through each branch
+def _calibrated(limits):
+    ep = _episode([_step(0, "a0", [0.5, 0.5]), _step(1, "a1", [0.75, 0.25]), _step(2, "a2", [0.61235, 0.38765]),
+                   _step(3, "a3", [1.0, 0.0])], ["go"], True, {}, REF)
+    ep.agent.hesitation = limits
+    return [t for t in tag_steps(ep) if t.kind == "hesitation"]
+
+
+def test_hesitation_at_each_thresholds_exact_edge():
+    """Step 0 (.5, .5): H / log 2 = 1 exactly, margin 0; step 1 (.75, .25): H / log 2 = 0.81128, margin 0.5
+    exactly; step 2 (.61235, .38765): 0.96327, margin 0.2247; step 3 has one option with p > 0: never."""
+    assert [t.steps for t in _calibrated({"normalised_entropy": 1.0, "margin": -1.0})] == [[0]]     # H = limit
+    assert [t.steps for t in _calibrated({"normalised_entropy": 2.0, "margin": 0.5})] == [[0, 1, 2]]  # margin = limit
+    assert [t.steps for t in _calibrated({"normalised_entropy": 2.0, "margin": 0.2})] == [[0]]
+    assert _calibrated({"normalised_entropy": 1.0 + 1e-9, "margin": -1.0}) == []
+
+
+def test_hesitation_in_full_with_the_agents_own_thresholds():
+    (tag,) = _calibrated({"normalised_entropy": 0.9, "margin": 0.3, "split": "train", "quantile": 0.1})
+    assert (tag.steps, tag.severity) == ([0, 2], "minor")
+    assert tag.message == "uncertain at step(s) 0, 2 (beyond the agent's train 0.1 quantiles)"
+    assert tag.evidence == {"uncertain": [{"step": 0, "normalised_entropy": 1.0, "margin": 0.0},
+                                          {"step": 2, "normalised_entropy": 0.963, "margin": 0.225}],
+                            "thresholds": {"normalised_entropy": 0.9, "margin": 0.3,
+                                           "source": "the agent's train 0.1 quantiles"}}
+    (tag,) = _calibrated({"normalised_entropy": 0.8, "margin": 0.0})          # no split, no quantile recorded
+    assert tag.steps == [0, 1, 2] and tag.evidence["uncertain"][1] == {"step": 1, "normalised_entropy": 0.811,
+                                                                        "margin": 0.5}
+    assert tag.evidence["thresholds"]["source"] == "the agent's val_seen 0.05 quantiles"
+    (tag,) = _calibrated({"margin": 0.3})                                     # incomplete: the fixed 0.8 / 0.1
+    assert tag.steps == [0, 1, 2] and tag.evidence["thresholds"] == {"normalised_entropy": 0.8, "margin": 0.1,
+                                                                      "source": "the fixed thresholds"}
+    assert tag.message == "uncertain at step(s) 0, 1, 2 (beyond the fixed thresholds)"
+
+
+def _claims_report(text, claims):
+    words = text.split()
+    return Report(text, words, np.zeros(len(words), np.float32), np.zeros((len(words), 1), np.float32), [0, 1],
+                  claims=claims)
+
+
+def test_room_confusion_in_full_from_the_step_and_final_reports():
+    from lana_explain.metrics.claims import Claim
+
+    into = _claims_report("walk into the kitchen", [Claim("enter", [1, 4], "false", {"room": "kitchen",
+                                                                                     "reason": "never entered"})])
+    past = _claims_report("walk past the bedroom", [Claim("pass", [1, 4], "false", {"room": "bedroom"}),
+                                                    Claim("stop", [0, 1], "false")])
+    plain_false = _claims_report("go in", [Claim("inside", [0, 2], "false")])
+    right = _claims_report("walk into the hall", [Claim("enter", [1, 4], "true", {"room": "hall"})])
+    p = [0.6, 0.4]
+    ep = _episode([_step(0, "a0", p, right), _step(1, "a1", p, into), _step(2, "a2", p)], ["go"], False, {},
+                  ["a0", "a1", "a2"])
+    ep.final_report = past                                   # the final report counts at the last step, 2
+    (tag,) = [t for t in tag_steps(ep) if t.kind == "room_confusion"]
+    assert (tag.steps, tag.severity) == ([1, 2], "major")
+    assert tag.message == "step 1: the report's enter claim about a kitchen is false (never entered)"
+    assert tag.evidence["mentions"] == [
+        {"step": 1, "words": [1, 4], "kind": "enter", "report": "walk into the kitchen", "room": "kitchen",
+         "reason": "never entered"},
+        {"step": 2, "words": [1, 4], "kind": "pass", "report": "walk past the bedroom", "room": "bedroom"}]
+    ep.metrics["success"] = 1.0
+    ep.final_report = None
+    ep.steps[1].report = past
+    (tag,) = [t for t in tag_steps(ep) if t.kind == "room_confusion"]
+    assert (tag.steps, tag.severity) == ([1], "minor")
+    assert tag.message == "step 1: the report's pass claim about a bedroom is false"
+    ep.steps[1].report = plain_false                        # no room in the evidence
+    (tag,) = [t for t in tag_steps(ep) if t.kind == "room_confusion"]
+    assert tag.message == "step 1: the report's inside claim about a room is false"
+
+
+def test_forced_stop_in_full_names_the_first_stop_claim():
+    from lana_explain.metrics.claims import Claim
+
+    said = _claims_report("and stop", [Claim("stop", [1, 2], "true")])
+    near = _claims_report("stop near the sofa", [Claim("stop_near", [0, 4], "true")])
+    p = [0.6, 0.4]
+    ep = _episode([_step(0, "a0", p), _step(1, "a1", p, said)], ["go"], False, {}, ["a0", "a1", "a2"])
+    ep.stopped = False
+    ep.final_report = near                                   # the last step's report and the final one
+    (tag,) = [t for t in tag_steps(ep) if t.kind == "forced_stop"]
+    assert (tag.steps, tag.severity) == ([2], "major")
+    assert tag.message == "the action budget ended the episode after 2 moves; the report says it stopped ('and stop')"
+    assert tag.evidence == {"stop_claims": [{"step": 1, "kind": "stop", "words": [1, 2], "report": "and stop"},
+                                            {"step": 1, "kind": "stop_near", "words": [0, 4],
+                                             "report": "stop near the sofa"}]}
+    ep.steps[1].report, ep.final_report = None, None
+    (tag,) = [t for t in tag_steps(ep) if t.kind == "forced_stop"]
+    assert tag.message == "the action budget ended the episode after 2 moves" and tag.severity == "minor"
+
+
+FILLER = ["go", "up", "the", "piano", "then", "walk", "and", "wait", "a", "bit"]       # 10 words: uniform share 0.1
+
+
+def _scored(*score_rows, words=FILLER, report=None, final=None, success=False):
+    steps = []
+    for t, row in enumerate(score_rows):
+        s = _step(t, f"a{t}", [0.05, 0.95], report)
+        if row is not None:
+            s.attributions["ig"] = Attribution("integrated_gradients", "words", 37, "→ n1", "<pad>",
+                                               np.asarray(row, np.float32), words)
+        steps.append(s)
+    ep = _episode(steps, words, success, {}, [f"a{t}" for t in range(len(score_rows))])
+    ep.final_report = final
+    return [t for t in tag_steps(ep) if t.kind == "landmark_neglect"]
+
+
+def test_landmark_neglect_at_the_top3_and_twice_uniform_edges():
+    """'piano' (word 3) fourth by its score in every case. Scores 5 5 5 4 (of 20): share 0.2 = twice the
+    uniform 0.1: attended. 6 6 6 3 (of 21): share 1/7 = 0.142857 < 0.2 and not top 3: neglected."""
+    assert _scored([5, 5, 5, 4, 1, 0, 0, 0, 0, 0]) == []
+    (tag,) = _scored([6, 6, 6, 3, 0, 0, 0, 0, 0, 0], [10, 10, 10, 1, 0, 0, 0, 0, 0, 0])   # best share: step 0's
+    assert (tag.steps, tag.severity, tag.evidence) == ([], "major", {
+        "source": "integrated_gradients", "landmarks": [{"word_index": 3, "word": "piano", "max_share": 0.1429}]})
+    assert tag.message == "the instruction names 'piano'; the agent neither attends to nor mentions it"
+    assert _scored([6, 6, 6, 3, 0, 0, 0, 0, 0, 0], [0, 0, 9, 9, 0, 0, 0, 0, 0, 0]) == []   # step 1: top 2
+    assert _scored([6, 6, 6, 3, 0, 0, 0, 0, 0, 0], success=True) == []                   # successes: never
+    assert _scored([-6, 6, -6, 3, 0, 0, 0, 0, 0, 0], [0, 0, 0, -9, 0, 0, 0, 0, 0, 0]) == []   # by |score|
+
+
+def test_landmark_neglect_of_two_landmarks_and_what_counts_as_mentioned():
+    words = ["pass", "the", "treadmill", "and", "the", "sofa", "then", "go", "on", "now"]
+    row = [9, 9, 1, 0, 9, 1, 0, 0, 0, 0]                    # treadmill and sofa both 1/29 and 4th-6th
+    (tag,) = _scored(row, words=words)
+    assert [x["word"] for x in tag.evidence["landmarks"]] == ["treadmill", "sofa"]
+    assert [x["max_share"] for x in tag.evidence["landmarks"]] == [0.0345, 0.0345]
+    assert tag.message == "the instruction names 'treadmill', 'sofa'; the agent neither attends to nor mentions them"
+    treadmill = _claims_report("pass the treadmill", [])     # said word for word ('treadmill' is no lexicon object)
+    couch = _claims_report("walk by the couch", [])          # the lexicon's sofa, by another name
+    assert [x["word"] for x in _scored(row, words=words, report=treadmill)[0].evidence["landmarks"]] == ["sofa"]
+    assert [x["word"] for x in _scored(row, words=words, final=couch)[0].evidence["landmarks"]] == ["treadmill"]
+    # a step with neither a word attribution nor attention: nothing to judge by
+    assert _scored(row, None, words=words) == []
+
+
+def test_landmark_neglect_without_word_attributions_reads_the_chosen_tokens_attention():
+    """The chosen action's token in the instruction view is 36 + chosen (36 views first): chosen 1 -> token 37.
+    Token 37 attends to 'piano'; token 35 (a view) and every other token do not."""
+    a = np.zeros((1, 1, 38, len(FILLER)), np.float32)
+    a[:, :, :, 0] = 1.0
+    a[:, :, 37, :] = 0.0
+    a[:, :, 37, 3] = 1.0
+    view = {"instruction": AttentionView("instruction", a, ["layer", "head", "token", "word"])}
+    ep = _episode([_step(0, "a0", [0.2, 0.7, 0.1], attention=view)], FILLER, False, {}, ["a0"])
+    assert ep.steps[0].chosen == 1 and [t for t in tag_steps(ep) if t.kind == "landmark_neglect"] == []
+    ep.steps[0].chosen = 0                                   # token 36: attends to 'go' only
+    (tag,) = [t for t in tag_steps(ep) if t.kind == "landmark_neglect"]
+    assert tag.evidence["source"] == "attention" and tag.evidence["landmarks"][0]["max_share"] == 0.0
+
+
+def _wrong_turn_episode(words, attributions=None, attention=None):
+    steps = [_step(0, "a0", [0.9, 0.1]), _step(1, "a1", [0.2, 0.7, 0.1], attention=attention), _step(2, "b1", [0.1, 0.9])]
+    steps[1].attributions.update(attributions or {})
+    return _episode(steps, words, False, {}, ["a0", "a1", "b1"])
+
+
+def test_words_behind_a_wrong_turn_prefer_the_contrast_with_the_reference(graph):
+    words = ["walk", "down", "the", "hall", "then", "turn", "left"]
+
+    def attr(scores, objective):
+        return Attribution("integrated_gradients", "words", 37, "→ n1", "<pad>", np.asarray(scores, np.float32), words,
+                           objective=objective)
+
+    logit = attr([3.0, 0.0, 0.0, 0.0, 0.0, 2.0, 1.0], "logit")
+    contrast = attr([0.0, 0.123456, 0.0, 0.5, 0.0, 0.0, 0.25], "contrast:reference")
+    ep = _wrong_turn_episode(words, {"a": logit, "b": contrast})
+    tags = failure_tags(ep, graph)
+    (tag,) = [t for t in tags if t.kind == "wrong_turn"]
+    assert tag.evidence["words"] == [{"word_index": 3, "word": "hall", "score": 0.5},
+                                     {"word_index": 6, "word": "left", "score": 0.25},
+                                     {"word_index": 1, "word": "down", "score": 0.1235}]
+    assert tag.evidence["words_source"] == "integrated_gradients"
+    assert tag.evidence["words_objective"] == "contrast:reference"
+    assert tag.message == ("step 1: the move a1 -> b1 cost 4.00 m of progress (goal 6.00 -> 8.00 m); a2, s1 kept it; "
+                           "words behind it (integrated_gradients, contrast:reference): 'hall', 'left', 'down'")
+    assert all("words" not in t.evidence for t in tags if t.kind != "wrong_turn")   # only the wrong turn's
+    ep = _wrong_turn_episode(words, {"a": logit})
+    (tag,) = [t for t in failure_tags(ep, graph) if t.kind == "wrong_turn"]
+    assert tag.evidence["words_objective"] == "logit"
+    assert tag.message.endswith("; words behind it (integrated_gradients): 'walk', 'turn', 'left'")
+    ep = _wrong_turn_episode([], attention=_instruction_view([]))              # an empty instruction: no words
+    (tag,) = [t for t in failure_tags(ep, graph) if t.kind == "wrong_turn"]
+    assert "words" not in tag.evidence and "words behind" not in tag.message
+
+
+def test_failure_tags_pass_the_rollouts_stop_the_budget_and_the_rooms(graph):
+    ep = _wrong_turn_episode(["go"])
+    ep.stopped = False
+    tags = {t.kind: t for t in failure_tags(ep, graph, max_actions=3, rooms={"b1": ["r"], "a4": ["r"]})}
+    assert tags["timeout"].message == "no STOP within 3 actions"              # 2 moves: the rollout says no STOP
+    assert tags["near_miss"].evidence["same_region"] is True
+    assert tags["forced_stop"].steps == [2]
+    assert failure_tags(ep, graph)[0].message == "no STOP within 15 actions"
+    ep.stopped = True
+    assert "timeout" not in {t.kind for t in failure_tags(ep, graph, max_actions=2)}
+
+
+def test_decisive_steps_are_the_wrong_turns_of_a_failure(graph):
+    ep = _wrong_turn_episode(["go"])
+    ep.failure_tags = failure_tags(ep, graph)
+    assert {t.kind for t in ep.failure_tags} >= {"wrong_turn", "off_reference"}
+    assert decisive_steps(ep) == {1}
+    ep.metrics["success"] = 1.0
+    assert decisive_steps(ep) == set()
