@@ -5,7 +5,13 @@ progress bars' carriage-return updates included) is timestamped, and the longest
     .venv/bin/python benchmarks/silence.py [--out benchmarks/results/silence.json] [--only demo ...]
 
 Each command runs in a fresh process on a pseudo-terminal (so tqdm draws as it does for a user) in a
-scratch directory under /tmp; the results name the date, the commit and the machine.
+scratch directory under /tmp, importing the package of the tree this script sits in (PYTHONPATH), not
+whatever the virtual environment's editable install points at; each result names its date, commit and
+machine. `--only NAME` re-measures those commands and keeps the others' results in the output file.
+`train` runs the whole recipe set (pre-training, then mt, st-follower and st-speaker in two processes, as
+`train --recipe all` does) on a schedule of a few steps, so that every phase around the steps (the world
+and its generated paths, the routes of a 'cider' and a 'truth' stage, quick evaluations, calibration,
+saving) is reached within a minute or so.
 """
 from __future__ import annotations
 
@@ -32,6 +38,9 @@ COMMANDS = {
     "reports --sample 10": ["reports", "--agent", "mt", "--split", "val_unseen", "--sample", "10"],
     "faithfulness --limit 2": ["faithfulness", "--agent", "mt", "--split", "val_unseen", "--limit", "2"],
     "figures --batch 8 --faith 2": ["figures", "--out", "OUT", "--batch", "8", "--faith", "2"],
+    "train (a 12-step schedule)": ["train", "--recipe", "all", "--out", "OUT", "--augment-paths", "20",
+                                   "--stage", "pretrain:3:1:1", "--stage", "finetune:3:1:1",
+                                   "--stage", "polish:3:1:0:1.0:constant:cider", "--stage", "truth:3:1:0:1.0:constant:truth"],
 }
 
 
@@ -44,7 +53,8 @@ def longest_silence(argv: list[str], timeout: float = 900) -> dict:
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))   # a 120-column terminal
     t0 = time.monotonic()
-    p = subprocess.Popen(argv, stdout=slave, stderr=slave, stdin=subprocess.DEVNULL, cwd=tempfile.gettempdir())
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    p = subprocess.Popen(argv, stdout=slave, stderr=slave, stdin=subprocess.DEVNULL, cwd=tempfile.gettempdir(), env=env)
     os.close(slave)
     writes, last, first = 0, t0, None
     gap, where, tail = 0.0, 0.0, b""
@@ -81,16 +91,18 @@ def main(argv=None) -> int:
     ap.add_argument("--only", action="append", choices=sorted(COMMANDS))
     a = ap.parse_args(argv)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
-    results = {}
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+    old = json.loads(Path(a.out).read_text()) if a.only and Path(a.out).is_file() else {}
+    results = {name: {"date": old.get("date"), "commit": old.get("commit"), "machine": old.get("machine"), **r}
+               for name, r in old.get("commands", {}).items() if name in COMMANDS}
     for name in a.only or COMMANDS:
         with tempfile.TemporaryDirectory(prefix="lana_silence_") as tmp:
             args = [x.replace("OUT", str(Path(tmp) / "out")) for x in COMMANDS[name]]
-            res = longest_silence([CLI, *args])
-        results[name] = res
+            res = longest_silence([CLI, *args], timeout=3600 if name.startswith("train") else 900)
+        results[name] = {"date": time.strftime("%Y-%m-%d"), "commit": commit, "machine": machine, **res}
         print(f"{name:34s} first output {res['first_output_s']:5.2f} s, longest silence {res['longest_silence_s']:5.2f} s "
               f"(at {res['silence_starts_at_s']} s), {res['seconds']} s in all, rc {res['returncode']}", flush=True)
-    record = {"date": time.strftime("%Y-%m-%d"), "commit": commit, "machine": f"{platform.processor() or platform.machine()}, "
-              f"{os.cpu_count()} cores", "commands": results}
+    record = {"date": time.strftime("%Y-%m-%d"), "commit": commit, "machine": machine, "commands": results}
     Path(a.out).write_text(json.dumps(record, indent=1) + "\n")
     return 0 if all(r["longest_silence_s"] <= 2.0 for r in results.values()) else 1
 

@@ -235,7 +235,8 @@ def _device(args) -> str:
 
 
 def cmd_train(args) -> int:
-    from .agent.train import expand_recipes, parse_stages, train_recipes
+    with _loading("torch and the training code", quiet=args.no_progress):
+        from .agent.train import expand_recipes, parse_stages, train_recipes
 
     _device(args)
     results = train_recipes(expand_recipes(args.recipe), world=args.world, out_dir=args.out, seed=args.seed,

@@ -235,3 +235,27 @@ def _eval_ids(world, n):
     from lana_explain.agent.train import _eval_subset
 
     return {e.instr_id for e in _eval_subset(world, "val_seen", _cfg(eval_episodes=n))}
+
+
+def test_every_phase_of_a_run_says_what_runs(world, tmp_path, capsys):
+    """No silent phase (issue 26 §4): the bar's status names the quick evaluation, the calibration and the
+    saving after the steps, and the preparation (generated paths, view features) before them."""
+    cfg = _cfg(stages=[Stage("pretrain", 1, (4, 1), 1.0), Stage("finetune", 1, (0, 1), 1.0)], eval_episodes=2,
+               augment_paths=1)
+    train(cfg, tmp_path / "mt", world=world, progress=True, eval_splits=("val_seen",))
+    err = capsys.readouterr().err
+    for phase in ("train mt: preparing", "generating 1 paths per train house", "quick evaluation on 2 val_seen episodes",
+                  "calibrating hesitation on 2 val_seen episodes", f"saving {tmp_path / 'mt' / 'final'}", "done"):
+        assert phase in err, phase
+    assert err.index("generating") < err.index("quick evaluation") < err.index("calibrating") < err.index("saving")
+
+
+def test_the_parent_reads_a_subprocess_step_from_its_log(tmp_path):
+    from lana_explain.agent.train import _logged_step
+
+    log = tmp_path / "mt.stdout.log"
+    assert _logged_step(log) == 0                                       # not written yet
+    log.write_text('{"step": 50, "loss": 1.0}\n{"step": 100, "eval": {}}\nsome warning\n{"step": 1')
+    assert _logged_step(log) == 100                                     # a torn last line and a warning skipped
+    log.write_text("starting\n")
+    assert _logged_step(log) == 0

@@ -38,12 +38,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from ..data.episodes import Episode
 from ..data.vocab import Vocabulary
 from ..errors import CheckpointError, ConfigError
 from ..outdir import OutputDir
+from ..progress import progress_bar, status
 from ..world.world import World
 from .agent import RECIPES, SHIPPED_AGENTS, LanaAgent
 from .describe import _pad_routes, path_observations, routes_states
@@ -523,16 +523,23 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
                                   "or resume=False (train --restart)")
         done.model.to(device)
         return done
-    world = world or load_world(cfg.world, features=cfg.features)
-    if world.features is None:
-        raise ConfigError(f"world {world.name}: no view features to train on (an r2r world needs DIR/features.hdf5 "
-                          "or --features FILE)")
-    train_eps = world.episodes(cfg.split)
-    if cfg.augment_paths:
-        from ..world.toy2.world import toy2_augmented_episodes
-        train_eps = train_eps + toy2_augmented_episodes(world, cfg.augment_paths)
-    if hasattr(world.features, "cache_all"):
-        world.features.cache_all()      # lazily computed features (toy houses): keep them for the run
+    with progress_bar(desc=f"train {cfg.recipe}: preparing", disable=not progress, bar_format="{desc} {elapsed}{postfix}") as prep:
+        say = status(prep)
+        if world is None:
+            say(f"loading world {cfg.world}")
+            world = load_world(cfg.world, features=cfg.features)
+        if world.features is None:
+            raise ConfigError(f"world {world.name}: no view features to train on (an r2r world needs DIR/features.hdf5 "
+                              "or --features FILE)")
+        train_eps = world.episodes(cfg.split)
+        if cfg.augment_paths:
+            from ..world.toy2.world import toy2_augmented_episodes
+            say(f"generating {cfg.augment_paths} paths per train house")
+            train_eps = train_eps + toy2_augmented_episodes(world, cfg.augment_paths)
+        if hasattr(world.features, "cache_all"):
+            say("computing the view features")
+            world.features.cache_all()      # lazily computed features (toy houses): keep them for the run
+        prep.set_postfix_str("ready", refresh=True)
     torch.manual_seed(cfg.seed)
     start, opt_file, carried = 0, None, {}
     latest = _latest_checkpoint(out) if resume else None
@@ -560,7 +567,17 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
     tasks = RECIPES[cfg.recipe]
     log_path = out_dir.file("train_log.jsonl")       # never appended through a symlink
     evals = {s: _eval_subset(world, s, cfg) for s in eval_splits if s in world.splits}
-    bar = tqdm(total=cfg.total_steps, initial=start, desc=f"train {cfg.recipe}", disable=not progress)
+    with progress_bar(total=cfg.total_steps, initial=start, desc=f"train {cfg.recipe}", disable=not progress) as bar:
+        return _train_steps(cfg, out, world, agent, opt, vocab, train_eps, evals, tasks, start, log_path, log, device,
+                            bar, status(bar))
+
+
+def _train_steps(cfg: TrainConfig, out: Path, world: World, agent: LanaAgent, opt, vocab: Vocabulary,
+                 train_eps: list[Episode], evals: dict, tasks, start: int, log_path: Path,
+                 log: Callable[[dict], None] | None, device, bar, say: Callable[[str], None]) -> LanaAgent:
+    """The steps of `train` from `start`, then the final evaluation, calibration and saving; `bar` (a
+    ticking progress bar) and `say` (its status) show every phase."""
+    model = agent.model
     t0 = time.time()
     running: dict[str, list[float]] = {}
     final_eval: dict = {}
@@ -584,6 +601,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
             if step == stage_start:
                 opt.state.clear()        # the stage's own optimizer state (a run continued here has none)
             if paths is None:
+                say("building the training paths and their CIDEr-D references")
                 paths = TrainingPaths(world, world.episodes(cfg.split))
             keys = [paths.keys[i] for i in rng.choice(len(paths), size=min(max(cfg.batch_size // 2, 1), len(paths)),
                                                       replace=False)]
@@ -594,6 +612,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
             if step == stage_start:
                 opt.state.clear()
             if truth_routes is None:
+                say("building the truth stage's routes (a follower's rollouts included)")
                 truth_routes = TruthRoutes(world, world.episodes(cfg.split),
                                            follower=model if "follow" in tasks else None, vocab=vocab, seed=cfg.seed)
             gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
@@ -619,23 +638,28 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
             _append_log(log_path, rec, log)
             bar.set_postfix({k: v for k, v in rec.items() if k.endswith(("loss", "acc"))})
         if done % cfg.eval_every == 0 or done == cfg.total_steps:
+            say(f"quick evaluation on {', '.join(f'{len(e)} {s}' for s, e in evals.items())} episodes")
             model.eval()
             rec = {"step": done, "eval": {s: quick_eval(agent, world, s, eps, tasks) for s, eps in evals.items()}}
             model.train()
             _append_log(log_path, rec, log)
             final_eval = rec["eval"]
         if done % cfg.checkpoint_every == 0 and done < cfg.total_steps:
+            say(f"saving checkpoint-{done}")
             _save_training_checkpoint(out / f"checkpoint-{done}", agent, opt, cfg, done)
-    bar.close()
     model.eval()
     if start >= cfg.total_steps:     # resumed a finished run: measure it now
+        say("quick evaluation of the finished run")
         final_eval = {s: quick_eval(agent, world, s, eps, tasks) for s, eps in evals.items()}
     agent.metadata.update(_metadata(cfg, cfg.total_steps, world, final_eval), training_episodes=len(train_eps))
     agent.metadata.pop("hesitation", None)          # a continued agent's thresholds describe its old follower
     if "follow" in tasks and "val_seen" in evals:   # what is unusual for this agent (agent.calibration)
         from .calibration import hesitation_thresholds
 
+        say(f"calibrating hesitation on {len(evals['val_seen'])} val_seen episodes")
         agent.metadata["hesitation"] = hesitation_thresholds(agent, world, episodes=evals["val_seen"])
+    final = out / "final"
+    say(f"saving {final}")
     agent.save(final, overwrite=True)
     if cfg.recipe == PRETRAIN:       # fine-tunings continue its optimizer state
         _save_optimizer(final / "optimizer.pt", opt)
@@ -643,6 +667,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         shutil.rmtree(old)
     loaded = LanaAgent.load(final, name=agent.name)
     loaded.model.to(device)
+    say("done")
     return loaded
 
 
@@ -801,22 +826,35 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
             cmd += ["--stage", s.spec()]
         for k, v in (model_overrides or {}).items():
             cmd += ["--model", f"{k}={v}"]
+        totals = {r: recipe_config(r, out, steps, stages, pretrained=pre, **fields).total_steps for r in rest}
         pending, running = list(rest), []
-        while pending or running:
-            while pending and len(running) < jobs:
-                r = pending.pop(0)
-                log = open(OutputDir(out).file(f"{r}.stdout.log"), "w")
-                echo(f"training {r} in a subprocess (log: {out / (r + '.stdout.log')})")
-                running.append((r, subprocess.Popen(cmd + ["--recipe", r], stdout=log, stderr=subprocess.STDOUT), log))
-            for item in list(running):
-                r, proc, log = item
-                if proc.poll() is None:
-                    continue
-                running.remove(item)
-                log.close()
-                status[r] = proc.returncode == 0
-                echo(f"{r}: {'done' if status[r] else f'FAILED (exit {proc.returncode}), see the log'}")
-            time.sleep(1.0)
+        with progress_bar(total=sum(totals.values()), desc=f"train {', '.join(rest)}", disable=not progress,
+                          unit="step") as bar:
+            def tell(message: str) -> None:
+                if progress:
+                    bar.write(message)
+                else:
+                    echo(message)
+
+            while pending or running:
+                while pending and len(running) < jobs:
+                    r = pending.pop(0)
+                    log = open(OutputDir(out).file(f"{r}.stdout.log"), "w")
+                    tell(f"training {r} in a subprocess (log: {out / (r + '.stdout.log')})")
+                    running.append((r, subprocess.Popen(cmd + ["--recipe", r], stdout=log, stderr=subprocess.STDOUT), log))
+                for item in list(running):
+                    r, proc, log = item
+                    if proc.poll() is None:
+                        continue
+                    running.remove(item)
+                    log.close()
+                    status[r] = proc.returncode == 0
+                    tell(f"{r}: {'done' if status[r] else f'FAILED (exit {proc.returncode}), see the log'}")
+                if progress:
+                    done = {r: totals[r] if r in status else _logged_step(out / f"{r}.stdout.log") for r in rest}
+                    bar.n = sum(done.values())
+                    bar.set_postfix_str(", ".join(f"{r} {done[r]}/{totals[r]}" for r, _, _ in running), refresh=True)
+                time.sleep(1.0)
         return status
     if threads:
         torch.set_num_threads(threads)
@@ -828,6 +866,21 @@ def train_recipes(recipes: Sequence[str], world: str = "toy", out_dir: str | os.
             _ship(out / r / "final", r, echo)
         status[r] = True
     return status
+
+
+def _logged_step(log: Path) -> int:
+    """The last training step a `--no-progress` subprocess logged (a JSON line with "step"), 0 before any."""
+    try:
+        lines = log.read_text(errors="replace").splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines):
+        if line.startswith("{"):
+            try:
+                return int(json.loads(line).get("step", 0))
+            except (ValueError, TypeError, AttributeError):
+                continue
+    return 0
 
 
 #: TrainConfig fields a continued run may change besides its stages (bookkeeping, not the training itself)
