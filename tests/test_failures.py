@@ -792,3 +792,117 @@ def test_decisive_steps_are_the_wrong_turns_of_a_failure(graph):
     assert decisive_steps(ep) == {1}
     ep.metrics["success"] = 1.0
     assert decisive_steps(ep) == set()
+
+
+# ------------------------------------------------------------------ edges the first survivors showed
+# T: h(0) - m(5) - g(10) on a line, spurs q (0.5 m up from h) and p (2 m behind h). R: h(0, 0) - n(5, 5) - g(10, 0),
+# a spur p at (-1, -1): |hn| = |ng| = 5 sqrt 2 = 7.07107, d(h, g) = 14.14214, |hp| = sqrt 2 = 1.41421.
+@pytest.fixture(scope="module")
+def line_t():
+    return NavGraph("t", {"h": (0, 0, 0), "m": (5, 0, 0), "g": (10, 0, 0), "q": (0, 0.5, 0), "p": (-2, 0, 0)},
+                    [("h", "m"), ("m", "g"), ("h", "q"), ("h", "p")])
+
+
+@pytest.fixture(scope="module")
+def diag_r():
+    return NavGraph("r", {"h": (0, 0, 0), "n": (5, 5, 0), "g": (10, 0, 0), "p": (-1, -1, 0)},
+                    [("h", "n"), ("n", "g"), ("h", "p")])
+
+
+def test_a_move_costing_exactly_the_tolerance_is_no_wrong_turn_and_keeps_progress(line_t):
+    """h -> q: c = 0.5 + (0.5 + 10) - 10 = 1.0 exactly, the tolerance: no wrong turn (an early stop on q);
+    h -> p: c = 2 + 12 - 10 = 4, and of its alternatives m (c = 0) and q (c = 1.0) both keep progress."""
+    assert move_costs(["h", "q"], "g", line_t) == [1.0]
+    assert [t.kind for t in tag_trajectory(["h", "q"], ["h", "m", "g"], line_t, stopped=True)] == \
+        ["early_stop", "off_reference"]
+    (tag,) = [t for t in tag_trajectory(["h", "p"], ["h", "m", "g"], line_t, stopped=True) if t.kind == "wrong_turn"]
+    assert tag.evidence["keeps_progress"] == ["m", "q"] and tag.evidence["cost_m"] == 4.0
+
+
+def test_distances_with_a_fourth_decimal_round_to_three(diag_r):
+    ref = ["h", "n", "g"]
+    tags = plain(tag_trajectory(["h", "p"], ref, diag_r, stopped=False))
+    assert tags[0] == {"kind": "timeout", "steps": [1], "severity": "major", "message": "no STOP within 15 actions",
+                       "evidence": {"actions": 1, "nav_error": 15.556}}
+    assert tags[1]["message"] == "step 0: the move h -> p cost 2.83 m of progress (goal 14.14 -> 15.56 m); n kept it"
+    assert {k: tags[1]["evidence"][k] for k in ("cost_m", "goal_distance_before", "goal_distance_after")} == \
+        {"cost_m": 2.828, "goal_distance_before": 14.142, "goal_distance_after": 15.556}
+    assert tags[2]["evidence"]["off_route"] == 1.414
+    # a stop where it started, off a reference that begins at n: 14.142 m from g, 7.071 m from n
+    assert plain(tag_trajectory(["h"], ["n", "g"], diag_r, stopped=True)) == [
+        {"kind": "early_stop", "steps": [0], "severity": "major",
+         "message": "stopped 14.14 m from the goal with every move on a shortest way to it; "
+                    "7.07 m from reference viewpoint 0 of 1",
+         "evidence": {"nav_error": 14.142, "nearest_reference_index": 0, "distance_to_route": 7.071}}]
+    # starting off that reference: the first move off it has no reference viewpoint to name; p is
+    # d(p, n) = 1.41421 + 7.07107 = 8.48528 m from the nearest of n, g
+    off = [t for t in plain(tag_trajectory(["h", "p"], ["n", "g"], diag_r, stopped=True)) if t["kind"] == "off_reference"]
+    assert off == [{"kind": "off_reference", "steps": [0], "severity": "minor",
+                    "message": "step 0: moved to p off the reference path",
+                    "evidence": {"viewpoint": "h", "chosen": "p", "reference_next": None, "off_route": 8.485}}]
+
+
+def test_the_closest_approach_of_an_overshoot(g2):
+    """From f5 past a5 (2 m) to d4 (1.41421 m, the closest), back to a5 and a6 (4 m): reached at step 1."""
+    (t,) = [t for t in plain(tag_trajectory(["f5", "a5", "d4", "a5", "a6"], ["f5", "a5", "a4"], g2, stopped=True))
+            if t["kind"] == "overshoot"]
+    assert t == {"kind": "overshoot", "steps": [1], "severity": "major",
+                 "message": "within 2.00 m of the goal at step 1, stopped 4.00 m away",
+                 "evidence": {"closest": 1.414, "nav_error": 4.0, "reached_at": 1}}
+
+
+def test_passing_exactly_at_the_success_radius_is_no_overshoot():
+    """g - x3 - x4 on a line: a walk x4 -> x3 (3.0 m) -> x4 (4 m) never came within 3 m: a near miss only."""
+    line = NavGraph("line", {"g": (0, 0, 0), "x3": (3, 0, 0), "x4": (4, 0, 0)}, [("g", "x3"), ("x3", "x4")])
+    got = [t.kind for t in tag_trajectory(["x4", "x3", "x4"], ["x4", "x3", "g"], line, stopped=True)]
+    assert "overshoot" not in got and "near_miss" in got
+
+
+def test_a_success_after_a_detour_has_no_wrong_turn(g2):
+    # into b1 and back at steps 1-2 (a costly move), then on to a4: a success with a loop, nothing else
+    assert kinds(["a0", "a1", "b1", "a1", "a2", "a3", "a4"], g2, stopped=True) == ["loop", "success"]
+
+
+def test_landmark_attended_by_the_top3_rule_alone():
+    """Scores 9 9 0 4 1 1 1 1 1 1 (of 28): 'piano' third (4), share 1/7 < twice uniform: attended by its rank."""
+    assert _scored([9, 9, 0, 4, 1, 1, 1, 1, 1, 1]) == []
+    assert len(_scored([9, 9, 5, 4, 1, 1, 1, 1, 1, 1])) == 1                  # fourth: neglected
+
+
+def test_words_behind_a_wrong_turn_keep_instruction_order_on_ties(graph):
+    """33 words, the first three scored 1, the other 30 scored 2: the top 3 are words 3, 4, 5 (a tie keeps the
+    instruction's order)."""
+    words = [f"w{i}" for i in range(33)]
+    scores = np.array([1.0] * 3 + [2.0] * 30, np.float32)
+    ep = _wrong_turn_episode(words, {"a": Attribution("saliency", "words", 37, "→ n1", "<pad>", scores, words)})
+    (tag,) = [t for t in failure_tags(ep, graph) if t.kind == "wrong_turn"]
+    assert [w["word_index"] for w in tag.evidence["words"]] == [3, 4, 5]
+
+
+def test_results_files_by_path_with_missing_episodes_rooms_by_scan_and_a_budget(g2, tmp_path):
+    import json
+
+    from lana_explain.data.episodes import Episode
+
+    eps = [Episode("1_0", 1, "corridor2", REF, 0.0, "walk"), Episode("2_0", 2, "corridor2", REF, 0.0, "walk")]
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps([{"instr_id": "1_0", "trajectory": [["a0", 0, 0], ["a1", 0, 0], ["b1", 0, 0]]}]))
+    rooms = {"corridor2": {"b1": "r", "a4": "r"}}
+    got = tag_results(str(path), eps, {"corridor2": g2}, rooms_for_scan=rooms.__getitem__)   # 2_0 missing: allowed
+    assert list(got["episodes"]) == ["1_0"]
+    assert [t["evidence"]["same_region"] for t in got["episodes"]["1_0"] if t["kind"] == "near_miss"] == [True]
+    assert "timeout" in [t["kind"] for t in tag_results(str(path), eps, {"corridor2": g2}, max_actions=2)["episodes"]["1_0"]]
+    assert "timeout" not in [t["kind"] for t in tag_results(str(path), eps, {"corridor2": g2})["episodes"]["1_0"]]
+
+
+def test_histogram_counts_a_kind_outside_the_taxonomy_too():
+    assert histogram([[{"kind": "custom"}], [{"kind": "custom"}]])["custom"] == 2
+
+
+def test_decisive_steps_read_only_the_wrong_turns():
+    from lana_explain.explain.episode import FailureTag
+
+    ep = _wrong_turn_episode(["go"])
+    ep.failure_tags = [FailureTag("loop", [4], "major", {}, "m"), FailureTag("wrong_turn", [2], "major", {}, "m"),
+                       FailureTag("off_reference", [1], "minor", {}, "m")]
+    assert decisive_steps(ep) == {2}
