@@ -14,31 +14,13 @@ and ``continued_from`` names the replaced agent (its digest, steps and a label) 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import shutil
 import sys
 from pathlib import Path
 
-from safetensors.torch import load_file
-
 ROOT = Path(__file__).resolve().parents[1]
 FILES = ("config.json", "metadata.json", "model.safetensors", "vocab.json")
-
-
-def follower_sha256(agent_dir: Path) -> str:
-    """sha256 over every tensor outside the speaker's modules (name, dtype, shape, bytes; sorted by name)."""
-    from lana_explain.agent.self_critical import SPEAKER_MODULES
-
-    tensors = load_file(str(agent_dir / "model.safetensors"))
-    h = hashlib.sha256()
-    for k in sorted(tensors):
-        if k.split(".")[0] in SPEAKER_MODULES:
-            continue
-        t = tensors[k]
-        h.update(k.encode()); h.update(str(t.dtype).encode()); h.update(str(tuple(t.shape)).encode())
-        h.update(t.contiguous().numpy().tobytes())
-    return h.hexdigest()
 
 
 def main(argv=None) -> int:
@@ -53,7 +35,9 @@ def main(argv=None) -> int:
     if missing:
         raise SystemExit(f"{a.pilot}: missing file {missing[0]}")
     old, new = json.loads((shipped / "metadata.json").read_text()), json.loads((a.pilot / "metadata.json").read_text())
-    before, after = follower_sha256(shipped), follower_sha256(a.pilot)
+    from lana_explain.agent.self_critical import follower_sha256
+
+    before, after = follower_sha256(shipped / "model.safetensors"), follower_sha256(a.pilot / "model.safetensors")
     if before != after:
         raise SystemExit(f"{a.pilot}: its follower differs from the shipped one (sha256 {after} != {before})")
     from lana_explain.agent import load_agent

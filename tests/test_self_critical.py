@@ -444,3 +444,27 @@ def test_a_generated_target_longer_than_the_decoder_is_left_out_not_cut(world, m
             _, stats = sc.truth_loss(agent.model, agent.vocab, routes, [long_route, short_route],
                                      torch.Generator().manual_seed(0))
     assert "truth_xe" in stats            # the short route's target is still learned
+
+
+def test_follower_sha256_ignores_the_speaker_and_sees_every_other_tensor(tmp_path):
+    import hashlib
+
+    from safetensors.torch import save_file
+
+    from lana_explain.agent.self_critical import follower_sha256
+
+    base = {"route_encoder.w": torch.arange(6, dtype=torch.float32).reshape(2, 3),
+            "language_decoder.w": torch.ones(2), "word_head.b": torch.zeros(3)}
+    save_file(base, str(tmp_path / "a.safetensors"))
+    save_file({**base, "language_decoder.w": torch.full((2,), 7.0), "word_head.b": torch.ones(3)},
+              str(tmp_path / "b.safetensors"))
+    save_file({**base, "route_encoder.w": base["route_encoder.w"] + 1e-3}, str(tmp_path / "c.safetensors"))
+    save_file({**base, "route_encoder.w": base["route_encoder.w"].reshape(3, 2)}, str(tmp_path / "d.safetensors"))
+    a = follower_sha256(tmp_path / "a.safetensors")
+    # by hand: the one follower tensor's name, dtype, shape and bytes
+    t = base["route_encoder.w"]
+    h = hashlib.sha256(b"route_encoder.w" + b"torch.float32" + b"(2, 3)" + t.numpy().tobytes())
+    assert a == h.hexdigest()
+    assert follower_sha256(tmp_path / "b.safetensors") == a          # speaker tensors changed only
+    assert follower_sha256(tmp_path / "c.safetensors") != a          # a follower value
+    assert follower_sha256(tmp_path / "d.safetensors") != a          # a follower shape

@@ -114,11 +114,7 @@ def test_mt_carries_its_truth_stages_and_the_follower_it_continued():
     the stages update D^l and F^l alone (tests/test_self_critical.py), so the follower is bit for bit the
     one it continued: the hash of every tensor outside the speaker's modules equals the one stored from the
     previous weights."""
-    import hashlib
-
-    from safetensors.torch import load_file
-
-    from lana_explain.agent.self_critical import SPEAKER_MODULES
+    from lana_explain.agent.self_critical import follower_sha256
     from lana_explain.agent.train import TRUTH_STAGE, Stage
 
     agent = load_agent("mt")
@@ -139,15 +135,7 @@ def test_mt_carries_its_truth_stages_and_the_follower_it_continued():
     assert meta["stage_settings"]["polish2"]["settings"] == {"ROUTE_END_LR_SCALE": 0.0}
     assert agent.model.config.route_end_positions == 4
     assert agent.model.language_decoder.route_end_embedding.weight.abs().max() > 0.1     # trained, not the zero start
-    tensors = load_file(str(shipped_agent_dir("mt") / "model.safetensors"))
-    h = hashlib.sha256()
-    for k in sorted(tensors):
-        if k.split(".")[0] in SPEAKER_MODULES:
-            continue
-        t = tensors[k]
-        h.update(k.encode()); h.update(str(t.dtype).encode()); h.update(str(tuple(t.shape)).encode())
-        h.update(t.contiguous().numpy().tobytes())
-    assert h.hexdigest() == meta["continued_from"]["follower_sha256"]
+    assert follower_sha256(shipped_agent_dir("mt") / "model.safetensors") == meta["continued_from"]["follower_sha256"]
 
 
 # Another kind of CPU rounds differently and flips a few close argmax decisions of the rollouts and the

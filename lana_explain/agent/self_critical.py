@@ -48,7 +48,7 @@ from ..metrics.cider import CiderD, cider_tokens
 from ..world.world import World
 from .describe import _pad_routes, _word_log_probs, describe_states, path_observations, routes_states
 
-__all__ = ["SPEAKER_MODULES", "SAMPLES", "TEMPERATURE", "WARMUP", "TrainingPaths", "speaker_only",
+__all__ = ["SPEAKER_MODULES", "follower_sha256", "SAMPLES", "TEMPERATURE", "WARMUP", "TrainingPaths", "speaker_only",
            "self_critical_loss", "TruthRoutes", "truth_loss", "truth_reward", "TRUTH_WEIGHT", "INFO_WEIGHT",
            "NEWEST_WEIGHT", "STALE_WEIGHT", "CIDER_WEIGHT", "XE_WEIGHT", "ENV_DROP", "newest_step_claim", "enters_a_room",
            "generated_description", "STALE_MARGIN", "divergence"]
@@ -138,6 +138,24 @@ class TrainingPaths:
             e = self.episodes[key]
             self._routes[key] = path_observations(self.world, e.scan, e.path, e.heading)
         return self._routes[key]
+
+
+def follower_sha256(weights_file) -> str:
+    """sha256 of every tensor of a weights file outside `SPEAKER_MODULES` (name, dtype, shape, bytes; sorted by
+    name): equal for an agent and its speaker-only continuation (`continued_from.follower_sha256`)."""
+    import hashlib
+
+    from safetensors.torch import load_file
+
+    tensors = load_file(str(weights_file))
+    h = hashlib.sha256()
+    for k in sorted(tensors):
+        if k.split(".")[0] in SPEAKER_MODULES:
+            continue
+        t = tensors[k]
+        h.update(k.encode()); h.update(str(t.dtype).encode()); h.update(str(tuple(t.shape)).encode())
+        h.update(t.contiguous().numpy().tobytes())
+    return h.hexdigest()
 
 
 @contextmanager
