@@ -2,7 +2,8 @@
 by Playwright, every request that leaves the machine refused.
 
 It opens notebooks/01_quickstart (a copy), runs all cells from the Run menu, waits for the StepExplorer,
-moves its step slider with the keyboard and checks that the map image and the report text changed; then
+moves its step slider with the keyboard and checks that the map image, the report text and the explorer's
+3D view (its highlighted step, through meshcat's scene tree) changed; then
 opens the standalone 3D page the notebook wrote (file://) and checks that meshcat drew into a WebGL
 canvas. Screenshots are kept in tests/out/ (untracked).
 
@@ -146,6 +147,15 @@ def _assert_webgl_drawn(frame, element, shot_name: str, what: str) -> None:
     assert colours > 50, f"{what} looks empty ({colours} colours)"
 
 
+def _shown_steps(frame) -> tuple[int, list[int]]:
+    """The step the 3D page's legend names, and the steps whose agent group meshcat shows (`visible`)."""
+    return tuple(frame.evaluate("""() => {
+        const label = Number(document.getElementById('lana-step').textContent);
+        const steps = viewer.scene_tree.find(['meshcat', 'steps']).children;
+        const shown = Object.keys(steps).filter(k => steps[k].object.visible).map(Number).sort((a, b) => a - b);
+        return [label, shown]; }"""))
+
+
 def test_quickstart_in_jupyterlab_and_the_3d_page(playwright_api, lab):
     url, root = lab
     OUT.mkdir(parents=True, exist_ok=True)
@@ -189,6 +199,12 @@ def test_quickstart_in_jupyterlab_and_the_3d_page(playwright_api, lab):
             instruction0 = instruction_img.get_attribute("src")
             assert src0.startswith(("blob:", "data:image/png"))
             assert "report of steps 0–0" in report0
+            # the explorer's 3D view (show_3d=True): meshcat in an iframe below the panels, at step 0
+            scene_frame = explorer.locator("iframe").first
+            scene_frame.wait_for(timeout=60_000)
+            frame3d = scene_frame.element_handle().content_frame()
+            frame3d.wait_for_selector("canvas", timeout=60_000)
+            assert _shown_steps(frame3d) == (0, [0])
             explorer.screenshot(path=str(OUT / "browser_step0.png"))
 
             handle.focus()
@@ -203,6 +219,12 @@ def test_quickstart_in_jupyterlab_and_the_3d_page(playwright_api, lab):
             # every panel shows step 1: the step text and the map's title agree with the slider
             step_text = explorer.locator(".widget-html").filter(has_text=re.compile(r"^step \d+ at")).first
             assert step_text.inner_text().startswith("step 1 at"), step_text.inner_text()
+            # the 3D view followed the slider in the page: step 1's agent alone is visible, its legend says 1
+            frame3d.wait_for_function("() => document.getElementById('lana-step').textContent === '1'",
+                                      timeout=10_000)
+            assert _shown_steps(frame3d) == (1, [1])
+            scene_frame.scroll_into_view_if_needed()
+            _assert_webgl_drawn(frame3d, scene_frame, "browser_3d_explorer_step1.png", "the explorer's 3D view")
             explorer.screenshot(path=str(OUT / "browser_step1.png"))
             page.screenshot(path=str(OUT / "browser_quickstart.png"))
 
@@ -211,7 +233,7 @@ def test_quickstart_in_jupyterlab_and_the_3d_page(playwright_api, lab):
             assert page_3d.is_file() and page_3d.resolve().is_relative_to(root.parent.resolve())
 
             # the 3D scene inside the notebook: meshcat's viewer in an output iframe draws into a WebGL canvas
-            inline = page.locator(".jp-OutputArea-output iframe").first
+            inline = page.locator(".jp-OutputArea-output iframe").last           # the cell that shows `scene`
             inline.wait_for(timeout=60_000)
             inline.scroll_into_view_if_needed()
             frame = inline.element_handle().content_frame()

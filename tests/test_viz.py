@@ -327,7 +327,12 @@ def test_3d_scene_is_one_self_contained_page_with_the_house(explained, graph, sc
     box = objects[f"/meshcat/house/floor{room.floor}/rooms/{room.id}"]
     assert box["geometries"][0]["type"] == "BoxGeometry" and box["materials"][0]["transparent"] is True
     assert box["geometries"][0]["width"] == pytest.approx(room.x1 - room.x0)
+    label = objects[next(p for p in objects if p.startswith("/meshcat/labels/rooms/"))]
+    assert label["geometries"][0]["type"] == "PlaneGeometry"        # one face up: the name is never mirrored
     placed = {c["path"]: c["matrix"] for c in cmds if c["type"] == "set_transform"}
+    # the camera looks at the middle of the box around the reference path and the trajectory
+    route = np.array([graph.position(v) for v in explained.path + explained.episode.path], float)
+    np.testing.assert_allclose(placed["/Cameras/default"][12:15], (route.min(0) + route.max(0)) / 2, rtol=1e-6)
     np.testing.assert_allclose(placed["/meshcat/steps/1/body"][12:15], graph.position(explained.steps[1].viewpoint), rtol=1e-6)
     assert viz.scene3d(graph, scene, explained, t=1).html() == page          # deterministic ids
     bare = viz.scene3d(graph)                                                 # a scan with no geometry: the graph

@@ -237,6 +237,8 @@ def _line(vis, points: np.ndarray, color: str, width: float = 2.0, segments: boo
 #: radius (m) of the reference path's and the trajectories' tubes: a WebGL line is one pixel wide whatever
 #: its linewidth, so a route is drawn as cylinders
 ROUTE_RADIUS = 0.07
+#: the camera frames at least this many metres (a one-step route is not seen from 10 cm)
+MIN_CAMERA_SPAN = 6.0
 
 
 def _tube(vis, points: np.ndarray, color: str, radius: float = ROUTE_RADIUS) -> None:
@@ -262,16 +264,25 @@ def _tube(vis, points: np.ndarray, color: str, radius: float = ROUTE_RADIUS) -> 
         node.set_transform(tf.translation_matrix([float(v) for v in (np.asarray(p) + d / 2)]) @ rot)
 
 
-def _label(vis, text: str, xyz, size: float = 2.0) -> None:
-    """`text` on a thin square above `xyz`, read from above (the viewer's canvas text texture)."""
+def _plane(width: float, height: float):
+    """three.js's PlaneGeometry (meshcat has none): one face, facing +z, its texture upright along +y."""
     import meshcat.geometry as g
 
-    import meshcat.transformations as tf
+    class Plane(g.Geometry):
+        def lower(self, object_data):
+            return {"uuid": self.uuid, "type": "PlaneGeometry", "width": width, "height": height}
+
+    return Plane()
+
+
+def _label(vis, text: str, xyz, size: float = 2.0) -> None:
+    """`text` on a square above `xyz`, read from above (the viewer's canvas text texture on a one-sided
+    plane facing up: a box would show the text mirrored through its transparent bottom face too)."""
+    import meshcat.geometry as g
 
     texture = g.GenericTexture({"type": "_text", "text": text, "font_size": 48, "font_face": "sans-serif"})
-    vis.set_object(g.Box([size, size, 0.01]), g.MeshPhongMaterial(map=texture, transparent=True))
-    mirror = np.diag([-1.0, 1.0, 1.0, 1.0])       # the canvas texture lands mirrored on the box's top face
-    vis.set_transform(tf.translation_matrix([float(v) for v in xyz]) @ mirror)
+    vis.set_object(_plane(size, size), g.MeshPhongMaterial(map=texture, transparent=True))
+    _at(vis, xyz)
 
 
 def _at(vis, xyz) -> None:
@@ -378,9 +389,11 @@ def scene3d(graph: NavGraph, scene: Scene | None = None, ep: ExplainedEpisode | 
         _at(goal, pos[ep.episode.path[-1]])
         legend += [("the agent at step <t> (heading)", ROLE["agent"]),
                    ("goal (the reference path's end)", ROLE["reference"])]
-    xs = np.array(list(pos.values()))
-    centre = xs.mean(0) if len(xs) else np.zeros(3)
-    span = float(np.ptp(xs[:, :2], axis=0).max()) if len(xs) else 10.0
+    # the camera looks at the routes (the reference and every trajectory) where there are some, else at the house
+    framed = [pos[v] for e in ((ep, *others) if ep is not None else ()) for v in e.path + e.episode.path]
+    xs = np.array(framed or list(pos.values()))
+    centre = (xs.min(0) + xs.max(0)) / 2 if len(xs) else np.zeros(3)
+    span = max(float(np.ptp(xs[:, :2], axis=0).max()), MIN_CAMERA_SPAN) if len(xs) else 10.0
     tf = meshcat.transformations
     vis["/Cameras/default"].set_transform(tf.translation_matrix([float(c) for c in centre]))
     vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 1.1 * span, 0.9 * span])
