@@ -57,7 +57,8 @@ def longest_silence(argv: list[str], timeout: float = 900) -> dict:
     p = subprocess.Popen(argv, stdout=slave, stderr=slave, stdin=subprocess.DEVNULL, cwd=tempfile.gettempdir(), env=env)
     os.close(slave)
     writes, last, first = 0, t0, None
-    gap, where, tail = 0.0, 0.0, b""
+    gap, where, tail, before = 0.0, 0.0, b"", b""
+    long_gaps = []                  # every gap over 2 s: when, how long, and what the screen said before it
     while True:
         r, _, _ = select.select([master], [], [], 0.2)
         now = time.monotonic()
@@ -71,7 +72,9 @@ def longest_silence(argv: list[str], timeout: float = 900) -> dict:
             writes += 1
             first = first if first is not None else now - t0
             if now - last > gap:
-                gap, where = now - last, last - t0
+                gap, where, before = now - last, last - t0, tail
+            if now - last > 2.0:
+                long_gaps.append({"at_s": round(last - t0, 1), "seconds": round(now - last, 2), "after": _screen(tail)})
             last, tail = now, (tail + data)[-300:]
         elif p.poll() is not None:
             break
@@ -82,7 +85,14 @@ def longest_silence(argv: list[str], timeout: float = 900) -> dict:
     os.close(master)
     return {"seconds": round(time.monotonic() - t0, 1), "first_output_s": round(first or 0.0, 2),
             "longest_silence_s": round(gap, 2), "silence_starts_at_s": round(where, 1), "writes": writes,
-            "returncode": p.returncode, "last_output": tail.decode(errors="replace").replace("\r", "\n").strip()[-160:]}
+            "returncode": p.returncode, "before_longest_silence": _screen(before), "gaps_over_2s": long_gaps[:20],
+            "load_average_at_end": [round(x, 2) for x in os.getloadavg()], "last_output": _screen(tail)}
+
+
+def _screen(data: bytes) -> str:
+    """The last line a terminal shows of `data` (a bar's last redraw after its carriage returns)."""
+    text = data.decode(errors="replace").replace("\r", "\n").strip()
+    return text.splitlines()[-1][-160:] if text else ""
 
 
 def main(argv=None) -> int:

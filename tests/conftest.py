@@ -68,6 +68,8 @@ def _tree_state() -> set[str] | None:
 
 
 def pytest_sessionstart(session):
+    if _worker(session.config):
+        return
     state = _tree_state()
     if state is not None:
         _TREE_BEFORE.append(state)
@@ -140,8 +142,17 @@ def _hypothesis_without_local_constants() -> None:
     providers.CONSTANTS_CACHE.cache.clear()
 
 
+def _worker(config) -> bool:
+    """This process is a pytest-xdist worker (`pytest -n 2`): the controller keeps the run's records."""
+    return hasattr(config, "workerinput")
+
+
 def pytest_configure(config):
     _hypothesis_without_local_constants()
+    if _worker(config):
+        # two workers on two cores: one thread each for torch and for the subprocesses the tests start
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        os.environ.setdefault("MKL_NUM_THREADS", "1")
     config.addinivalue_line("markers", "outcome(kind): what a robustness test asserts: refused (the package's "
                                        "error, checked), accepted (the correct result) or warned")
 
@@ -239,9 +250,25 @@ def robustness_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """Under xdist: a worker's counts of what it collected (every worker collects every test) and of what
+    its robustness tests asserted (each test runs in one worker) join the controller's."""
+    out = getattr(node, "workeroutput", {})
+    for f, n in out.get("lana_collected", {}).items():
+        _collected[f] = max(_collected.get(f, 0), n)
+    for f, kinds in out.get("lana_outcomes", {}).items():
+        for kind, n in kinds.items():
+            _outcomes.setdefault(f, {}).setdefault(kind, 0)
+            _outcomes[f][kind] += n
+
+
 def pytest_sessionfinish(session, exitstatus):
     import re
 
+    if _worker(session.config):
+        session.config.workeroutput.update(lana_collected=_collected, lana_outcomes=_outcomes)
+        return
     changed = _tree_changes()
     if changed:
         print("\nthe tests changed files in the checkout (a test must write under its tmp_path):\n  "

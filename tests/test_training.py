@@ -244,10 +244,12 @@ def test_every_phase_of_a_run_says_what_runs(world, tmp_path, capsys):
                augment_paths=1)
     train(cfg, tmp_path / "mt", world=world, progress=True, eval_splits=("val_seen",))
     err = capsys.readouterr().err
-    for phase in ("train mt: preparing", "generating 1 paths per train house", "quick evaluation on 2 val_seen episodes",
+    for phase in ("train mt: preparing", "generating 1 paths per train house", "building the model and its optimizer",
+                  "choosing the evaluation episodes", "quick evaluation on 2 val_seen episodes",
                   "calibrating hesitation on 2 val_seen episodes", f"saving {tmp_path / 'mt' / 'final'}", "done"):
         assert phase in err, phase
-    assert err.index("generating") < err.index("quick evaluation") < err.index("calibrating") < err.index("saving")
+    assert err.index("generating") < err.index("building the model") < err.index("choosing the evaluation") < err.index(
+        "train mt:   0%") < err.index("quick evaluation") < err.index("calibrating") < err.index("saving")
 
 
 def test_the_parent_reads_a_subprocess_step_from_its_log(tmp_path):

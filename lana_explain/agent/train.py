@@ -562,32 +562,34 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, world: World | None = No
         if hasattr(world.features, "cache_all"):
             say("computing the view features")
             world.features.cache_all()      # lazily computed features (toy houses): keep them for the run
+        say("building the model and its optimizer")
+        torch.manual_seed(cfg.seed)
+        start, opt_file, carried = 0, None, {}
+        latest = _latest_checkpoint(out) if resume else None
+        if latest is not None:
+            model, vocab, meta = load_checkpoint(latest, device=device)
+            saved = TrainConfig.from_dict(meta["train_config"])
+            if saved.to_dict() != cfg.to_dict():
+                raise CheckpointError(f"{latest}: saved training config differs from the requested one; "
+                                      "use another out_dir or resume=False")
+            start, opt_file = int(meta["training_steps"]), latest / "optimizer.pt"
+            carried = {k: meta[k] for k in ("pretrained", "continued_from") if meta.get(k)}
+        elif cfg.pretrained:
+            model, vocab, opt_file, start, pretrained = _pretrained_start(cfg, device)
+            carried = {"pretrained": pretrained}
+        else:       # a fresh model (a fine-tuned recipe without `pretrained` runs its own stage 0)
+            vocab = Vocabulary.build(e.instruction for e in train_eps)
+            model = _build_model(cfg, vocab, world.features.dim).to(device)
+        if model.config.view_dim != world.features.dim:
+            raise ConfigError(f"world {world.name}: features have view_dim {world.features.dim}, the model "
+                              f"{model.config.view_dim}")
+        opt = _optimizer(model, cfg, opt_file, device)
+        agent = LanaAgent(model, vocab, name=f"LANA_{cfg.recipe}", recipe=cfg.recipe, metadata=carried or None)
+        tasks = RECIPES[cfg.recipe]
+        log_path = out_dir.file("train_log.jsonl")       # never appended through a symlink
+        say("choosing the evaluation episodes")
+        evals = {s: _eval_subset(world, s, cfg) for s in eval_splits if s in world.splits}
         prep.set_postfix_str("ready", refresh=True)
-    torch.manual_seed(cfg.seed)
-    start, opt_file, carried = 0, None, {}
-    latest = _latest_checkpoint(out) if resume else None
-    if latest is not None:
-        model, vocab, meta = load_checkpoint(latest, device=device)
-        saved = TrainConfig.from_dict(meta["train_config"])
-        if saved.to_dict() != cfg.to_dict():
-            raise CheckpointError(f"{latest}: saved training config differs from the requested one; "
-                                  "use another out_dir or resume=False")
-        start, opt_file = int(meta["training_steps"]), latest / "optimizer.pt"
-        carried = {k: meta[k] for k in ("pretrained", "continued_from") if meta.get(k)}
-    elif cfg.pretrained:
-        model, vocab, opt_file, start, pretrained = _pretrained_start(cfg, device)
-        carried = {"pretrained": pretrained}
-    else:       # a fresh model (a fine-tuned recipe without `pretrained` runs its own stage 0)
-        vocab = Vocabulary.build(e.instruction for e in train_eps)
-        model = _build_model(cfg, vocab, world.features.dim).to(device)
-    if model.config.view_dim != world.features.dim:
-        raise ConfigError(f"world {world.name}: features have view_dim {world.features.dim}, the model "
-                          f"{model.config.view_dim}")
-    opt = _optimizer(model, cfg, opt_file, device)
-    agent = LanaAgent(model, vocab, name=f"LANA_{cfg.recipe}", recipe=cfg.recipe, metadata=carried or None)
-    tasks = RECIPES[cfg.recipe]
-    log_path = out_dir.file("train_log.jsonl")       # never appended through a symlink
-    evals = {s: _eval_subset(world, s, cfg) for s in eval_splits if s in world.splits}
     with progress_bar(total=cfg.total_steps, initial=start, desc=f"train {cfg.recipe}", disable=not progress) as bar:
         return _train_steps(cfg, out, world, agent, opt, vocab, train_eps, evals, tasks, start, log_path, log, device,
                             bar, status(bar))
