@@ -16,7 +16,7 @@ def test_readme_has_exactly_two_setup_commands():
     cmds = _readme_commands()
     assert len(cmds) == 2
     assert cmds[0].endswith(".venv/bin/lana-explain demo")
-    assert cmds[1].endswith(".venv/bin/python -m pytest -q -n 2 --dist loadfile")    # two workers, a file each
+    assert cmds[1].endswith(".venv/bin/python -m pytest -q -n 2 --dist loadfile --durations=10")   # two workers
     for c in cmds:
         assert "pip install -q -r environment.txt " in c and "python3 -m venv .venv" in c
     assert "environment-test.txt" not in cmds[0] and "[test]" not in cmds[0]          # the demo needs no test tools
