@@ -87,7 +87,9 @@ def shaded_words(ax, words: Sequence[str], scores: Sequence[float] | None, *, si
     ax.set_axis_off()
     fig = ax.figure
     if width_pt is None:
-        fig.draw_without_rendering()          # settle the layout: the axes' final width
+        engine = fig.get_layout_engine()      # settle the layout: the axes' final width (what a draw
+        if engine is not None:                # would set first; the artists need not be drawn for it)
+            engine.execute(fig)
         width_pt = fig.get_figwidth() * 72 * ax.get_position().width * 0.97
     s = None if scores is None else np.asarray(scores, np.float64)
     peak = float(np.max(np.abs(s))) if s is not None and s.size and np.any(s) else 1.0

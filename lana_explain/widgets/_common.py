@@ -9,6 +9,7 @@ import traceback
 from typing import Callable
 
 import ipywidgets as W
+import numpy as np
 from matplotlib.figure import Figure
 
 from ..errors import ConfigError, DataError
@@ -45,11 +46,35 @@ def render_dpi() -> float:
 
 def png(fig: Figure, dpi: float | None = None) -> bytes:
     """`fig` as PNG bytes at `dpi` (default `render_dpi()`), no metadata: the same figure gives the same
-    bytes. Fast zlib (level 1): a widget's image is made while the user waits."""
-    buf = io.BytesIO()
+    bytes. Drawn on an Agg canvas at `dpi` (the pixels `savefig` draws; its layout engine runs as in
+    savefig) and written by PIL at zlib level 1 (a widget's image is made while the user waits), as RGB
+    where every pixel is opaque (a quarter less to compress), else RGBA."""
+    return agg_png(fig, render_dpi() if dpi is None else dpi)
+
+
+def agg_png(fig: Figure, dpi: float, canvas=None) -> bytes:
+    """`png`'s drawing: `fig` at `dpi` on `canvas` (default a new FigureCanvasAgg), the figure's own dpi
+    kept as it was."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = canvas if canvas is not None else FigureCanvasAgg(fig)
+    old = fig.dpi
     with figure_style():
-        fig.savefig(buf, format="png", dpi=render_dpi() if dpi is None else dpi, metadata={"Software": None},
-                    pil_kwargs={"compress_level": 1})
+        fig.dpi = dpi
+        try:
+            canvas.draw()
+        finally:
+            fig.dpi = old
+        return rgba_png(np.asarray(canvas.buffer_rgba()))
+
+
+def rgba_png(rgba: np.ndarray) -> bytes:
+    """An RGBA pixel array as PNG bytes (zlib level 1, no metadata): RGB where it is all opaque."""
+    from PIL import Image
+
+    opaque = bool((rgba[..., 3] == 255).all())
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgba[..., :3]) if opaque else rgba).save(buf, format="png", compress_level=1)
     return buf.getvalue()
 
 
