@@ -31,7 +31,7 @@ from ..explain.episode import ExplainedEpisode, Report, StepRecord
 from .style import PALETTE, RC, ROLE, TEXT_WIDTH, VERDICT_COLORS, new_figure, styled
 
 __all__ = ["word_scores", "score_keys", "draw_candidates", "draw_instruction", "draw_report", "draw_step_panel",
-           "shaded_words"]
+           "shaded_words", "candidates_figure", "instruction_figure", "report_figure"]
 
 _MEASURE = RendererAgg(10, 10, 72)
 
@@ -155,8 +155,7 @@ def draw_candidates(step: StepRecord, ax=None, labels: bool = True) -> Figure:
     probability as the radius (gid ``candidate-k``); the chosen one vermillion; STOP at the centre
     with its probability (gid ``stop``)."""
     if ax is None:
-        fig = new_figure(2.4, 2.4)
-        ax = fig.add_subplot(projection="polar")
+        ax = candidates_figure().axes[0]
     elif getattr(ax, "name", None) != "polar":
         raise ConfigError("draw_candidates needs polar axes: fig.add_subplot(projection='polar')")
     fig = ax.figure
@@ -208,8 +207,7 @@ def draw_instruction(ep: ExplainedEpisode, t: int, key: str | None = None, ax=No
         key = next(iter(score_keys(step)), None)
     scores = word_scores(step, key, len(words)) if key is not None else None
     if ax is None:
-        fig = new_figure(TEXT_WIDTH, 0.9)
-        ax = fig.add_subplot()
+        ax = instruction_figure().axes[0]
     shaded_words(ax, words, scores, size=size, top=0.82, bold=_aligned_words(ep, step))
     ax.set_title(f"instruction at step {t} (→ {step.action_label})\nshade: {key or 'none recorded'}", loc="left",
                  fontsize=7)
@@ -224,8 +222,7 @@ def draw_report(report: Report | None, ax=None, size: float = 8.0, title: str | 
     `constrained` (only where the report has one): the constrained decoding's words instead, the words
     it changed framed — they are not the model's own choice."""
     if ax is None:
-        fig = new_figure(TEXT_WIDTH, 0.8)
-        ax = fig.add_subplot()
+        ax = report_figure().axes[0]
     if report is None:
         ax.set_axis_off()
         ax.text(0, 0.8, "(no report at this step)", transform=ax.transAxes, va="top", fontsize=size,
@@ -252,6 +249,27 @@ def draw_report(report: Report | None, ax=None, size: float = 8.0, title: str | 
                      f"{len(report.claims)} claims, {false} false", loc="left", fontsize=7)
     _verdict_legend(ax)
     return ax.figure
+
+
+def candidates_figure() -> Figure:
+    """The figure `draw_candidates` draws into when given no axes: 2.4 in square, one polar axes."""
+    fig = new_figure(2.4, 2.4)
+    fig.add_subplot(projection="polar")
+    return fig
+
+
+def instruction_figure() -> Figure:
+    """The figure `draw_instruction` draws into when given no axes."""
+    fig = new_figure(TEXT_WIDTH, 0.9)
+    fig.add_subplot()
+    return fig
+
+
+def report_figure() -> Figure:
+    """The figure `draw_report` draws into when given no axes."""
+    fig = new_figure(TEXT_WIDTH, 0.8)
+    fig.add_subplot()
+    return fig
 
 
 def _step(ep: ExplainedEpisode, t: int) -> StepRecord:

@@ -27,8 +27,10 @@ from ..explain.episode import ExplainedEpisode
 from ..explain.failures import decisive_steps
 from ..explain.html import claims_html, warnings_html
 from ..viz.matrices import draw_attention, draw_attribution
-from ..viz.step import draw_candidates, draw_instruction, draw_report, shaded_words
-from ..viz.style import TEXT_WIDTH, new_figure
+from ..viz.frames import FigureFrames
+from ..viz.step import (candidates_figure, draw_candidates, draw_instruction, draw_report, instruction_figure,
+                        report_figure, shaded_words)
+from ..viz.style import figure_style
 from ..viz.topdown import EpisodeMapFrames
 from ._common import ErrorArea, PngCache, esc, image, render_dpi, show_png, tags_html
 
@@ -86,6 +88,7 @@ class StepExplorer(W.VBox):
         self.graph, self.scene = world.graph(ep.episode.scan), world.scene(ep.episode.scan)
         self._cache = PngCache()
         self._frames: dict[tuple, EpisodeMapFrames] = {}     # the map of this episode, laid out once
+        self._panels: dict[tuple, FigureFrames] = {}         # candidates, instruction, report: built once
         self._quiet = False
         self.errors = ErrorArea()
         last = len(ep.steps) - 1
@@ -305,7 +308,8 @@ class StepExplorer(W.VBox):
         self.header_html.value = self._header()
         marks = self.goal_known and self.finished
         show_png(self.map_image, self._cache.image(("map", t, marks), lambda: self._map_frames(marks).png(t)))
-        show_png(self.candidates_image, self._cache(("candidates", t), lambda: draw_candidates(step)))
+        show_png(self.candidates_image, self._cache.image(("candidates", t), lambda: self._panel(
+            "candidates", candidates_figure).png(lambda fig: draw_candidates(step, fig.axes[0]))))
         p = step.probs[step.chosen]
         self.step_html.value = (f"<b>step {t}</b> at <code>{esc(step.viewpoint)}</code> ({esc(step.region or '?')})"
                                 f"<br>→ <b>{esc(step.action_label)}</b> (p {p:.2f}, STOP {step.stop_prob:.2f})"
@@ -322,8 +326,17 @@ class StepExplorer(W.VBox):
                 self.compute([t])
         finally:
             wk = self._word_key()
-            show_png(self.instruction_image, self._cache(("instruction", t, wk), lambda: self._draw_instruction(wk)))
+            show_png(self.instruction_image, self._cache.image(("instruction", t, wk), lambda: self._panel(
+                "instruction", instruction_figure).png(lambda fig: self._draw_instruction(wk, fig.axes[0]))))
             self._show_detail()
+
+    def _panel(self, name: str, make) -> FigureFrames:
+        """The figure of panel `name` (made by `make`), drawn again at every step (`viz.frames.FigureFrames`:
+        as a new figure would look, without making one)."""
+        key = (name, render_dpi())
+        if key not in self._panels:
+            self._panels[key] = FigureFrames(make, render_dpi())
+        return self._panels[key]
 
     def _map_frames(self, marks: bool) -> EpisodeMapFrames:
         """The map of every step t (`viz.topdown.EpisodeMapFrames`: drawn as `draw_episode_map` draws it)."""
@@ -347,14 +360,15 @@ class StepExplorer(W.VBox):
                 + f"<b>{esc(ep.agent.name)}</b> on <code>{esc(ep.instr_id)}</code> (scan {esc(ep.episode.scan)}){live}"
                 f"<br>{esc(facts)}<br><i>{esc(ep.episode.instruction)}</i>")
 
-    def _draw_instruction(self, key: str | None):
+    def _draw_instruction(self, key: str | None, ax=None):
+        """The instruction at t shaded by `key` into `ax` (default a new `instruction_figure`)."""
         if key is not None:
-            return draw_instruction(self.ep, self.t, key)
-        fig = new_figure(TEXT_WIDTH, 0.9)
-        ax = fig.add_subplot()
-        shaded_words(ax, self.ep.episode.words, np.zeros(len(self.ep.episode.words)), top=0.82)
-        ax.set_title(f"instruction at step {self.t} (no word scores recorded)", loc="left", fontsize=7)
-        return fig
+            return draw_instruction(self.ep, self.t, key, ax=ax)
+        with figure_style():
+            ax = instruction_figure().axes[0] if ax is None else ax
+            shaded_words(ax, self.ep.episode.words, np.zeros(len(self.ep.episode.words)), top=0.82)
+            ax.set_title(f"instruction at step {self.t} (no word scores recorded)", loc="left", fontsize=7)
+        return ax.figure
 
     def _show_report(self) -> None:
         r, t = self.step.report, self.t
@@ -377,8 +391,8 @@ class StepExplorer(W.VBox):
                      f"words, changed words framed): <q>{claims_html(c['words'], c.get('claims') or [], c['changed_words'])}"
                      "</q>")
         self.report_html.value = text
-        show_png(self.report_image, self._cache(("report", t, constrained),
-                                                lambda: draw_report(r, constrained=constrained)))
+        show_png(self.report_image, self._cache.image(("report", t, constrained), lambda: self._panel(
+            "report", report_figure).png(lambda fig: draw_report(r, ax=fig.axes[0], constrained=constrained))))
 
     def _show_detail(self) -> None:
         step, t, m = self.step, self.t, self.method_select.value
