@@ -18,6 +18,8 @@ false ones listed), `constrained_checkbox` (shows the constrained decoding besid
 """
 from __future__ import annotations
 
+from contextlib import ExitStack, contextmanager
+
 import ipywidgets as W
 import numpy as np
 
@@ -90,6 +92,7 @@ class StepExplorer(W.VBox):
         self._frames: dict[tuple, EpisodeMapFrames] = {}     # the map of this episode, laid out once
         self._panels: dict[tuple, FigureFrames] = {}         # candidates, instruction, report: built once
         self._quiet = False
+        self._pending: list | None = None                     # updates of a `_together` block
         self.errors = ErrorArea()
         last = len(ep.steps) - 1
         self.slider = W.IntSlider(value=0, min=0, max=last, description="step", continuous_update=False)
@@ -301,34 +304,81 @@ class StepExplorer(W.VBox):
         return ATTENTION
 
     def refresh(self) -> None:
-        """Redraw everything at step t; the selected attribution, where the step lacks it, is computed
-        last (given an explainer), so a failure there leaves the rest of step t shown."""
+        """Redraw everything at step t, every panel drawn first and then shown at once (`_together`). The
+        selected attribution, where the step lacks it, is computed after that (given an explainer), the
+        instruction shaded by attention and the detail saying so meanwhile, so the panels show step t
+        throughout and a failure there leaves the rest of step t shown."""
         t, ep, step = self.t, self.ep, self.step
         self._set_heads()
-        self.header_html.value = self._header()
-        marks = self.goal_known and self.finished
-        show_png(self.map_image, self._cache.image(("map", t, marks), lambda: self._map_frames(marks).png(t)))
-        show_png(self.candidates_image, self._cache.image(("candidates", t), lambda: self._panel(
-            "candidates", candidates_figure).png(lambda fig: draw_candidates(step, fig.axes[0]))))
-        p = step.probs[step.chosen]
-        self.step_html.value = (f"<b>step {t}</b> at <code>{esc(step.viewpoint)}</code> ({esc(step.region or '?')})"
-                                f"<br>→ <b>{esc(step.action_label)}</b> (p {p:.2f}, STOP {step.stop_prob:.2f})"
-                                f"<br>entropy {step.entropy:.2f}, margin {step.margin:.2f}"
-                                f"<br>{'on' if step.on_reference else 'off'} the reference path")
-        self._show_report()
-        if self.goal_known and self.finished:
-            self.tags_html.value = tags_html(ep.failure_tags, t)
-        else:
-            self.tags_html.value = ("<i>failure tags come when the run has ended</i>" if self.goal_known
-                                    else "<i>goal unknown: no failure tags</i>")
-        try:
-            if self.explainer is not None and self._keys():
+        missing = ([k for k in self._keys() if k not in step.attributions] if self.explainer is not None else [])
+        with self._together():
+            self._set(self.header_html, self._header())
+            marks = self.goal_known and self.finished
+            self._show(self.map_image, self._cache.image(("map", t, marks), lambda: self._map_frames(marks).png(t)))
+            self._show(self.candidates_image, self._cache.image(("candidates", t), lambda: self._panel(
+                "candidates", candidates_figure).png(lambda fig: draw_candidates(step, fig.axes[0]))))
+            p = step.probs[step.chosen]
+            self._set(self.step_html, f"<b>step {t}</b> at <code>{esc(step.viewpoint)}</code> "
+                      f"({esc(step.region or '?')})<br>→ <b>{esc(step.action_label)}</b> (p {p:.2f}, STOP "
+                      f"{step.stop_prob:.2f})<br>entropy {step.entropy:.2f}, margin {step.margin:.2f}"
+                      f"<br>{'on' if step.on_reference else 'off'} the reference path")
+            self._show_report()
+            if self.goal_known and self.finished:
+                self._set(self.tags_html, tags_html(ep.failure_tags, t))
+            else:
+                self._set(self.tags_html, "<i>failure tags come when the run has ended</i>" if self.goal_known
+                          else "<i>goal unknown: no failure tags</i>")
+            self._show_instruction()
+            if missing:
+                self._no_detail(f"computing {', '.join(missing)} at step {t} …")
+            else:
+                self._show_detail()
+        if missing:
+            try:
                 self.compute([t])
+            finally:
+                with self._together():
+                    self._show_instruction()
+                    self._show_detail()
+
+    # ------------------------------------------------------------------ updates shown together
+    @contextmanager
+    def _together(self):
+        """The widget updates made inside (`_set`, `_show`) are applied at its end, one after the other
+        with nothing drawn in between, each widget's changes in one message (hold_sync); also where the
+        block fails, so what was drawn is shown."""
+        if self._pending is not None:
+            yield
+            return
+        self._pending = []
+        try:
+            yield
         finally:
-            wk = self._word_key()
-            show_png(self.instruction_image, self._cache.image(("instruction", t, wk), lambda: self._panel(
-                "instruction", instruction_figure).png(lambda fig: self._draw_instruction(wk, fig.axes[0]))))
-            self._show_detail()
+            pending, self._pending = self._pending, None
+            with ExitStack() as stack:
+                for w in dict.fromkeys(w for ws, _ in pending for w in ws):
+                    stack.enter_context(w.hold_sync())
+                for _, apply in pending:
+                    apply()
+
+    def _set(self, widget, value) -> None:
+        """widget.value = value, at the end of the `_together` block it is in (else now)."""
+        self._later((widget,), lambda: setattr(widget, "value", value))
+
+    def _show(self, widget, data: bytes) -> None:
+        """`show_png(widget, data)`, at the end of the `_together` block it is in (else now)."""
+        self._later((widget, widget.layout), lambda: show_png(widget, data))
+
+    def _later(self, widgets, apply) -> None:
+        if self._pending is None:
+            apply()
+        else:
+            self._pending.append((widgets, apply))
+
+    def _show_instruction(self) -> None:
+        t, wk = self.t, self._word_key()
+        self._show(self.instruction_image, self._cache.image(("instruction", t, wk), lambda: self._panel(
+            "instruction", instruction_figure).png(lambda fig: self._draw_instruction(wk, fig.axes[0]))))
 
     def _panel(self, name: str, make) -> FigureFrames:
         """The figure of panel `name` (made by `make`), drawn again at every step (`viz.frames.FigureFrames`:
@@ -373,11 +423,13 @@ class StepExplorer(W.VBox):
     def _show_report(self) -> None:
         r, t = self.step.report, self.t
         if r is None:
-            self.report_html.value = "<i>no report at this step</i>"
-            show_png(self.report_image, b"")
+            self._set(self.report_html, "<i>no report at this step</i>")
+            self._show(self.report_image, b"")
             return
         who = f" by {esc(r.speaker)}" if r.speaker else ""
-        self.constrained_checkbox.layout.display = None if r.constrained is not None else "none"
+        display = None if r.constrained is not None else "none"
+        self._later((self.constrained_checkbox.layout,),
+                    lambda: setattr(self.constrained_checkbox.layout, "display", display))
         constrained = bool(self.constrained_checkbox.value and r.constrained is not None)
         false = [c for c in r.claims if c.verdict == "false"]
         why = "".join(f"<li><span style='color:#D55E00'>{esc(' '.join(r.words[c.words[0]:c.words[1]]))}</span> "
@@ -390,8 +442,8 @@ class StepExplorer(W.VBox):
             text += (f"<br><b>constrained decoding</b> (the guard, from the world's labels; not the model's own "
                      f"words, changed words framed): <q>{claims_html(c['words'], c.get('claims') or [], c['changed_words'])}"
                      "</q>")
-        self.report_html.value = text
-        show_png(self.report_image, self._cache.image(("report", t, constrained), lambda: self._panel(
+        self._set(self.report_html, text)
+        self._show(self.report_image, self._cache.image(("report", t, constrained), lambda: self._panel(
             "report", report_figure).png(lambda fig: draw_report(r, ax=fig.axes[0], constrained=constrained))))
 
     def _show_detail(self) -> None:
@@ -402,7 +454,7 @@ class StepExplorer(W.VBox):
                 return self._no_detail(f"no attention view {self.view_select.value!r} at step {t}")
             layer, head, rows = self.layer_select.value, self.head_select.value, self._rows(view)
             key = ("attention", t, view.name, layer, head, rows)
-            show_png(self.detail_image, self._cache(key, lambda: draw_attention(view, layer, head,
+            self._show(self.detail_image, self._cache(key, lambda: draw_attention(view, layer, head,
                                                                               rows=None if rows is None else list(rows))))
         else:
             k = self._key(self.subject_select.value)
@@ -410,9 +462,9 @@ class StepExplorer(W.VBox):
             if a is None:
                 return self._no_detail(f"{k} is not stored at step {t}" +
                                        ("" if self.explainer else "; pass an explainer to compute it"))
-            show_png(self.detail_image, self._cache(("attribution", t, k), lambda: draw_attribution(a)))
-        self.detail_html.value = ""
-        self.detail_image.layout.display = None
+            self._show(self.detail_image, self._cache(("attribution", t, k), lambda: draw_attribution(a)))
+        self._set(self.detail_html, "")
+        self._later((self.detail_image.layout,), lambda: setattr(self.detail_image.layout, "display", None))
 
     def _rows(self, view) -> tuple[int, ...] | None:
         """Query rows to draw: all (checkbox on), else those of the action tokens (candidates, STOP)."""
@@ -423,5 +475,5 @@ class StepExplorer(W.VBox):
         return rows or None
 
     def _no_detail(self, why: str) -> None:
-        self.detail_html.value = f"<i>{esc(why)}</i>"
-        self.detail_image.layout.display = "none"
+        self._set(self.detail_html, f"<i>{esc(why)}</i>")
+        self._later((self.detail_image.layout,), lambda: setattr(self.detail_image.layout, "display", "none"))
