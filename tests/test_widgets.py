@@ -415,3 +415,108 @@ def test_the_explorer_3d_panel_is_built_once_and_follows_the_slider_in_the_brows
     before = x.scene_html.value
     x.slider.value = 2
     assert x.scene_html.value == before and x.t == 2 and "step 2" in x.step_html.value
+
+
+# ------------------------------------------------------------------ a step change: cached, reused, shown at once
+def _pixels(data):
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(bytes(data))).convert("RGB"))
+
+
+def test_every_panel_of_a_step_is_the_image_a_new_figure_gives_whatever_steps_came_before(ep, world, explainer):
+    """The explorer's panels (figures built once and drawn again per step, images cached per step) against
+    each panel drawn anew for the step shown, pixel for pixel, after other steps and on revisits (from the
+    cache): no panel can show a stale step; the HTML panels say the same step."""
+    import numpy as np
+
+    from lana_explain.viz.matrices import draw_attention
+    from lana_explain.viz.step import draw_candidates, draw_instruction, draw_report
+    from lana_explain.viz.topdown import EpisodeMapFrames
+    from lana_explain.widgets._common import png, render_dpi, tags_html
+
+    x = StepExplorer(ep, world, explainer)
+    last = len(ep.steps) - 1
+    maps = EpisodeMapFrames(ep, x.graph, x.scene, failures=True, dpi=render_dpi())
+    for t in (last, 1, 0, last, 2, 1):                 # steps drawn after others, then revisits
+        x.slider.value = t
+        s = ep.steps[t]
+        view = s.attention["instruction"]
+        fresh = {"candidates_image": draw_candidates(s), "instruction_image": draw_instruction(ep, t, "attention"),
+                 "detail_image": draw_attention(view, rows=list(x._rows(view)))}
+        if s.report is not None:
+            fresh["report_image"] = draw_report(s.report)
+            assert shows_report(s.report, x.report_html.value)
+        for name, fig in fresh.items():
+            assert np.array_equal(_pixels(getattr(x, name).value), _pixels(png(fig))), (t, name)
+        shown = _pixels(x.map_image.value).astype(int)  # the map's frames: up to antialiasing (test_viz), and
+        off = [(np.abs(shown - _pixels(maps.png(u))).max(axis=2) > 40).mean() for u in range(last + 1)]
+        assert off[t] < 0.005 and off[t] == min(off) and sorted(off)[1] > off[t], (t, off)   # nearest step t's
+        assert f"<b>step {t}</b> at <code>{s.viewpoint}</code>" in x.step_html.value
+        assert x.tags_html.value == tags_html(ep.failure_tags, t) and not x.errors.value
+    assert all(f.solves <= 2 for f in x._panels.values())     # the layout, solved once, was reused
+
+
+def test_figure_frames_solve_the_layout_again_when_what_it_reads_changes(explained):
+    import numpy as np
+
+    from lana_explain.viz.frames import FigureFrames
+    from lana_explain.viz.step import draw_report, report_figure
+    from lana_explain.widgets._common import png, render_dpi
+
+    r = next(s.report for s in explained.steps if s.report is not None)
+    frames = FigureFrames(report_figure, render_dpi())
+    titles = ("short", "a title\nof three\nlines", "short", "another short one")
+    for title in titles:
+        got = frames.png(lambda fig: draw_report(r, ax=fig.axes[0], title=title))
+        assert np.array_equal(_pixels(got), _pixels(png(draw_report(r, title=title)))), title
+        assert frames.fig.axes[0].get_title(loc="left") == title
+    assert frames.solves == 3                           # the last title changes nothing the layout reads
+
+
+def test_a_step_change_draws_every_panel_before_it_shows_any(ep, world, explainer, monkeypatch):
+    """One swap: at a slider change every image is drawn first, then every panel changes (so a front end
+    never shows the map of one step beside the candidates of another)."""
+    from lana_explain.widgets import _common
+
+    x = StepExplorer(ep, world, explainer)
+    events = []
+    real = _common.PngCache.image
+
+    def image(cache, key, make):
+        events.append(("drawn", key[0]))
+        return real(cache, key, make)
+
+    monkeypatch.setattr(_common.PngCache, "image", image)
+    names = ("map_image", "candidates_image", "instruction_image", "report_image", "detail_image", "step_html",
+             "report_html", "tags_html")
+    for name in names:
+        getattr(x, name).observe(lambda _, name=name: events.append(("shown", name)), names="value")
+    for t in (2, 1):
+        events.clear()
+        x.slider.value = t
+        kinds = [k for k, _ in events]
+        assert kinds == sorted(kinds)                   # "drawn" < "shown": every draw comes first
+        assert {w for k, w in events if k == "drawn"} == {"map", "candidates", "instruction", "report", "attention"}
+        assert {w for k, w in events if k == "shown"} >= set(names) - {"tags_html"}   # the same tags at 1 and 2
+
+
+def test_compare_widget_columns_are_the_images_a_new_figure_gives(diverging, world):
+    import numpy as np
+
+    from lana_explain.viz.step import draw_candidates
+    from lana_explain.widgets._common import png
+
+    w = CompareWidget(diverging, world)
+    eps = list(diverging.episodes.values())
+    for t in (w.slider.max, 1, 0, w.slider.max):
+        w.slider.value = t
+        for k, e in enumerate(eps):
+            te = min(t, len(e.steps) - 1)
+            assert np.array_equal(_pixels(w.candidate_images[k].value), _pixels(png(draw_candidates(e.steps[te])))), (t, k)
+            assert f"<b>step {te}</b>" in w.step_htmls[k].value
+            frame = _pixels(w._map_frames(k).png(te)).astype(int)
+            assert (np.abs(_pixels(w.maps[k].value) - frame).max(axis=2) > 40).mean() < 0.005, (t, k)

@@ -9,6 +9,7 @@ agent, in source order: `columns` (VBox, outlined at the divergence step), `titl
 """
 from __future__ import annotations
 
+from contextlib import ExitStack
 from typing import Sequence
 
 import ipywidgets as W
@@ -17,7 +18,8 @@ from ..explain.compare import AgentComparison
 from ..explain.episode import ExplainedEpisode
 from ..explain.html import claims_html, paired_html, warnings_html
 from ..viz.compare import comparison_episodes, draw_comparison
-from ..viz.step import draw_candidates
+from ..viz.frames import FigureFrames
+from ..viz.step import candidates_figure, draw_candidates
 from ..viz.style import agent_color
 from ..viz.topdown import EpisodeMapFrames, draw_episode_map
 from ._common import ErrorArea, PngCache, esc, image, png, render_dpi, show_png, tags_html
@@ -44,6 +46,7 @@ class CompareWidget(W.VBox):
         self.errors = ErrorArea()
         self._cache = PngCache()
         self._frames: dict[tuple, EpisodeMapFrames] = {}
+        self._panels: dict[tuple, FigureFrames] = {}       # each column's candidates figure, built once
         g = self.errors.guard
         last = max(len(e.steps) for e in self.episodes) - 1
         self.slider = W.IntSlider(value=0, min=0, max=last, description="step", continuous_update=False)
@@ -96,33 +99,50 @@ class CompareWidget(W.VBox):
                                                  title=lambda t, name=e.agent.name: f"{name}, step {t}", dpi=render_dpi())
         return self._frames[key]
 
+    def _candidates(self, k: int, step) -> bytes:
+        """Agent k's candidates at `step` as PNG, drawn into the column's one figure (`viz.frames.FigureFrames`)."""
+        key = (k, render_dpi())
+        if key not in self._panels:
+            self._panels[key] = FigureFrames(candidates_figure, render_dpi())
+        return self._panels[key].png(lambda fig: draw_candidates(step, fig.axes[0]))
+
     def refresh(self) -> None:
-        """Every column at step t (an agent that stopped earlier shows its last step)."""
+        """Every column at step t (an agent that stopped earlier shows its last step): every image drawn
+        first, then all the widgets changed at once, each in one message (hold_sync)."""
         t, div = self.t, self.divergence
         here = div is not None and t == div
+        updates: list[tuple[W.Widget, str, object]] = []
         if div is None:
-            self.divergence_html.value = "<b>identical trajectories</b>"
+            banner = "<b>identical trajectories</b>"
         elif here:
             moves = "; ".join(f"{esc(e.agent.name)} → {esc(e.steps[t].action_label)}" for e in self.episodes
                               if t < len(e.steps))
-            self.divergence_html.value = (f'<div style="border:{_MARK};padding:3px"><b>step {t}: the agents '
-                                          f'diverge here</b> — {moves}</div>')
+            banner = (f'<div style="border:{_MARK};padding:3px"><b>step {t}: the agents '
+                      f'diverge here</b> — {moves}</div>')
         else:
             rel = "agree up to it" if t < div else "have parted"
-            self.divergence_html.value = f"divergence at step {div} (at step {t} they {rel})"
+            banner = f"divergence at step {div} (at step {t} they {rel})"
+        updates.append((self.divergence_html, "value", banner))
+        images = []
         for k, e in enumerate(self.episodes):
             te = min(t, len(e.steps) - 1)
             s = e.steps[te]
-            self.columns[k].layout.border = _MARK if here else "1px solid #ddd"
-            show_png(self.maps[k], self._cache.image(("map", k, te), lambda: self._map_frames(k).png(te)))
-            show_png(self.candidate_images[k], self._cache(("candidates", k, te), lambda: draw_candidates(s)))
+            updates.append((self.columns[k].layout, "border", _MARK if here else "1px solid #ddd"))
+            images.append((self.maps[k], self._cache.image(("map", k, te), lambda: self._map_frames(k).png(te))))
+            images.append((self.candidate_images[k], self._cache.image(("candidates", k, te),
+                                                                       lambda: self._candidates(k, s))))
             ended = f" (stopped at step {te})" if te < t else ""
-            self.step_htmls[k].value = (f"<b>step {te}</b>{ended} at <code>{esc(s.viewpoint)}</code> "
-                                        f"({esc(s.region or '?')}) → <b>{esc(s.action_label)}</b> "
-                                        f"(p {s.probs[s.chosen]:.2f})")
+            updates.append((self.step_htmls[k], "value", f"<b>step {te}</b>{ended} at <code>{esc(s.viewpoint)}</code> "
+                            f"({esc(s.region or '?')}) → <b>{esc(s.action_label)}</b> (p {s.probs[s.chosen]:.2f})"))
             r = s.report
-            self.report_htmls[k].value = ("<i>no report</i>" if r is None else
-                                          f"report of steps {r.steps[0]}–{r.steps[1]}: "
-                                          f"<q>{claims_html(r.words, r.claims)}</q> "
-                                          f"({sum(c.verdict == 'false' for c in r.claims)} of {len(r.claims)} "
-                                          "claims false)")
+            updates.append((self.report_htmls[k], "value", "<i>no report</i>" if r is None else
+                            f"report of steps {r.steps[0]}–{r.steps[1]}: <q>{claims_html(r.words, r.claims)}</q> "
+                            f"({sum(c.verdict == 'false' for c in r.claims)} of {len(r.claims)} claims false)"))
+        widgets = [w for w, _, _ in updates] + [x for w, _ in images for x in (w, w.layout)]
+        with ExitStack() as stack:
+            for w in dict.fromkeys(widgets):
+                stack.enter_context(w.hold_sync())
+            for w, name, value in updates:
+                setattr(w, name, value)
+            for w, data in images:
+                show_png(w, data)
