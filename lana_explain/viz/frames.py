@@ -25,7 +25,10 @@ __all__ = ["FigureFrames"]
 class FigureFrames:
     """Frames of one figure (see the module docstring). `solves` counts the layouts solved."""
 
-    def __init__(self, make: Callable[[], Figure], dpi: float) -> None:
+    def __init__(self, make: Callable[[], Figure], dpi: float, *, always_solve: bool = False) -> None:
+        """`always_solve`: every frame starts from the axes' positions as `make` left them and solves the
+        layout, as a new figure does (for figures whose layout changes at every frame anyway, or whose
+        draw moves axes: a colorbar takes its room from its parent's position)."""
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         with figure_style():
@@ -37,6 +40,8 @@ class FigureFrames:
         self._base_fig = set(self.fig.get_children())
         self._base = {ax: set(ax.get_children()) for ax in self.fig.axes}
         self._start: dict = {}          # where the layout starts from (see `png`)
+        self._made = {ax: ax.get_position(original=True).frozen() for ax in self.fig.axes}
+        self.always_solve = always_solve
         self._solved_for = None         # what the layout read when it was last solved
         self.solves = 0
 
@@ -45,8 +50,11 @@ class FigureFrames:
         for ax, base in self._base.items():
             for c in ax.get_children():
                 if c not in base:
+                    if getattr(c, "colorbar", None) is not None:
+                        c.colorbar.remove()        # its axes, and its parent's place for it in the layout
                     c.remove()
             ax.containers.clear()
+            ax.relim()                             # the data limits of a new axes: none
         for c in self.fig.get_children():
             if c not in self._base_fig:
                 c.remove()
@@ -65,6 +73,10 @@ class FigureFrames:
         if self._engine is None:
             return
         renderer = self.canvas.get_renderer()
+        if self.always_solve:
+            self._engine.execute(self.fig)                   # from where the draw left the axes
+            self.solves += 1
+            return
         seen = self._layout_input(renderer)
         if seen == self._solved_for:
             return                                           # the layout of the last solve stands
@@ -80,7 +92,10 @@ class FigureFrames:
 
         with figure_style():
             self._clear()
-            self.fig.set_layout_engine(self._engine if self._solved_for is None else "none")
+            if self.always_solve:
+                for ax, pos in self._made.items():
+                    ax._set_position(pos)
+            self.fig.set_layout_engine(self._engine if self._solved_for is None or self.always_solve else "none")
             draw(self.fig)
             if not self._start:           # a new figure's layout starts here: where its axes are made, or
                 self._start = {ax: ax.get_position(original=True).frozen()      # where the draw settled

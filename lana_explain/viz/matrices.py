@@ -17,7 +17,7 @@ from ..errors import ConfigError
 from ..explain.episode import Attribution, AttentionView, Report
 from .style import COLUMN_WIDTH, ROLE, TEXT_WIDTH, new_figure, styled
 
-__all__ = ["draw_attention", "draw_report_attention", "draw_attribution", "select_rows"]
+__all__ = ["draw_attention", "draw_report_attention", "draw_attribution", "select_rows", "attention_size"]
 
 
 def select_rows(labels: Sequence[str], keep: Sequence[int] | None) -> list[int]:
@@ -54,18 +54,10 @@ def draw_attention(view: AttentionView, layer: int | str = "mean", head: int | s
             size = view.array.shape[view.axes.index(axis)]
             if not isinstance(v, (int, np.integer)) or not 0 <= int(v) < size:
                 raise ConfigError(f"{view.name}: {name} must be 'mean' or 0..{size - 1}, not {v!r}")
-    m = np.asarray(view.reduced(layer, head), np.float64)
-    if m.ndim == 1:
-        m = m[None]
+    m, q_labels, k_labels = _matrix(view, layer, head, rows)
     q_axis, k_axis = view.axes[-2], view.axes[-1]
-    q_labels = view.labels.get(q_axis, [str(i) for i in range(m.shape[0])])
-    k_labels = view.labels.get(k_axis, [str(i) for i in range(m.shape[1])])
-    keep = select_rows(q_labels, rows)
-    m = m[keep]
-    q_labels = [q_labels[i] for i in keep]
     if ax is None:
-        w = TEXT_WIDTH if m.shape[1] > 24 else COLUMN_WIDTH + 1.2
-        fig = new_figure(w, min(8.0, 1.2 + 0.09 * len(q_labels) + 0.04 * max(len(s) for s in k_labels)))
+        fig = new_figure(*_size(m, q_labels, k_labels))
         ax = fig.add_subplot()
     im = ax.imshow(m, aspect="auto", cmap="viridis", interpolation="nearest", vmin=0.0)
     im.set_gid("attention")
@@ -79,6 +71,28 @@ def draw_attention(view: AttentionView, layer: int | str = "mean", head: int | s
     if colorbar:
         ax.figure.colorbar(im, ax=ax, shrink=0.8, pad=0.01)
     return ax.figure
+
+
+def _matrix(view: AttentionView, layer, head, rows) -> tuple[np.ndarray, list[str], list[str]]:
+    """The matrix `draw_attention` shows (rows picked) and its row and column labels."""
+    m = np.asarray(view.reduced(layer, head), np.float64)
+    if m.ndim == 1:
+        m = m[None]
+    q_labels = view.labels.get(view.axes[-2], [str(i) for i in range(m.shape[0])])
+    k_labels = view.labels.get(view.axes[-1], [str(i) for i in range(m.shape[1])])
+    keep = select_rows(q_labels, rows)
+    return m[keep], [q_labels[i] for i in keep], k_labels
+
+
+def _size(m: np.ndarray, q_labels: Sequence[str], k_labels: Sequence[str]) -> tuple[float, float]:
+    w = TEXT_WIDTH if m.shape[1] > 24 else COLUMN_WIDTH + 1.2
+    return w, min(8.0, 1.2 + 0.09 * len(q_labels) + 0.04 * max(len(s) for s in k_labels))
+
+
+def attention_size(view: AttentionView, layer: int | str = "mean", head: int | str = "mean",
+                   rows: Sequence[int] | None = None) -> tuple[float, float]:
+    """(width, height) in inches of the figure `draw_attention` makes for these arguments."""
+    return _size(*_matrix(view, layer, head, rows))
 
 
 @styled

@@ -28,11 +28,11 @@ from ..explain.attribution import OBJECTIVES, list_methods
 from ..explain.episode import ExplainedEpisode
 from ..explain.failures import decisive_steps
 from ..explain.html import claims_html, warnings_html
-from ..viz.matrices import draw_attention, draw_attribution
+from ..viz.matrices import attention_size, draw_attention, draw_attribution
 from ..viz.frames import FigureFrames
 from ..viz.step import (candidates_figure, draw_candidates, draw_instruction, draw_report, instruction_figure,
                         report_figure, shaded_words)
-from ..viz.style import figure_style
+from ..viz.style import figure_style, new_figure
 from ..viz.topdown import EpisodeMapFrames
 from ._common import ErrorArea, PngCache, esc, image, render_dpi, show_png, tags_html
 
@@ -67,6 +67,13 @@ def metrics_summary(ep: ExplainedEpisode, final: bool = True) -> str:
     verdict = ("success" if ep.success else "failure") if final else "so far"
     return (f"NE {m.get('nav_error', float('nan')):.2f} m · {verdict} · SPL {m.get('spl', float('nan')):.2f}"
             f" · nDTW {m.get('ndtw', float('nan')):.2f}")
+
+
+def _one_axes():
+    """A figure of one axes (its size set by each frame)."""
+    fig = new_figure()
+    fig.add_subplot()
+    return fig
 
 
 class StepExplorer(W.VBox):
@@ -380,12 +387,12 @@ class StepExplorer(W.VBox):
         self._show(self.instruction_image, self._cache.image(("instruction", t, wk), lambda: self._panel(
             "instruction", instruction_figure).png(lambda fig: self._draw_instruction(wk, fig.axes[0]))))
 
-    def _panel(self, name: str, make) -> FigureFrames:
+    def _panel(self, name: str, make, **kwargs) -> FigureFrames:
         """The figure of panel `name` (made by `make`), drawn again at every step (`viz.frames.FigureFrames`:
         as a new figure would look, without making one)."""
         key = (name, render_dpi())
         if key not in self._panels:
-            self._panels[key] = FigureFrames(make, render_dpi())
+            self._panels[key] = FigureFrames(make, render_dpi(), **kwargs)
         return self._panels[key]
 
     def _map_frames(self, marks: bool) -> EpisodeMapFrames:
@@ -454,8 +461,12 @@ class StepExplorer(W.VBox):
                 return self._no_detail(f"no attention view {self.view_select.value!r} at step {t}")
             layer, head, rows = self.layer_select.value, self.head_select.value, self._rows(view)
             key = ("attention", t, view.name, layer, head, rows)
-            self._show(self.detail_image, self._cache(key, lambda: draw_attention(view, layer, head,
-                                                                              rows=None if rows is None else list(rows))))
+            picked = None if rows is None else list(rows)
+
+            def draw(fig):
+                fig.set_size_inches(attention_size(view, layer, head, picked))    # rows and labels vary by step
+                draw_attention(view, layer, head, ax=fig.axes[0], rows=picked)
+            self._show(self.detail_image, self._cache.image(key, lambda: self._panel("attention", _one_axes, always_solve=True).png(draw)))
         else:
             k = self._key(self.subject_select.value)
             a = step.attributions.get(k)
