@@ -457,7 +457,9 @@ def test_every_panel_of_a_step_is_the_image_a_new_figure_gives_whatever_steps_ca
         assert off[t] < 0.005 and off[t] == min(off) and sorted(off)[1] > off[t], (t, off)   # nearest step t's
         assert f"<b>step {t}</b> at <code>{s.viewpoint}</code>" in x.step_html.value
         assert x.tags_html.value == tags_html(ep.failure_tags, t) and not x.errors.value
-    assert all(f.solves <= 2 for f in x._panels.values())     # the layout, solved once, was reused
+    solves = {name: f.solves for (name, _), f in x._panels.items()}
+    assert solves["attention"] == len({0, last, 1, 2}) and all(solves[p] <= 2 for p in ("candidates", "instruction", "report")), solves
+    # (the attention map's rows change by step: solved at each step drawn; the others' layouts are reused)
 
 
 def test_figure_frames_solve_the_layout_again_when_what_it_reads_changes(explained):
