@@ -458,7 +458,8 @@ def test_every_panel_of_a_step_is_the_image_a_new_figure_gives_whatever_steps_ca
         assert f"<b>step {t}</b> at <code>{s.viewpoint}</code>" in x.step_html.value
         assert x.tags_html.value == tags_html(ep.failure_tags, t) and not x.errors.value
     solves = {name: f.solves for (name, _), f in x._panels.items()}
-    assert solves["attention"] == len({0, last, 1, 2}) and all(solves[p] <= 2 for p in ("candidates", "instruction", "report")), solves
+    assert solves["attention"] == len({0, last, 1, 2}), solves
+    assert all(solves[p] <= 2 for p in ("candidates", "instruction", "report")), solves
     # (the attention map's rows change by step: solved at each step drawn; the others' layouts are reused)
 
 
@@ -518,7 +519,8 @@ def test_compare_widget_columns_are_the_images_a_new_figure_gives(diverging, wor
         w.slider.value = t
         for k, e in enumerate(eps):
             te = min(t, len(e.steps) - 1)
-            assert np.array_equal(_pixels(w.candidate_images[k].value), _pixels(png(draw_candidates(e.steps[te])))), (t, k)
+            fresh = png(draw_candidates(e.steps[te]))
+            assert np.array_equal(_pixels(w.candidate_images[k].value), _pixels(fresh)), (t, k)
             assert f"<b>step {te}</b>" in w.step_htmls[k].value
             frame = _pixels(w._map_frames(k).png(te)).astype(int)
             assert (np.abs(_pixels(w.maps[k].value) - frame).max(axis=2) > 40).mean() < 0.005, (t, k)

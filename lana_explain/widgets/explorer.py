@@ -466,7 +466,8 @@ class StepExplorer(W.VBox):
             def draw(fig):
                 fig.set_size_inches(attention_size(view, layer, head, picked))    # rows and labels vary by step
                 draw_attention(view, layer, head, ax=fig.axes[0], rows=picked)
-            self._show(self.detail_image, self._cache.image(key, lambda: self._panel("attention", _one_axes, always_solve=True).png(draw)))
+            self._show(self.detail_image, self._cache.image(
+                key, lambda: self._panel("attention", _one_axes, always_solve=True).png(draw)))
         else:
             k = self._key(self.subject_select.value)
             a = step.attributions.get(k)
