@@ -26,7 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 GROUPS = {
     "metrics": (["lana_explain/metrics/navigation.py", "lana_explain/metrics/paired.py"],
                 ["tests/test_metrics_navigation.py", "tests/test_compare_stats.py"]),
-    "cider": (["lana_explain/metrics/cider.py"], ["tests/test_self_critical.py"]),
+    "cider": (["lana_explain/metrics/cider.py"], ["tests/test_cider.py"]),
     "claims": (["lana_explain/metrics/claims.py"], ["tests/test_claims.py"]),
     "report_truth": (["lana_explain/explain/report_truth.py"], ["tests/test_report_truth.py"]),
     "failures": (["lana_explain/explain/failures.py"], ["tests/test_failures.py"]),

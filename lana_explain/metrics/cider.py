@@ -6,7 +6,7 @@ sampled descriptions per route at every step against that route's references, wi
 frequencies of the whole training corpus computed once: `CiderD` does that, with the same arithmetic as
 pycocoevalcap's ``CiderScorer`` (n = 1..4, TF-IDF vectors, clipped overlap, Gaussian length penalty
 sigma 6, x10), so that, given the same references and tokens, its sentence scores equal pycocoevalcap's
-(tests/test_cider_reward.py). `cider_tokens` stands in for the PTB tokenizer (Java; too slow per step):
+(tests/test_cider.py). `cider_tokens` stands in for the PTB tokenizer (Java; too slow per step):
 lowercase words with punctuation dropped.
 """
 from __future__ import annotations
