@@ -35,7 +35,7 @@ GROUPS = {
     "files": (["lana_explain/files.py", "lana_explain/schema.py", "lana_explain/outdir.py"],
               ["tests/test_files.py", "tests/test_schema.py", "tests/test_outdir.py", "tests/test_bad_input.py",
                "tests/test_output_dir.py", "tests/test_record_validation.py"]),
-    "batch": (["lana_explain/explain/batch.py"], ["tests/test_output_dir.py"]),
+    "batch": (["lana_explain/explain/batch.py"], ["tests/test_batch.py"]),
 }
 
 KILLED = {"killed", "timeout", "segfault", "suspicious"}

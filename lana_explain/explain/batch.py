@@ -227,7 +227,8 @@ def _explain_locked(explainers, episodes, od: OutputDir, batch_size, progress, r
         old = read_json(run_path, "run record", ConfigError)
         new = json.loads(json.dumps(info))
         if old != new:
-            differ = sorted(k for k in set(old) | set(new) if not isinstance(old, dict) or old.get(k) != new.get(k))
+            keys = (set(old) if isinstance(old, dict) else set()) | set(new)     # a run.json not an object: all
+            differ = sorted(k for k in keys if not isinstance(old, dict) or old.get(k) != new.get(k))
             raise ConfigError(f"{out}: holds a run with other {', '.join(differ)} ({run_path}; a run started by "
                               "another lana_explain version may record other settings); use another --out directory")
     else:
