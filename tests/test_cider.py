@@ -64,6 +64,16 @@ def test_a_longer_candidate_is_penalised_by_the_squared_length_difference():
     assert CiderD(TWO).score("a", ["go", "left", "left", "left"]) == pytest.approx(want, abs=1e-12)
 
 
+def test_four_grams_count_and_nothing_above_them():
+    # N = 2, every n-gram of "walk past the sofa" in one document only: idf ln2 each; the candidate is the
+    # reference: sim 1 for n = 1, 2, 3 and 4 (one 4-gram), lengths 3, 3: 10 * (1 + 1 + 1 + 1) / 4 = 10
+    refs = {"a": [["walk", "past", "the", "sofa"]], "b": [["stop"]]}
+    assert CiderD(refs).score("a", ["walk", "past", "the", "sofa"]) == pytest.approx(10.0, abs=1e-12)
+    # five words: the 5-gram is no term; n = 1..4 each: c and r equal
+    refs = {"a": [["walk", "past", "the", "big", "sofa"]], "b": [["stop"]]}
+    assert CiderD(refs).score("a", ["walk", "past", "the", "big", "sofa"]) == pytest.approx(10.0, abs=1e-12)
+
+
 def test_an_empty_candidate_scores_zero():
     assert CiderD(TWO).score("a", []) == 0.0
 
