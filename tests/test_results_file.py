@@ -136,3 +136,172 @@ def test_load_results_file(tmp_path, graphs, episodes):
     with pytest.raises(DataError, match=r"submit_val\.json: no trajectory for instr_id '7_1'"):
         good.write_text(json.dumps([{"instr_id": "7_0", "trajectory": traj("ABCDE")}]))
         score_results(good, episodes, graphs)
+
+
+# ------------------------------------------------------------------ every message by its exact text
+
+def _raises(fn, msg):
+    with pytest.raises(DataError) as e:
+        fn()
+    assert str(e.value) == msg
+
+
+def test_parse_results_returns_ids_as_strings_and_viewpoints():
+    from lana_explain.metrics.results import parse_results
+
+    assert parse_results([{"instr_id": "7_0", "trajectory": [["A", 0, 0.5], ("B", 1.5, -0.25)]},
+                          {"instr_id": 12, "trajectory": ([["C", 0.0, 0.0]])}]) == [("7_0", ["A", "B"]), ("12", ["C"])]
+    assert parse_results(iter([{"instr_id": "x", "trajectory": (["A", 0, 0],)}])) == [("x", ["A"])]
+    assert parse_results([]) == []
+
+
+@pytest.mark.parametrize("results, msg", [
+    ("abc", "results: expected a list of result entries, found a str"),
+    (b"abc", "results: expected a list of result entries, found a bytes"),
+    ({"7_0": []}, "results: expected a list of result entries, found a dict"),
+    (5, "results: expected a list of result entries, found an int"),
+    ([{"instr_id": "a", "trajectory": [["A", 0, 0]]}, ["x"]], "results: entry 1 is a list, expected an object"),
+    ([{"trajectory": []}], "results: entry 0 has no field 'instr_id'"),
+    ([{"instr_id": True, "trajectory": []}], "results: entry 0 field 'instr_id' is a bool, expected a string"),
+    ([{"instr_id": 1.5, "trajectory": []}], "results: entry 0 field 'instr_id' is a float, expected a string"),
+    ([{"instr_id": None}], "results: entry 0 field 'instr_id' is a NoneType, expected a string"),
+    ([{"instr_id": 3}], "results: entry 0 (instr_id '3') has no field 'trajectory'"),
+    ([{"instr_id": "a", "trajectory": {"A": 1}}], "results: entry 0 (instr_id 'a'): field 'trajectory' is a dict, "
+                                                  "expected a list"),
+    ([{"instr_id": "a", "trajectory": "AB"}], "results: entry 0 (instr_id 'a'): field 'trajectory' is a str, "
+                                              "expected a list"),
+    ([{"instr_id": "a", "trajectory": ()}], "results: entry 0 (instr_id 'a'): field 'trajectory' is empty (it must "
+                                            "include the start viewpoint)"),
+    ([{"instr_id": "a", "trajectory": [["A", 0, 0], "B"]}], "results: entry 0 (instr_id 'a'): trajectory step 1 must "
+                                                            "be [viewpoint, heading, elevation], got 'B'"),
+    ([{"instr_id": "a", "trajectory": [["A", 0]]}], "results: entry 0 (instr_id 'a'): trajectory step 0 must be "
+                                                    "[viewpoint, heading, elevation], got ['A', 0]"),
+    ([{"instr_id": "a", "trajectory": [["A", 0, 0, 0]]}], "results: entry 0 (instr_id 'a'): trajectory step 0 must be "
+                                                          "[viewpoint, heading, elevation], got ['A', 0, 0, 0]"),
+    ([{"instr_id": "a", "trajectory": [["", 0, 0]]}], "results: entry 0 (instr_id 'a'): trajectory step 0 has "
+                                                      "viewpoint '', expected a non-empty string"),
+    ([{"instr_id": "a", "trajectory": [[5, 0, 0]]}], "results: entry 0 (instr_id 'a'): trajectory step 0 has "
+                                                     "viewpoint 5, expected a non-empty string"),
+    ([{"instr_id": "a", "trajectory": [["A", "x", 0]]}], "results: entry 0 (instr_id 'a'): trajectory step 0 has "
+                                                         "heading 'x', expected a number"),
+    ([{"instr_id": "a", "trajectory": [["A", 0, True]]}], "results: entry 0 (instr_id 'a'): trajectory step 0 has "
+                                                          "elevation True, expected a number"),
+    ([{"instr_id": "a", "trajectory": [["A", 0, 0], ["B", float("nan"), 0]]}],
+     "results: entry 0 (instr_id 'a'): trajectory step 1 has heading nan, expected a finite number"),
+    ([{"instr_id": "a", "trajectory": [["A", 0, float("-inf")]]}],
+     "results: entry 0 (instr_id 'a'): trajectory step 0 has elevation -inf, expected a finite number"),
+])
+def test_parse_results_messages(results, msg):
+    from lana_explain.metrics.results import parse_results
+
+    _raises(lambda: parse_results(results), msg)
+
+
+def test_a_source_names_the_object_in_messages():
+    from lana_explain.metrics.results import parse_results
+
+    _raises(lambda: parse_results([{"trajectory": []}], source="sub.json"), "sub.json: entry 0 has no field 'instr_id'")
+
+
+def test_load_results_file_returns_entries_with_string_ids(tmp_path):
+    p = tmp_path / "r.json"
+    p.write_text(json.dumps([{"instr_id": 12, "trajectory": traj("AB")}, {"instr_id": "7_0", "trajectory": traj("A")}]))
+    assert load_results_file(p) == [{"instr_id": "12", "trajectory": traj("AB")},
+                                    {"instr_id": "7_0", "trajectory": traj("A")}]
+    p.write_text(json.dumps([{"instr_id": 12}]))
+    _raises(lambda: load_results_file(str(p)), f"{p}: entry 0 (instr_id '12') has no field 'trajectory'")
+
+
+def test_score_results_messages(graphs, episodes):
+    ok = [{"instr_id": "7_0", "trajectory": traj("AB")}, {"instr_id": "7_1", "trajectory": traj("AB")}]
+    _raises(lambda: score_results(ok, {"7_0": episodes[0]}, graphs),
+            "episodes must be a list of Episode objects, got a dict")
+    _raises(lambda: score_results(ok, "7_0", graphs), "episodes must be a list of Episode objects, got a str")
+    _raises(lambda: score_results(ok, 7, graphs), "episodes must be a list of Episode objects, got a int")
+    _raises(lambda: score_results(ok, [episodes[0], {"instr_id": "7_1"}], graphs),
+            "episodes must be Episode objects, got a dict")
+    _raises(lambda: score_results(ok, episodes + episodes[:1] + episodes + [episodes[0]], graphs),
+            "episodes list instr_id '7_0', '7_1' more than once")
+    _raises(lambda: score_results(ok + ok[1:] + ok[1:], episodes, graphs),
+            "results: instr_id '7_1' appears more than once")
+    many = [{"instr_id": f"9_{k}", "trajectory": traj("A")} for k in range(7)]
+    _raises(lambda: score_results(ok + many, episodes, graphs),
+            "results: instr_id '9_0', '9_1', '9_2', '9_3', '9_4' and 2 more matches no episode")
+    _raises(lambda: score_results(ok + many[:5], episodes, graphs),
+            "results: instr_id '9_0', '9_1', '9_2', '9_3', '9_4' matches no episode")
+    eps = [Episode(instr_id=f"8_{k}", path_id=8, scan="L", path=list("AB"), heading=0.0, instruction="x")
+           for k in range(6)]
+    _raises(lambda: score_results(ok, episodes + eps, graphs),
+            "results: no trajectory for instr_id '8_0', '8_1', '8_2', '8_3', '8_4' and 1 more "
+            "(6 of 8 episodes have no trajectory)")
+    _raises(lambda: score_results([], episodes, graphs, allow_missing=True), "results: no trajectories to score")
+    _raises(lambda: score_results(ok, episodes, 5),
+            "graph_for_scan must be a callable scan -> NavGraph or a mapping scan -> NavGraph, got a int")
+    _raises(lambda: score_results([{"instr_id": "7_0", "trajectory": traj("BC")}, ok[1]], episodes, graphs),
+            "instr_id 7_0: trajectory starts at B but the episode starts at A (scan L); results trajectories must "
+            "include the start viewpoint")
+    _raises(lambda: score_results([{"instr_id": "7_0", "trajectory": traj("AZ")}, ok[1]], episodes, graphs),
+            "instr_id 7_0: trajectory step 1 viewpoint Z is not in scan L")
+    _raises(lambda: score_results([{"instr_id": "7_0", "trajectory": traj("ABBDE")}, ok[1]], episodes, graphs),
+            "instr_id 7_0: trajectory jumps from B to D (steps 2->3), which are not navigable neighbours in scan L")
+    bad_ref = [Episode(instr_id="7_0", path_id=7, scan="L", path=list("ABZ"), heading=0.0, instruction="x")]
+    _raises(lambda: score_results(ok[:1], bad_ref, graphs),
+            "instr_id 7_0: reference path viewpoint Z (step 2) is not in scan L")
+
+
+def test_a_graph_lookup_that_fails_names_the_scan(episodes, graphs):
+    from lana_explain.errors import ConfigError
+
+    ok = [{"instr_id": "7_0", "trajectory": traj("AB")}, {"instr_id": "7_1", "trajectory": traj("AB")}]
+
+    def raising(exc):
+        def get(scan):
+            raise exc
+        return get
+
+    _raises(lambda: score_results(ok, episodes, {}), "instr_id 7_0: no navigation graph for scan L")
+    _raises(lambda: score_results(ok, episodes, raising(KeyError("L"))), "instr_id 7_0: no navigation graph for scan L")
+    _raises(lambda: score_results(ok, episodes, raising(ConfigError("no such house"))),
+            "instr_id 7_0: no navigation graph for scan L: no such house")
+    _raises(lambda: score_results(ok, episodes, raising(ValueError("boom"))),
+            "instr_id 7_0: no navigation graph for scan L (ValueError: boom)")
+    with pytest.raises(DataError) as e:
+        score_results(ok, episodes, raising(ValueError("boom")))
+    assert isinstance(e.value.__cause__, ValueError)
+    _raises(lambda: score_results(ok, episodes, {"L": "a graph"}),
+            "instr_id 7_0: the graph given for scan L is a str, not a NavGraph")
+
+    class NoDistance:
+        def has_viewpoint(self, v):
+            return True
+
+        def has_edge(self, a, b):
+            return True
+
+        distance = None
+
+    _raises(lambda: score_results(ok, episodes, {"L": NoDistance()}),
+            "instr_id 7_0: the graph given for scan L is a NoDistance, not a NavGraph")
+    # the lookup runs once per scan
+    calls = []
+    out = score_results(ok, episodes, lambda s: calls.append(s) or graphs[s], per_episode=True)
+    assert calls == ["L"] and sorted(out["per_episode"]) == ["7_0", "7_1"]
+
+
+def test_r4r_collapse_repeats_and_per_episode_reach_the_metrics(graphs):
+    from lana_explain.metrics.navigation import navigation_metrics
+
+    # a reference A B F B C that is not a shortest path: length 2 + 1.5 + 1.5 + 2 = 7, shortest A-C 4
+    eps = [Episode(instr_id="1", path_id=1, scan="L", path=list("ABFBC"), heading=0.0, instruction="x")]
+    res = [{"instr_id": "1", "trajectory": traj("ABFBC")}]          # success, length 7
+    assert score_results(res, eps, graphs)["spl"] == pytest.approx(1.0)          # 7 / max(7, 7)
+    assert score_results(res, eps, graphs, r4r=True)["spl"] == pytest.approx(4 / 7)
+    # repeats at the off-reference viewpoint F: nDTW lower without collapsing
+    eps = [Episode(instr_id="2", path_id=2, scan="L", path=list("ABC"), heading=0.0, instruction="x")]
+    res = [{"instr_id": "2", "trajectory": traj("ABFFFBC")}]
+    plain = score_results(res, eps, graphs, per_episode=True)
+    collapsed = score_results(res, eps, graphs, per_episode=True, collapse_repeats=True)
+    want = navigation_metrics(list("ABFFFBC"), list("ABC"), graphs["L"], collapse_repeats=True).to_dict()
+    assert collapsed["per_episode"] == {"2": want} and collapsed["ndtw"] == pytest.approx(want["ndtw"])
+    assert plain["ndtw"] < collapsed["ndtw"]
+    assert "per_episode" not in score_results(res, eps, graphs)
