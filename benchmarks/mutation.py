@@ -36,6 +36,8 @@ GROUPS = {
               ["tests/test_files.py", "tests/test_schema.py", "tests/test_outdir.py", "tests/test_bad_input.py",
                "tests/test_output_dir.py", "tests/test_record_validation.py"]),
     "batch": (["lana_explain/explain/batch.py"], ["tests/test_batch.py"]),
+    "results": (["lana_explain/metrics/results.py"], ["tests/test_results_file.py"]),
+    "language": (["lana_explain/metrics/language.py"], ["tests/test_language.py"]),
 }
 
 KILLED = {"killed", "timeout", "segfault", "suspicious"}
