@@ -305,3 +305,18 @@ def test_r4r_collapse_repeats_and_per_episode_reach_the_metrics(graphs):
     assert collapsed["per_episode"] == {"2": want} and collapsed["ndtw"] == pytest.approx(want["ndtw"])
     assert plain["ndtw"] < collapsed["ndtw"]
     assert "per_episode" not in score_results(res, eps, graphs)
+
+
+def test_a_jump_on_the_last_hop_and_messages_through_score_results(graphs, episodes):
+    second = {"instr_id": "7_1", "trajectory": traj("AB")}
+    _raises(lambda: score_results([{"instr_id": "7_0", "trajectory": traj("ABD")}, second], episodes, graphs),
+            "instr_id 7_0: trajectory jumps from B to D (steps 1->2), which are not navigable neighbours in scan L")
+    # an in-memory list is named "results" in the parser's messages too
+    _raises(lambda: score_results([{"trajectory": traj("A")}], episodes, graphs),
+            "results: entry 0 has no field 'instr_id'")
+
+
+def test_load_results_file_refuses_a_non_path():
+    _raises(lambda: load_results_file(None), "results file: expected a file path (str or os.PathLike), got NoneType None")
+    _raises(lambda: load_results_file(b"r.json"), "results file: expected a file path (str or os.PathLike), got bytes "
+                                                  "b'r.json'")
