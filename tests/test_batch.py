@@ -28,7 +28,7 @@ from lana_explain.outdir import OutputDir
 # ------------------------------------------------------------------ records and stub explainers
 
 #: per (agent, instr_id): nav_error, success, oov_share, warnings, trained_on
-FACTS = {("A", "e0"): (1.0, 1.0, 0.12345, ["w2"], "first"), ("A", "e1"): (3.0, 0.0, None, ["w1", "w2"], "second"),
+FACTS = {("A", "e0"): (1.0, 1.0, 0.12345, ["w2"], "first"), ("A", "e1"): (3.0, 0.0, 0.00001, ["w1"], "second"),
          ("A", "e2"): (2.0, 1.0, 0.0, [], "x"), ("A", "e3"): (4.0, 0.0, 0.0, [], "x"),
          ("A", "e4"): (5.0, 0.0, 0.0, [], "x")}
 for (_, i), f in list(FACTS.items()):
@@ -73,7 +73,8 @@ class Stub:
 
     def __init__(self, name, nbytes=100, speaker=None, world=None, fail_at=None, episodes=()):
         self.agent, self.speaker, self.nbytes, self.fail_at = StubAgent(name), speaker, nbytes, fail_at
-        self.world = world or SimpleNamespace(features=None, episodes=lambda split: list(episodes))
+        self.world = world or SimpleNamespace(features=None,
+                                              episodes=lambda split: list(episodes) if split == "val" else [])
         self.settings = SimpleNamespace(to_dict=lambda: {"report_mode": "none", "subjects": ["words"]})
         self.calls, self.memory = [], []
 
@@ -199,15 +200,19 @@ def no_describe(monkeypatch):
     calls = []
 
     def fake(speaker, world, episodes, progress=False, metrics=None):
-        calls.append((speaker.name, [e.instr_id for e in episodes], progress, metrics))
+        calls.append((speaker.name, [e.instr_id for e in episodes], progress, metrics, getattr(world, "name", None)))
         return {"bleu_4": 0.25, "cider": 1.5, "meteor": 9.0}, {p: "t" for p in {e.path_id for e in episodes}}
 
     monkeypatch.setattr(ev, "evaluate_describe", fake)
     return calls
 
 
+GEN = {"kind": "generator", "source": "world toy features", "synthetic": False}
+
+
 def two_stubs(**kw):
-    return {"A": Stub("A", speaker=SimpleNamespace(name="spk"), **kw), "B": Stub("B", nbytes=200)}
+    world = SimpleNamespace(features=SimpleNamespace(provenance=lambda: dict(GEN)), name="worldA")
+    return {"A": Stub("A", speaker=SimpleNamespace(name="spk"), world=world, **kw), "B": Stub("B", nbytes=200)}
 
 
 ORDER = [("A", "e0"), ("A", "e1"), ("B", "e0"), ("B", "e1"), ("A", "e2"), ("A", "e3"), ("B", "e2"), ("B", "e3"),
@@ -222,7 +227,7 @@ def run_info_of(batch_size, extra=None):
     return {"agents": {"A": {"name": "A", "recipe": "stub", "speaker": "spk"},
                        "B": {"name": "B", "recipe": "stub", "speaker": None}},
             "episodes": [f"e{k}" for k in range(5)], "episodes_sha256": h.hexdigest(), "batch_size": batch_size,
-            "features": {"A": {"kind": None}, "B": {"kind": None}}, "settings": {"A": s, "B": s}, **(extra or {})}
+            "features": {"A": GEN, "B": {"kind": None}}, "settings": {"A": s, "B": s}, **(extra or {})}
 
 
 def test_a_run_in_chunks_writes_records_run_summary_and_trajectories(tmp_path, no_describe, monkeypatch):
@@ -253,7 +258,7 @@ def test_a_run_in_chunks_writes_records_run_summary_and_trajectories(tmp_path, n
     assert bars[0].updates == [2, 2, 2, 2, 1, 1]
     assert bars[0].posts == [("A batch", True), ("B batch", True)] * 3
     # BLEU/CIDEr of A's speaker on the episodes' paths 0..4, against the references on them (e9 is on path 1)
-    assert no_describe == [("spk", ["e0", "e1", "e2", "e3", "e4", "e9"], False, ("bleu_4", "cider"))]
+    assert no_describe == [("spk", ["e0", "e1", "e2", "e3", "e4", "e9"], False, ("bleu_4", "cider"), "worldA")]
     gen = {"A": {"speaker": "spk", "paths": 5, "references": 6, "bleu_4": 0.25, "cider": 1.5}}
     explained = {n: [ExplainedEpisode.from_dict(record(n, f"e{k}")) for k in range(5)] for n in "AB"}
     assert summary["comparison"] == json.loads(json.dumps(split_comparison(explained, generation=gen)))
@@ -262,6 +267,7 @@ def test_a_run_in_chunks_writes_records_run_summary_and_trajectories(tmp_path, n
     assert json.loads((out / "trajectories.json").read_text()) == [{"instr_id": f"e{k}", "trajectory": traj}
                                                                     for k in range(5)]
     assert json.loads((out / SUMMARY_FILE).read_text()) == json.loads(json.dumps(summary))
+    assert (out / SUMMARY_FILE).read_text().startswith('{\n "episodes": 5,\n "agent": "A",\n "metrics": {\n  "nav')
     # A: nav errors 1, 3, 2, 4, 5 -> 3.0; successes 1, 0, 1, 0, 0 -> 0.4; B: 2..6 -> 4.0, 0
     assert summary["episodes"] == 5 and summary["agent"] == "A"
     assert summary["metrics"]["nav_error"] == pytest.approx(3.0) and summary["metrics"]["success_rate"] == pytest.approx(0.4)
@@ -271,10 +277,10 @@ def test_a_run_in_chunks_writes_records_run_summary_and_trajectories(tmp_path, n
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".lock"}
     ex2 = two_stubs()
     bars.clear()
-    assert explain_split(ex2, EPS, out, batch_size=2, progress=True, run_info={"split": "val"}, references=refs) == summary
+    assert explain_split(ex2, EPS, out, batch_size=2, run_info={"split": "val"}, references=refs) == summary
     assert ex2["A"].calls == [] == ex2["B"].calls
     assert bars[0].kw == {"total": 10, "initial": 10, "desc": "explain", "unit": "episode", "disable": False}
-    assert no_describe[1] == ("spk", ["e0", "e1", "e2", "e3", "e4", "e9"], True, ("bleu_4", "cider"))
+    assert no_describe[1] == ("spk", ["e0", "e1", "e2", "e3", "e4", "e9"], True, ("bleu_4", "cider"), "worldA")
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".lock"} == before
 
 
@@ -324,6 +330,10 @@ def test_other_settings_in_the_same_directory_are_refused_naming_what_differs(tm
         with pytest.raises(ConfigError) as e:
             explain_split(two_stubs(), eps, tmp_path, progress=False, **kw)
         assert str(e.value) == f"{tmp_path}: holds a run with other {differ}" + tail
+    run.write_text("[" * 100000)
+    with pytest.raises(ConfigError) as e:
+        explain_split(two_stubs(), EPS, tmp_path, batch_size=2, progress=False)
+    assert str(e.value) == f"{run}: run record is nested too deeply to parse"
     run.write_text("[1]")
     with pytest.raises(ConfigError) as e:
         explain_split(two_stubs(), EPS, tmp_path, batch_size=2, progress=False)
@@ -514,15 +524,15 @@ def test_trajectories_files_per_agent_in_the_order_given(tmp_path):
 
 
 def test_describe_scores_uses_every_reference_on_the_episodes_paths(no_describe):
-    ex = {"A": Stub("A", speaker=SimpleNamespace(name="spk")), "B": Stub("B")}
+    ex = {"B": Stub("B"), "A": Stub("A", speaker=SimpleNamespace(name="spk"), world=SimpleNamespace(name="wA"))}
     eps = [episode(0), episode(2)]
     refs = [episode(0), episode(7, path_id=0), episode(1), episode(2), episode(8, path_id=3)]
     assert describe_scores(ex, eps, references=refs) == {"A": {"speaker": "spk", "paths": 2, "references": 3,
                                                                "bleu_4": 0.25, "cider": 1.5}}
-    assert no_describe == [("spk", ["e0", "e7", "e2"], False, ("bleu_4", "cider"))]
+    assert no_describe == [("spk", ["e0", "e7", "e2"], False, ("bleu_4", "cider"), "wA")]
     assert describe_scores(ex, eps, progress=True) == {"A": {"speaker": "spk", "paths": 2, "references": 2,
                                                              "bleu_4": 0.25, "cider": 1.5}}
-    assert no_describe[1] == ("spk", ["e0", "e2"], True, ("bleu_4", "cider"))
+    assert no_describe[1] == ("spk", ["e0", "e2"], True, ("bleu_4", "cider"), "wA")
     other = replace(episode(0), scan="s2")                   # same path id, another scan: not the same path
     describe_scores(ex, eps, references=[other, episode(2)])
     assert no_describe[2][1] == ["e2"]
@@ -537,9 +547,9 @@ def test_summarize_means_provenance_and_warnings_worked_by_hand(tmp_path, monkey
     s = summarize(tmp_path, ["A", "B"], generation={"A": {"bleu_4": 0.5}})
     a = s["agents"]["A"]
     assert a["episodes"] == 2 and a["warnings"] == ["w1", "w2"] and s["warnings"] == ["w1", "w2"]
-    # oov shares 0.12345 and None: mean of the one number, to 4 places
+    # oov shares 0.12345 and 0.00001: mean 0.06173, to 4 places 0.0617
     assert a["provenance"] == {"features": {"kind": None}, "world": "toy", "trained_on": {"A": "first"},
-                               "oov_share": 0.1235}
+                               "oov_share": 0.0617}
     assert s["agents"]["B"]["provenance"]["oov_share"] is None and s["agents"]["B"]["warnings"] == []
     # A: nav errors 1, 3 -> 2.0, success 1, 0 -> 0.5; B: 2, 4 -> 3.0
     assert a["metrics"]["nav_error"] == pytest.approx(2.0) and a["metrics"]["success_rate"] == pytest.approx(0.5)
@@ -561,6 +571,15 @@ def test_summarize_means_provenance_and_warnings_worked_by_hand(tmp_path, monkey
     assert seen == [([("A", "e0", False), ("A", "e1", False)], [("A", "e0", True), ("A", "e1", True)], 2),
                     ([("B", "e0", False), ("B", "e1", False)], [("B", "e0", True), ("B", "e1", True)], 2)]
     assert s["report_truth"] == {"n": 2}
+    # the copies kept for the comparison drop the steps and the report
+    real = ExplainedEpisode.from_dict
+    monkeypatch.setattr(ExplainedEpisode, "from_dict", staticmethod(
+        lambda d, arrays=None, source="": replace(real(d, arrays, source=source), steps=["heavy"], final_report="r")))
+    kept = []
+    monkeypatch.setattr(batch, "split_comparison", lambda explained, generation=None: kept.append(explained) or {})
+    summarize(tmp_path)
+    assert [(e.agent.name, e.steps, e.final_report) for n in "AB" for e in kept[0][n]] == \
+        [(n, [], None) for n in "AB" for _ in range(2)]
 
 
 def test_summarize_of_one_agent_has_no_comparison_and_tolerates_a_torn_line(tmp_path):
@@ -568,8 +587,12 @@ def test_summarize_of_one_agent_has_no_comparison_and_tolerates_a_torn_line(tmp_
     s = summarize(tmp_path)
     assert "comparison" not in s and s["agent"] == "B" and s["episodes"] == 1
     assert s["agents"]["B"]["provenance"]["oov_share"] is None
-    (tmp_path / EPISODES_FILE).write_bytes(file_bytes([("A", "e3")]) + file_bytes([("A", "e2")]))
-    assert summarize(tmp_path)["agents"]["A"]["provenance"]["oov_share"] == 0.0
+    r1, r2, r3 = record("A", "e0"), record("A", "e1"), record("A", "e2")
+    r2["provenance"]["oov_share"] = None
+    del r3["provenance"]["warnings"]
+    (tmp_path / EPISODES_FILE).write_bytes(record_line(r1) + record_line(r2) + record_line(r3))
+    s = summarize(tmp_path)["agents"]["A"]
+    assert s["provenance"]["oov_share"] == 0.0617 and s["warnings"] == ["w1", "w2"]   # (0.12345 + 0.0) / 2
     bad = {**record("A", "e0"), "schema": "x"}
     (tmp_path / EPISODES_FILE).write_bytes(file_bytes([("A", "e1")]) + record_line(bad))
     with pytest.raises(DataError, match=rf"^{tmp_path / EPISODES_FILE}: record 2: field 'schema' is 'x'"):
