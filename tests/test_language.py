@@ -36,6 +36,9 @@ if "edu.stanford.nlp.process.PTBTokenizer" in argv:
         sys.stderr.write("  tokenizer broke  \n")
         sys.exit(3)
     lines = text.split("\n")[:-1]
+    if mode == "badbytes":
+        sys.stdout.buffer.write(b"caf\xff \n")
+        sys.exit(0)
     if mode == "extra":
         lines.append("more")
     keep = {"-LRB-", "-RRB-", "-LCB-", "-RCB-"}      # as PTBTokenizer's bracket tokens
@@ -169,6 +172,20 @@ def test_ptb_tokenize_command_input_and_punctuation(java):
     assert ptb_tokenize(["' ` -LCB- -RCB- k"]) == ["k"]
 
 
+def test_ptb_tokenize_runs_java_without_our_stdin_and_a_default_timeout(java, monkeypatch):
+    seen = []
+    real = lang.subprocess.run
+
+    def run(cmd, **kw):
+        seen.append({k: kw[k] for k in ("stdin", "timeout")})
+        return real(cmd, **kw)
+
+    monkeypatch.setattr(lang.subprocess, "run", run)
+    ptb_tokenize(["a"])
+    ptb_tokenize(["a"], timeout=7)
+    assert seen == [{"stdin": lang.subprocess.DEVNULL, "timeout": 300.0}, {"stdin": lang.subprocess.DEVNULL, "timeout": 7}]
+
+
 def test_ptb_tokenize_failures(java, monkeypatch, tmp_path):
     exe, log = java
     monkeypatch.setenv("FAKE_JAVA_MODE", "fail")
@@ -179,6 +196,8 @@ def test_ptb_tokenize_failures(java, monkeypatch, tmp_path):
     with pytest.raises(ExternalToolError) as e:
         ptb_tokenize(["a", "b"])
     assert str(e.value) == "PTBTokenizer returned 3 lines for 2 sentences"
+    monkeypatch.setenv("FAKE_JAVA_MODE", "badbytes")          # bytes that are not UTF-8 are replaced
+    assert ptb_tokenize(["x"]) == ["caf\ufffd"]
     monkeypatch.setenv("FAKE_JAVA_MODE", "hang")
     t0 = time.monotonic()
     with pytest.raises(ExternalToolError) as e:
@@ -322,6 +341,8 @@ def test_spice_input_command_and_mean_f(java, spice_dir, monkeypatch):
     ({"a": "x"}, None, "candidates and references must be dicts keyed by id (got dict and NoneType)"),
     ({}, {}, "no candidates to score"),
     ({"a": "x", "b": "y"}, {"a": ["x"]}, "candidate and reference ids do not match; candidate ids without references: 'b'"),
+    ({f"k{i}": "x" for i in range(5)}, {},
+     "candidate and reference ids do not match; candidate ids without references: 'k0', 'k1', 'k2', 'k3', 'k4'"),
     ({"a": "x"}, {"a": ["x"], "c": ["z"], 7: ["q"]},
      "candidate and reference ids do not match; reference ids without a candidate: 'c', 7"),
     ({"b": "x"}, {"c": ["x"]}, "candidate and reference ids do not match; candidate ids without references: 'b'; "
@@ -354,7 +375,7 @@ GTS = {0: ["go left now", "walk left"], 1: ["turn right and wait by the door", "
 RES = {0: ["go left"], 1: ["turn right and wait"]}
 
 
-def test_language_metrics_tokenizes_once_and_scores_each_metric_on_the_right_texts(java, monkeypatch):
+def test_language_metrics_tokenizes_once_and_scores_each_metric_on_the_right_texts(java, monkeypatch, capsys):
     from pycocoevalcap.bleu.bleu import Bleu
     from pycocoevalcap.cider.cider import Cider
     from pycocoevalcap.rouge.rouge import Rouge
@@ -376,6 +397,7 @@ def test_language_metrics_tokenizes_once_and_scores_each_metric_on_the_right_tex
                                 "SCORE ||| turn right and wait by the door ||| turn right wait ||| turn right and wait",
                                 "EVAL ||| stats 1 ||| stats 2"]
     assert all(isinstance(out[k], float) for k in lang.LANGUAGE_KEYS if k != "spice")
+    assert capsys.readouterr().out == ""                     # pycocoevalcap's BLEU asked to print nothing
 
 
 def test_language_metrics_subsets_and_spice(java, monkeypatch, spice_dir, tmp_path):
@@ -385,6 +407,8 @@ def test_language_metrics_subsets_and_spice(java, monkeypatch, spice_dir, tmp_pa
     assert log("meteor_in") == []                      # no METEOR for a BLEU / CIDEr summary
     assert sorted(language_metrics(CANDS, REFS, metrics=["rouge_l"])) == ["rouge_l", "unavailable"]
     assert sorted(language_metrics(CANDS, REFS, metrics=["meteor"])) == ["meteor", "unavailable"]
+    for k in ("bleu_1", "bleu_3", "bleu_4"):                  # each BLEU order alone
+        assert sorted(language_metrics(CANDS, REFS, metrics=[k])) == [k, "unavailable"]
     for bad, shown in [(["bleu"], "['bleu']"), ([], "[]"), (("cider", "x"), "['cider', 'x']")]:
         with pytest.raises(DataError) as e:
             language_metrics(CANDS, REFS, metrics=bad)
@@ -392,7 +416,7 @@ def test_language_metrics_subsets_and_spice(java, monkeypatch, spice_dir, tmp_pa
                                 f"meteor, rouge_l, cider, spice, not {shown}")
     # SPICE: the jars' directory given, the fake answering; the per-id F-scores 0.25, 0.5 averaged
     out = language_metrics(CANDS, REFS, metrics=["spice"], spice_dir=spice_dir)
-    assert out == {"spice": pytest.approx(0.375), "unavailable": {}}
+    assert out == {"spice": pytest.approx(0.375), "unavailable": {}} and log("cwd")[-1] == str(spice_dir)
     assert log("spice_input")[0] == [{"image_id": 0, "test": "go left", "refs": GTS[0]},
                                      {"image_id": 1, "test": "turn right and wait", "refs": GTS[1]}]
     monkeypatch.setenv("FAKE_JAVA_MODE", "spicefail")
@@ -416,3 +440,19 @@ def test_language_metrics_needs_java_before_anything_runs(monkeypatch, tmp_path)
         language_metrics(CANDS, REFS, metrics=["cider"])
     with pytest.raises(DataError):                    # validation first
         language_metrics({"a": ""}, {"a": ["x"]})
+
+
+def test_language_metrics_passes_its_timeout_to_each_java_step(java, monkeypatch, spice_dir):
+    seen = []
+    for name in ("ptb_tokenize", "meteor_score", "_spice"):
+        real = getattr(lang, name)
+
+        def wrap(*a, _real=real, _name=name, **kw):
+            seen.append((_name, kw.get("timeout", a[-1] if _name == "_spice" else None)))
+            return _real(*a, **kw)
+
+        monkeypatch.setattr(lang, name, wrap)
+    language_metrics(CANDS, REFS, spice_dir=spice_dir)
+    language_metrics(CANDS, REFS, spice_dir=spice_dir, timeout=77)
+    assert seen == [("ptb_tokenize", 600.0), ("meteor_score", 600.0), ("_spice", 600.0),
+                    ("ptb_tokenize", 77), ("meteor_score", 77), ("_spice", 77)]
