@@ -36,6 +36,9 @@ if "edu.stanford.nlp.process.PTBTokenizer" in argv:
         sys.stderr.write("  tokenizer broke  \n")
         sys.exit(3)
     lines = text.split("\n")[:-1]
+    if mode == "messy":                              # a tab, a carriage return, no final newline
+        sys.stdout.write("a\tb  c \r\nd")
+        sys.exit(0)
     if mode == "badbytes":
         sys.stdout.buffer.write(b"caf\xff \n")
         sys.exit(0)
@@ -198,6 +201,8 @@ def test_ptb_tokenize_failures(java, monkeypatch, tmp_path):
     assert str(e.value) == "PTBTokenizer returned 3 lines for 2 sentences"
     monkeypatch.setenv("FAKE_JAVA_MODE", "badbytes")          # bytes that are not UTF-8 are replaced
     assert ptb_tokenize(["x"]) == ["caf\ufffd"]
+    monkeypatch.setenv("FAKE_JAVA_MODE", "messy")             # split on spaces only, the line's end stripped
+    assert ptb_tokenize(["x", "y"]) == ["a\tb c", "d"]
     monkeypatch.setenv("FAKE_JAVA_MODE", "hang")
     t0 = time.monotonic()
     with pytest.raises(ExternalToolError) as e:
@@ -256,6 +261,15 @@ def test_meteor_failures_quote_java(java, monkeypatch, tmp_path):
     with pytest.raises(ExternalToolError) as e:
         lang.meteor_score(["a"], [["a"]])
     assert str(e.value) == f"{tmp_path / 'meteor' / 'meteor-1.5.jar'}: pycocoevalcap's METEOR jar is missing"
+
+
+def test_meteor_waits_600_s_by_default(java, monkeypatch):
+    seen = []
+    real = lang._Deadline
+    monkeypatch.setattr(lang, "_Deadline", lambda seconds: seen.append(seconds) or real(seconds))
+    lang.meteor_score(["a"], [["a"]])
+    lang.meteor_score(["a"], [["a"]], timeout=9)
+    assert seen == [600.0, 9]
 
 
 def test_meteor_segment_and_clean():
