@@ -26,7 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 GROUPS = {
     "metrics": (["lana_explain/metrics/navigation.py", "lana_explain/metrics/paired.py"],
                 ["tests/test_metrics_navigation.py", "tests/test_compare_stats.py"]),
-    "cider": (["lana_explain/metrics/cider.py"], ["tests/test_self_critical.py"]),
+    "cider": (["lana_explain/metrics/cider.py"], ["tests/test_cider.py"]),
     "claims": (["lana_explain/metrics/claims.py"], ["tests/test_claims.py"]),
     "report_truth": (["lana_explain/explain/report_truth.py"], ["tests/test_report_truth.py"]),
     "failures": (["lana_explain/explain/failures.py"], ["tests/test_failures.py"]),
@@ -35,7 +35,9 @@ GROUPS = {
     "files": (["lana_explain/files.py", "lana_explain/schema.py", "lana_explain/outdir.py"],
               ["tests/test_files.py", "tests/test_schema.py", "tests/test_outdir.py", "tests/test_bad_input.py",
                "tests/test_output_dir.py", "tests/test_record_validation.py"]),
-    "batch": (["lana_explain/explain/batch.py"], ["tests/test_output_dir.py"]),
+    "batch": (["lana_explain/explain/batch.py"], ["tests/test_batch.py"]),
+    "results": (["lana_explain/metrics/results.py"], ["tests/test_results_file.py"]),
+    "language": (["lana_explain/metrics/language.py"], ["tests/test_language.py"]),
 }
 
 KILLED = {"killed", "timeout", "segfault", "suspicious"}
