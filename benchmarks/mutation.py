@@ -27,7 +27,7 @@ GROUPS = {
     "metrics": (["lana_explain/metrics/navigation.py", "lana_explain/metrics/paired.py"],
                 ["tests/test_metrics_navigation.py", "tests/test_compare_stats.py"]),
     "cider": (["lana_explain/metrics/cider.py"], ["tests/test_self_critical.py"]),
-    "claims": (["lana_explain/metrics/claims.py"], ["tests/test_claims.py"]),
+    "claims": (["lana_explain/metrics/claims.py"], ["tests/test_claims.py", "tests/test_claims_evidence.py"]),
     "report_truth": (["lana_explain/explain/report_truth.py"], ["tests/test_report_truth.py"]),
     "failures": (["lana_explain/explain/failures.py"], ["tests/test_failures.py"]),
     "faithfulness": (["lana_explain/explain/faithfulness.py"], ["tests/test_faithfulness.py"]),
