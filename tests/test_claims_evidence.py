@@ -93,6 +93,30 @@ TOY = [
     ("walk out of the bedroom with the tiled floor .", PATH, True,
      [C("exit", (1, 5), "true", room="bedroom", room_id="r04", at="v075", index=2),
       C("flooring", (5, 9), "false", room_id="r04", said="tiled", actual="carpet")]),
+    # a room claim does not move the cursor: the bedroom left at v075 after the bathroom (v080) named
+    ("the bathroom and walk out of the bedroom .", PATH, True,
+     [C("room", (0, 2), "true", room="bathroom", room_id="r09", at="v080", index=4),
+      C("exit", (4, 8), "true", room="bedroom", room_id="r04", at="v075", index=2)]),
+    # nor does the cursor bind it: the bedroom named after the bathroom is its first viewpoint
+    ("walk into the bathroom . the bedroom .", PATH, True,
+     [C("enter", (1, 4), "true", room="bathroom", room_id="r09", at="v080", index=4),
+      C("room", (5, 7), "true", room="bedroom", room_id="r04", at="v022", index=0)]),
+    # the route ends in the bathroom: no exit (the last viewpoint does not wrap round to the first)
+    ("walk out of the bathroom .", PATH, True,
+     [C("exit", (1, 5), "false", room="bathroom", reason="no exit of a bathroom on the route", route_rooms=ROUTE_ROOMS)]),
+    # the exit begins where the stay in r04 began (v022, index 0): the turn made there may be told after it
+    ("walk out of the bedroom turning slightly left .", PATH, True,
+     [C("exit", (1, 5), "true", room="bedroom", room_id="r04", at="v075", index=2),
+      C("turn", (6, 8), "true", size="slight", side="left", at="v022", index=0)]),
+    # the side phrase ends at its own side word, not at a later one
+    ("walk with the bed on your right and turn left .", PATH, True,
+     [C("object", (2, 4), "true", object=BED),
+      C("side", (1, 7), "true", object=BED, move=0, offset_m=0.74, side="right"),
+      C("turn", (8, 10), "true", size="plain", side="left", at="v022", index=0)]),
+    # no enter of a bedroom (the route starts in r04): the flooring is judged on the bedroom visited
+    ("walk into the tiled bedroom .", PATH, True,
+     [C("enter", (1, 5), "false", room="bedroom", reason="no enter of a bedroom on the route", route_rooms=ROUTE_ROOMS),
+      C("flooring", (3, 4), "false", room_id="r04", said="tiled", actual="carpet")]),
     # objects in the rooms reached (r04, r01, r09)
     ("the grey bed .", PATH, True, [C("object", (0, 3), "true", object=BED)]),
     ("the blue bed .", PATH, True,
@@ -747,3 +771,76 @@ def test_stairs_phrases_and_their_spans(truth, text, span, direction, full):
         what = "a floor" if full else "stairs"
         assert cl == [C("stairs", span, "false", direction=direction, rise_m=0.0,
                         reason=f"the route does not go {direction} {what}")]
+
+
+def test_final_rooms_entered_or_not_and_unknown_rooms():
+    # a (K kitchen) -> b (doorway K / H) -> c (H office) -> d (G bedroom)
+    pts = {"a": (0, 0, 0), "b": (0, 2, 0), "c": (0, 4, 0), "d": (0, 6, 0)}
+    t = hand_truth(pts, rooms={"a": ("K",), "b": ("K", "H"), "c": ("H",), "d": ("G",)},
+                   types={"K": "kitchen", "H": "office", "G": "bedroom"},
+                   kinds={"a": "room", "b": "door", "c": "room", "d": "room"}, objects=[("sofa", "H", (1, 4, 0), POINT)])
+    # the route starts in the kitchen: standing in its doorway is not "just inside" it (the office was entered)
+    assert one(t, "stop just inside the kitchen .", path=("a", "b")) == [
+        C("inside", (1, 5), "false", at="b", rooms=["kitchen", "office"])]
+    # the office entered at b, then left for the bedroom: not inside it at the end
+    assert one(t, "stop just inside the office .", path=("a", "b", "c", "d")) == [
+        C("inside", (1, 5), "false", at="d", rooms=["bedroom"])]
+    # "the room with the sofa": any room entered will do
+    assert one(t, "stop just inside the room with the sofa .", path=("b", "c"))[0] == C(
+        "inside", (1, 5), "true", at="c", rooms=["office"])
+    # a last viewpoint in no room
+    t = hand_truth(AB, rooms={"a": ("K",)})
+    assert one(t, "wait in the doorway of the kitchen .") == [C("doorway", (3, 7), "false", at="b", kind="room", rooms=[])]
+
+
+def test_attribute_of_the_room_instance_the_event_matched():
+    # K1 tiled (at a), K2 stone (at b): "into the tiled kitchen" is K2, the one entered
+    t = hand_truth(AB, rooms={"a": ("K1",), "b": ("K2",)}, types={"K1": "kitchen", "K2": "kitchen"},
+                   flooring={"K1": "tiled", "K2": "stone"}, walls={"K1": "white"})
+    assert one(t, "walk into the tiled kitchen .") == [
+        C("enter", (1, 5), "true", room="kitchen", room_id="K2", at="b", index=1),
+        C("flooring", (3, 4), "false", room_id="K2", said="tiled", actual="stone")]
+    # K2's walls unknown
+    assert one(t, "walk into the white kitchen .")[1] == C("walls", (3, 4), "unverifiable", reason="no walls known for K2")
+
+
+def test_a_sloped_move_and_a_route_of_one_viewpoint():
+    # the sloped move 0 -> 3 m with the object at z 3: within 2.5 m of its end only, still beside it
+    t = hand_truth({"a": (0, 0, 0), "e": (0, 4, 3)}, objects=[("sofa", "K", (-1, 2, 3), POINT)])
+    assert one(t, "walk with the sofa on your left .", path=("a", "e"))[1].evidence == {
+        "object": {"type": "sofa", "room": "K"}, "move": 0, "offset_m": 1.0, "side": "left"}
+    # no move: the stop faces the start heading (+y); the sofa at (1, 1) is 1 m away at 90 deg
+    t = hand_truth(AB, objects=[("sofa", "K", (1, 1, 0), POINT)])
+    assert one(t, "stop next to the sofa .", path=("b",)) == [
+        C("stop_near", (1, 5), "true", object={"type": "sofa", "room": "K"}, distance_m=1.0, bearing_deg=90, at="b")]
+
+
+def test_room_scores_objects_materials_and_sizes():
+    # a (R1 office, tiled, no sofa), b (R2 study, stone, the sofa): "the tiled room with the sofa" scores 1 each,
+    # the earlier wins
+    t = hand_truth(AB, rooms={"a": ("R1",), "b": ("R2",)}, types={"R1": "office", "R2": "bedroom"},
+                   flooring={"R1": "tiled", "R2": "stone"},
+                   objects=[("sofa", "R2", (1, 1, 0), POINT), ("chair", "R1", (1, 0, 0), POINT, "red", "wooden", "large")])
+    assert one(t, "the tiled room with the sofa .")[0] == C("room", (0, 3), "true", room="office", room_id="R1", at="a",
+                                                            index=0)
+    chair = {"type": "chair", "room": "R1", "colour": "red", "material": "wooden", "size": "large"}
+    assert one(t, "the wooden chair .") == [C("object", (0, 3), "true", object=chair)]
+    for text, said in (("the metal chair .", {"type": "chair", "material": "metal"}),
+                       ("the small chair .", {"type": "chair", "size": "small"}),
+                       ("the carpeted chair .", {"type": "chair", "material": "carpet"})):
+        assert one(t, text) == [C("object", (0, 3), "false", said=said, reason="attributes differ", found=[chair])], text
+    # a shape word says nothing of an object
+    assert one(t, "the long chair .") == [C("object", (0, 3), "true", object=chair)]
+    # no objects in the world: the room is still judged by its type
+    t = hand_truth(AB)
+    assert one(t, "the room with the sofa .") == [
+        C("room", (0, 2), "true", room="kitchen", room_id="K", at="a", index=0),
+        C("object", (3, 5), "unverifiable", reason="the world has no objects for this scan")]
+
+
+def test_a_room_of_no_type_is_not_the_stairs_or_a_corridor():
+    t = hand_truth({"a": (0, 0, 0), "b": (0, 2, 0), "c": (0, 4, 0)}, rooms={"a": ("S",), "b": ("H",), "c": ("K",)},
+                   types={"S": "stairs", "H": "hallway", "K": "kitchen"}, objects=[("sofa", "K", (1, 4, 0), POINT)])
+    # no piano anywhere: every room scores 0, the first non-corridor room (K at c) stands for it
+    assert one(t, "the room with the piano .", path=("a", "b", "c"))[0] == C("room", (0, 2), "true", room="kitchen",
+                                                                            room_id="K", at="c", index=2)
