@@ -844,3 +844,64 @@ def test_a_room_of_no_type_is_not_the_stairs_or_a_corridor():
     # no piano anywhere: every room scores 0, the first non-corridor room (K at c) stands for it
     assert one(t, "the room with the piano .", path=("a", "b", "c"))[0] == C("room", (0, 2), "true", room="kitchen",
                                                                             room_id="K", at="c", index=2)
+
+
+CAB = [C("object", (2, 4), "true", object=CAB9)]
+
+
+@pytest.mark.parametrize("text, expected", [
+    # texts cut short (no final punctuation): the parser stops at the last word
+    ("walk into", []), ("walk into the", []), ("the red", []),
+    ("walk into the bathroom", [C("enter", (1, 4), "true", room="bathroom", room_id="r09", at="v080", index=4)]),
+    ("the bathroom with", [C("room", (0, 2), "true", room="bathroom", room_id="r09", at="v080", index=4)]),
+    ("walk with the bed", [C("object", (2, 4), "true", object=BED)]),
+    # a room without a determiner is named; a generic "room" is not
+    ("walk into kitchen .", [C("enter", (1, 3), "false", room="kitchen", reason="no enter of a kitchen on the route",
+                               route_rooms=ROUTE_ROOMS)]),
+    ("walk into room with the toilet .",
+     [C("object", (4, 6), "true", object={"type": "toilet", "room": "r09", "colour": "white", "material": "ceramic"})]),
+    # "with" binds to rooms only
+    ("the sofa with the lamp .",
+     [C("object", (0, 2), "false", said={"type": "sofa"}, reason="not in a room the route reached"),
+      C("object", (3, 5), "true", object={"type": "lamp", "room": "r04", "colour": "black", "material": "metal"})]),
+    ("the large cabinet .", [C("object", (0, 3), "true", object=CAB9)]),
+    # stairs and doors reached, passed, near
+    ("walk near the stairs .", [C("stairs", (1, 4), "false", reason="the route never comes to the stairs")]),
+    ("walk until you reach the stairs and turn left .",
+     [C("stairs", (3, 6), "false", reason="the route never comes to the stairs"),
+      C("turn", (7, 9), "true", size="plain", side="left", at="v022", index=0)]),
+    ("walk through the doorway .", [C("door", (1, 4), "true", at="v075", index=2)]),
+    ("walk near the door .", [C("door", (1, 4), "true", at="v075", index=2)]),
+    # objects and stops: "to the cabinet" is an object; with a stop after it, a stop next to it
+    ("walk to the cabinet .", CAB),
+    ("stop by the cabinet .", [C("stop", (0, 1), "true", ended=True)] + CAB),
+    ("walk to the cabinet and stop .",
+     [C("stop_near", (1, 4), "true", object=CAB9, distance_m=0.86, bearing_deg=-16, at="v080"),
+      C("stop", (5, 6), "true", ended=True)]),
+    # "stop with the cabinet" (no side): one object claim
+    ("stop with the cabinet .", [C("stop", (0, 1), "true", ended=True)] + CAB),
+    # flooring materials: r09 marble, r01 wooden
+    ("the marble bathroom .", [C("room", (0, 3), "true", room="bathroom", room_id="r09", at="v080", index=4),
+                               C("flooring", (1, 2), "true", room_id="r09", flooring="marble")]),
+    ("the stone hallway .", [C("room", (0, 3), "true", room="hallway", room_id="r01", at="v075", index=2),
+                             C("flooring", (1, 2), "false", room_id="r01", said="stone", actual="wooden")]),
+    ("the concrete hallway .", [C("room", (0, 3), "true", room="hallway", room_id="r01", at="v075", index=2),
+                                C("flooring", (1, 2), "false", room_id="r01", said="concrete", actual="wooden")]),
+    ("the wooden hallway .", [C("room", (0, 3), "true", room="hallway", room_id="r01", at="v075", index=2),
+                              C("flooring", (1, 2), "true", room_id="r01", flooring="wooden")]),
+    ("the carpet bedroom .", [C("room", (0, 3), "true", room="bedroom", room_id="r04", at="v022", index=0),
+                              C("flooring", (1, 2), "true", room_id="r04", flooring="carpet")]),
+])
+def test_parser_edges_through_whole_claims(truth, text, expected):
+    assert claims(truth, text) == expected
+
+
+def test_out_of_order_lists_four_and_rises_keep_two_decimals():
+    # flat s0..s5 then s6 1.234 m up: every one of s0..s5 starts a rise of 1.234 (>= 1 m)
+    pts = {f"s{i}": (0, 2 * i, 1.234 if i == 6 else 0.0) for i in range(7)}
+    rooms = {v: ("K",) for v in pts}
+    rooms["s6"] = ("H",)
+    t = hand_truth(pts, rooms=rooms, types={"K": "kitchen", "H": "office"})
+    assert one(t, "walk into the office and walk up the stairs .", path=tuple(pts)) == [
+        C("enter", (1, 4), "true", room="office", room_id="H", at="s6", index=6),
+        C("stairs", (6, 9), "false", direction="up", rise_m=1.23, reason="out of order", only_at=["s0", "s1", "s2", "s3"])]

@@ -587,10 +587,8 @@ def _np_claims(np_: _NP, role: str | None, start: int, rank: int, stopping: bool
         span = (np_.start, np_.end)
         if stopping and role in ("near", "facing", "with"):
             kind = {"near": "stop_near", "facing": "stop_facing", "with": "stop_side"}[role]
-            if kind == "stop_side" and not side:
-                kind = "object"
-            out.append(_Pending(kind, (start, side_end or np_.end), rank, {"object": spec, "side": side}))
-            if kind != "object":
+            if kind != "stop_side" or side:     # "stop with the sofa" (no side): only the object claim below
+                out.append(_Pending(kind, (start, side_end or np_.end), rank, {"object": spec, "side": side}))
                 return out
         elif stopping and role == "enter":          # "walk until you reach the sofa and stop"
             out.append(_Pending("stop_near", (start, np_.end), rank, {"object": spec}))
