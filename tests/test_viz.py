@@ -2,6 +2,7 @@
 mt vs st), deterministic export, and the standalone meshcat 3D page."""
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import replace
 
@@ -515,3 +516,30 @@ def test_3d_scene_draws_every_step_once_and_shows_step_t(explained, graph, scene
         assert f'the agent at step <em id="lana-step" style="font-style:normal">{t}</em>' in page
         assert 'path: "/meshcat/steps/" + t, property: "visible", value: true' in page
     assert viz.scene3d(graph, scene, explained).step == len(explained.steps) - 1     # default: the last step
+
+
+def test_candidate_labels_keep_clear_of_each_other_and_of_stop(explained):
+    """Two candidates 6 degrees apart with near-equal probabilities, a third behind near the STOP label:
+    the rendered labels (and STOP's, and the radius ticks') overlap nowhere."""
+    import dataclasses
+
+    step = explained.steps[0]
+    c0 = step.candidates[0]
+    cands = [dataclasses.replace(c0, viewpoint="vA", rel_heading=0.0, prob=0.41),
+             dataclasses.replace(c0, viewpoint="vB", rel_heading=math.radians(-6), prob=0.40),
+             dataclasses.replace(c0, viewpoint="vC", rel_heading=math.pi, prob=0.12)]
+    crowded = dataclasses.replace(step, candidates=cands, chosen=0, stop_prob=0.07)
+    fig = viz.draw_candidates(crowded)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    r = canvas.get_renderer()
+    ax = fig.axes[0]
+    boxes = [t.get_window_extent(r) for t in ax.texts]
+    boxes += [t.get_window_extent(r) for t in ax.get_yticklabels() if t.get_text()]
+    names = [t.get_text().split("\n")[0] for t in ax.texts] + [t.get_text() for t in ax.get_yticklabels() if t.get_text()]
+    assert {"vA", "vB", "vC"} <= set(names) and any(n.startswith("STOP") for n in names)
+    for i in range(len(boxes)):
+        for j in range(i + 1, len(boxes)):
+            assert not boxes[i].overlaps(boxes[j]), (names[i], names[j])

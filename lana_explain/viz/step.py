@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import math
+import textwrap
 from typing import Sequence
 
 import numpy as np
@@ -136,10 +137,17 @@ def claim_colors(n_words: int, claims) -> list[str | None]:
 
 
 def _verdict_legend(ax, y: float = -0.05) -> None:
-    for k, (v, col) in enumerate(VERDICT_COLORS.items()):
-        ax.text(0.0 + 0.16 * k, y, f"■ {v}", transform=ax.transAxes, fontsize=6, color=col, va="top")
-    ax.text(0.5, y, "text colour: the claim checker's verdict; shade: the speaker's doubt 1 − q(word)",
-            transform=ax.transAxes, fontsize=5.5, color=PALETTE["grey"], va="top")
+    """The verdict colours in a row and what the colour and the shade mean under it, laid out by
+    matplotlib's offset boxes (their text widths measured, so nothing overlaps at any axes width)."""
+    from matplotlib.offsetbox import AnchoredOffsetbox, HPacker, TextArea, VPacker
+
+    row = HPacker(children=[TextArea(f"■ {v}", textprops=dict(fontsize=6, color=col))
+                            for v, col in VERDICT_COLORS.items()], align="baseline", pad=0, sep=8)
+    note = TextArea("text colour: the claim checker's verdict;\nshade: the speaker's doubt 1 − q(word)",
+                    textprops=dict(fontsize=5.5, color=PALETTE["grey"]))
+    box = AnchoredOffsetbox(loc="upper left", child=VPacker(children=[row, note], align="left", pad=0, sep=2),
+                            bbox_to_anchor=(0.0, y), bbox_transform=ax.transAxes, frameon=False, pad=0, borderpad=0)
+    ax.add_artist(box)
 
 
 def _blend(color: str, alpha: float) -> str:
@@ -167,11 +175,18 @@ def draw_candidates(step: StepRecord, ax=None, labels: bool = True) -> Figure:
                         color=ROLE["chosen"] if chosen else ROLE["candidate"], edgecolor="k", linewidth=0.4,
                         zorder=3)
         bar.set_gid(f"candidate-{k}")
-        if labels and (chosen or c.prob >= 0.05):
+    if labels:
+        # the STOP label and the radius ticks' labels ("0.5", "1" at _RLABEL_AT) are there first
+        placed = [(math.pi, 0.35, *_STOP_HALF)] + [(math.radians(_RLABEL_AT), r, 0.06, 0.05) for r in (0.5, 1.0)]
+        shown = [k for k, c in enumerate(step.candidates) if k == step.chosen or c.prob >= 0.05]
+        for k in sorted(shown, key=lambda k: (k != step.chosen, -step.candidates[k].prob)):
+            c, chosen = step.candidates[k], k == step.chosen
             inside = c.prob > 0.75                     # near the rim: write inside the bar
-            ax.text(c.rel_heading, c.prob - 0.2 if inside else c.prob + 0.13, f"{c.viewpoint}\n{c.prob:.2f}",
+            r = c.prob - 0.2 if inside else _free_radius(c.rel_heading, c.prob + 0.13, placed)
+            placed.append((c.rel_heading, r, *_LABEL_HALF))
+            ax.text(c.rel_heading, r, f"{c.viewpoint}\n{c.prob:.2f}",
                     ha="center", va="center", fontsize=5.5, fontweight="bold" if chosen else "normal",
-                    color="white" if inside else "black")
+                    color="white" if inside and r == c.prob - 0.2 else "black", zorder=5)
     stop = ax.scatter([0.0], [0.0], s=60 + 300 * step.stop_prob, color=ROLE["stop"], zorder=4,
                       edgecolor="k" if step.stopped else "none", linewidths=1.2)
     stop.set_gid("stop")
@@ -180,12 +195,33 @@ def draw_candidates(step: StepRecord, ax=None, labels: bool = True) -> Figure:
     ax.set_ylim(0, 1.0)
     ax.set_yticks([0.5, 1.0])
     ax.set_yticklabels(["0.5", "1"], fontsize=5)
-    ax.set_rlabel_position(202.5)
+    ax.set_rlabel_position(_RLABEL_AT)
     ax.set_xticks(np.radians([0, 90, 180, 270]))
     ax.set_xticklabels(["ahead", "right", "behind", "left"], fontsize=6)
     ax.tick_params(axis="x", pad=1)
     ax.set_title(f"step {step.t}: p(action)")
     return fig
+
+
+#: half width and half height of a candidate's two-line label and of the STOP label, in the polar axes'
+#: radius units (radius 1 = the rim) at the candidates figure's size
+_LABEL_HALF = (0.14, 0.12)
+_STOP_HALF = (0.3, 0.06)
+#: where the radius ticks' labels sit (degrees clockwise from ahead): clear of the STOP label behind the centre
+_RLABEL_AT = 120.0
+
+
+def _free_radius(heading: float, r: float, placed: list[tuple[float, float, float, float]]) -> float:
+    """The first radius from `r` outwards (steps of 0.2, up to 1.25) where a candidate's label at
+    `heading` keeps clear of the labels `placed` (heading, radius, half width, half height), reckoned in
+    the axes' radius units, so a step's labels sit the same in every figure; `r` where none is clear."""
+    hw, hh = _LABEL_HALF
+    for rr in np.arange(r, 1.2501, 0.2):
+        x, y = rr * math.sin(heading), rr * math.cos(heading)
+        if all(abs(x - pr * math.sin(ph)) >= hw + pw or abs(y - pr * math.cos(ph)) >= hh + ph_
+               for ph, pr, pw, ph_ in placed):
+            return float(rr)
+    return float(r)
 
 
 def _aligned_words(ep: ExplainedEpisode, step: StepRecord) -> range:
@@ -216,11 +252,12 @@ def draw_instruction(ep: ExplainedEpisode, t: int, key: str | None = None, ax=No
 
 @styled
 def draw_report(report: Report | None, ax=None, size: float = 8.0, title: str | None = None,
-                constrained: bool = False) -> Figure:
+                constrained: bool = False, title_chars: int | None = None) -> Figure:
     """The report's own words, each coloured by the verdict of the claims over it (true, false,
     unverifiable: the claim checker) and shaded by 1 - q_l(word) (the speaker's doubt). With
     `constrained` (only where the report has one): the constrained decoding's words instead, the words
-    it changed framed — they are not the model's own choice."""
+    it changed framed — they are not the model's own choice. `title_chars`: the default title wrapped at
+    that many characters (a narrow panel)."""
     if ax is None:
         ax = report_figure().axes[0]
     if report is None:
@@ -245,8 +282,8 @@ def draw_report(report: Report | None, ax=None, size: float = 8.0, title: str | 
         shaded_words(ax, report.words, doubt, size=size, top=0.82, gid="report-word",
                      colors=claim_colors(len(report.words), report.claims), face=PALETTE["grey"])
         false = sum(c.verdict == "false" for c in report.claims)
-        ax.set_title(title or f"report of steps {a}–{b} ({report.mode}{who}), its own words: "
-                     f"{len(report.claims)} claims, {false} false", loc="left", fontsize=7)
+        default = f"report of steps {a}–{b} ({report.mode}{who}), its own words: {len(report.claims)} claims, {false} false"
+        ax.set_title(title or (textwrap.fill(default, title_chars) if title_chars else default), loc="left", fontsize=7)
     _verdict_legend(ax)
     return ax.figure
 
@@ -301,7 +338,9 @@ def draw_step_panel(ep: ExplainedEpisode, t: int, key: str | None = None, *, gra
         raise ConfigError("draw_step_panel axes: (polar, instruction, report) and a fourth for the map when graph= is given")
     draw_candidates(step, axes[0])
     draw_instruction(ep, t, key, axes[1], size=7)
-    draw_report(step.report, axes[2], size=7)
+    # the report's title wrapped to its column (a 7 pt character about 3.5 pt wide, and the margins)
+    chars = int(TEXT_WIDTH * 72 * 1.8 / (1.8 + 1.0 + 1.3 * (graph is not None)) / 4.5)
+    draw_report(step.report, axes[2], size=7, title_chars=chars)
     if graph is not None:
         draw_episode_map(ep, graph, scene, t, ax=axes[3], title=f"step {t} at {step.viewpoint}", step_numbers=False,
                          legend=False)

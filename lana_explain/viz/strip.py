@@ -183,6 +183,7 @@ def draw_step_strip(ep: ExplainedEpisode, ax=None, every: int | None = 3, width:
         t.set_gid(f"segment-{i}")
     warn = f"\n⚠ {'; '.join(ep.warnings)}" if ep.warnings else ""
     ax.set_title(f"{ep.agent.name} on {ep.instr_id}: the route in steps and, under each segment, "
-                 f"its report ({'success' if ep.success else 'failure'}; box edge: a false claim in "
-                 f"vermillion, else green where a claim is true; ✓ true ✗ false ? unverifiable){warn}", loc="left")
+                 f"its report ({'success' if ep.success else 'failure'})\nbox edge: a false claim in "
+                 f"vermillion, else green where a claim is true; ✓ true ✗ false ? unverifiable{warn}", loc="left",
+                 wrap=True)
     return fig
