@@ -543,3 +543,22 @@ def test_candidate_labels_keep_clear_of_each_other_and_of_stop(explained):
     for i in range(len(boxes)):
         for j in range(i + 1, len(boxes)):
             assert not boxes[i].overlaps(boxes[j]), (names[i], names[j])
+
+
+def test_the_step_panels_texts_stay_inside_the_figure(explained, graph, scene):
+    """Every title and the verdict legend of the step panel (map, candidates, instruction, report) end inside
+    the figure once it is laid out: the report's title is wrapped to its column."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = viz.draw_step_panel(explained, len(explained.steps) - 1, graph=graph, scene=scene)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    r = canvas.get_renderer()
+    report_ax = fig.axes[2]
+    title = report_ax.get_title(loc="left")
+    assert title.startswith("report of steps") and "\n" in title
+    texts = [ax.title for ax in fig.axes] + [ax._left_title for ax in fig.axes] + list(report_ax.artists)
+    for t in texts:
+        box = t.get_window_extent(r)
+        if box.width > 0:
+            assert 0 <= box.x0 and box.x1 <= fig.bbox.x1 + 0.5, (t, box, fig.bbox)

@@ -215,11 +215,11 @@ def _free_radius(heading: float, r: float, placed: list[tuple[float, float, floa
     """The first radius from `r` outwards (steps of 0.2, up to 1.25) where a candidate's label at
     `heading` keeps clear of the labels `placed` (heading, radius, half width, half height), reckoned in
     the axes' radius units, so a step's labels sit the same in every figure; `r` where none is clear."""
-    hw, hh = _LABEL_HALF
+    half_w, half_h = _LABEL_HALF
     for rr in np.arange(r, 1.2501, 0.2):
         x, y = rr * math.sin(heading), rr * math.cos(heading)
-        if all(abs(x - pr * math.sin(ph)) >= hw + pw or abs(y - pr * math.cos(ph)) >= hh + ph_
-               for ph, pr, pw, ph_ in placed):
+        if all(abs(x - r2 * math.sin(h2)) >= half_w + w2 or abs(y - r2 * math.cos(h2)) >= half_h + hh2
+               for h2, r2, w2, hh2 in placed):
             return float(rr)
     return float(r)
 
@@ -282,7 +282,8 @@ def draw_report(report: Report | None, ax=None, size: float = 8.0, title: str | 
         shaded_words(ax, report.words, doubt, size=size, top=0.82, gid="report-word",
                      colors=claim_colors(len(report.words), report.claims), face=PALETTE["grey"])
         false = sum(c.verdict == "false" for c in report.claims)
-        default = f"report of steps {a}–{b} ({report.mode}{who}), its own words: {len(report.claims)} claims, {false} false"
+        default = (f"report of steps {a}–{b} ({report.mode}{who}), its own words: {len(report.claims)} claims, "
+                   f"{false} false")
         ax.set_title(title or (textwrap.fill(default, title_chars) if title_chars else default), loc="left", fontsize=7)
     _verdict_legend(ax)
     return ax.figure
@@ -338,9 +339,9 @@ def draw_step_panel(ep: ExplainedEpisode, t: int, key: str | None = None, *, gra
         raise ConfigError("draw_step_panel axes: (polar, instruction, report) and a fourth for the map when graph= is given")
     draw_candidates(step, axes[0])
     draw_instruction(ep, t, key, axes[1], size=7)
-    # the report's title wrapped to its column (a 7 pt character about 3.5 pt wide, and the margins)
-    chars = int(TEXT_WIDTH * 72 * 1.8 / (1.8 + 1.0 + 1.3 * (graph is not None)) / 4.5)
-    draw_report(step.report, axes[2], size=7, title_chars=chars)
+    # the report's title wrapped to its axes' width (7 pt characters about 3.5 pt wide, with room for margins)
+    width_pt = axes[2].get_position().width * axes[2].figure.get_figwidth() * 72
+    draw_report(step.report, axes[2], size=7, title_chars=max(20, int(width_pt / 4.5)))
     if graph is not None:
         draw_episode_map(ep, graph, scene, t, ax=axes[3], title=f"step {t} at {step.viewpoint}", step_numbers=False,
                          legend=False)
